@@ -1,0 +1,150 @@
+"""The one registry of key expressions: template, message class, rate, queue policy, priority.
+
+No key string is spelled out anywhere else. The run id is the second chunk of every key, so two
+runs can share one router without crosstalk.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from enum import Enum
+
+from swarm.errors import ConfigError
+from swarm.messages import Camera, Command, Debug, Event, NeighbourState, Status, Tick, UavState
+
+ROOT = "swarm"
+_RUN_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+class Queue(str, Enum):
+    RING = "ring"  # latest value wins; a slow reader never stalls the session
+    FIFO = "fifo"  # every sample, drained quickly
+
+
+class Prio(str, Enum):
+    CONTROL = "control"  # ticks, states, neighbour states, commands: one FIFO lane, so order holds
+    FRAME = "frame"  # camera frames: may be overtaken by control traffic
+    INFO = "info"  # status, events, debug
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    template: str  # relative to swarm/{run}/
+    msg: type
+    rate_hz: float  # nominal rate at a 10 Hz control rate (per UAV where keyed by id)
+    queue: Queue
+    prio: Prio
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return tuple(re.findall(r"{(\w+)}", self.template))
+
+
+TICK = Topic("tick", "world/tick", Tick, 10.0, Queue.FIFO, Prio.CONTROL)
+STATUS = Topic("status", "world/status", Status, 2.0, Queue.RING, Prio.INFO)
+STATE = Topic("state", "uav/{id}/state", UavState, 10.0, Queue.RING, Prio.CONTROL)
+CAMERA = Topic("camera", "uav/{id}/camera", Camera, 10.0, Queue.RING, Prio.FRAME)
+CMD = Topic("cmd", "uav/{id}/cmd", Command, 10.0, Queue.FIFO, Prio.CONTROL)
+DEBUG = Topic("debug", "uav/{id}/debug", Debug, 10.0, Queue.RING, Prio.INFO)
+NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, 10.0, Queue.RING, Prio.CONTROL)
+EVENTS = Topic("events", "events", Event, 0.0, Queue.FIFO, Prio.INFO)
+
+TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS)
+
+ALIVE_TEMPLATE = "alive/{role}/{id}"
+SCENARIO_TEMPLATE = "world/scenario"
+
+
+class Role(str, Enum):
+    SUPERVISOR = "supervisor"
+    WORLD = "world"
+    UAV = "uav"
+    OBSERVER = "observer"
+
+
+def check_run_id(run: str) -> str:
+    if not _RUN_RE.match(run):
+        raise ConfigError(
+            f"run id {run!r} is not usable in a key; use 1-64 letters, digits, '.', '_' or '-'"
+        )
+    return run
+
+
+def key(topic: Topic, run: str, **values: object) -> str:
+    """The concrete key of `topic`; every placeholder must be given."""
+    missing = set(topic.fields) - set(values)
+    if missing:
+        raise ValueError(f"key {topic.name} needs {sorted(missing)}")
+    return f"{ROOT}/{run}/" + topic.template.format(**{k: str(v) for k, v in values.items()})
+
+
+def pattern(topic: Topic, run: str, **values: object) -> str:
+    """A key expression for `topic`: placeholders not given become `*`."""
+    filled = {f: str(values[f]) if f in values else "*" for f in topic.fields}
+    return f"{ROOT}/{run}/" + topic.template.format(**filled)
+
+
+def run_pattern(run: str) -> str:
+    return f"{ROOT}/{run}/**"
+
+
+def alive_key(run: str, role: Role, ident: object) -> str:
+    return f"{ROOT}/{run}/" + ALIVE_TEMPLATE.format(role=role.value, id=ident)
+
+
+def alive_pattern(run: str, role: Role | None = None) -> str:
+    return f"{ROOT}/{run}/alive/{role.value if role else '*'}/*"
+
+
+def parse_alive(key_expr: str) -> tuple[Role, str] | None:
+    parts = key_expr.split("/")
+    if len(parts) != 5 or parts[0] != ROOT or parts[2] != "alive":
+        return None
+    try:
+        return Role(parts[3]), parts[4]
+    except ValueError:
+        return None
+
+
+def scenario_key(run: str) -> str:
+    return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
+
+
+def topic_of(key_expr: str) -> Topic | None:
+    """Which registry topic a concrete key belongs to (None for alive and unknown keys)."""
+    parts = key_expr.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return None
+    rest = parts[2:]
+    for topic in TOPICS:
+        tparts = topic.template.split("/")
+        if len(tparts) == len(rest) and all(
+            t == r or (t.startswith("{") and t.endswith("}")) for t, r in zip(tparts, rest)
+        ):
+            return topic
+    return None
+
+
+# --- spatial cells for k-NN neighbour discovery -------------------------------------------
+
+def cell_side_m(comm_radius_m: float, max_step_m: float) -> float:
+    """Side of a discovery cell.
+
+    A 3 x 3 block around the cell of a point covers everything within one side of it. An agent
+    reads, at tick k, the neighbour states of tick k-1 through the subscription declared at tick
+    k-1, so the block must reach `r` past any point the UAV can be at one step later: side =
+    r + max step (v_max * dt).
+    """
+    return comm_radius_m + max_step_m
+
+
+def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:
+    return math.floor(x_m / side_m), math.floor(y_m / side_m)
+
+
+def cells_around(cell: tuple[int, int]) -> list[tuple[int, int]]:
+    cx, cy = cell
+    return [(cx + dx, cy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]

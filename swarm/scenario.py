@@ -1,0 +1,217 @@
+"""Scenario files (TOML): the world's obstacles, the UAVs' starts and their target slots.
+
+Format (a contract; unknown fields are ignored so other tools may add their own):
+
+    name = "paper"
+    altitude = 3.0                                  # [m]
+    starts = [[0.0, 0.0], [-3.464, 2.0]]            # [m]; --n N takes the first N
+    goal_offset = [45.0, 0.0]                       # targets = starts + offset
+    # or: targets = [[x, y], ...]
+    spacing = 4.0                                   # [m] wedge spacing when --n > len(starts)
+    [[obstacles]]
+    shape = "cylinder"                              # or "box": size = [sx, sy, sz], yaw [rad]
+    x = 14.0
+    y = 1.2
+    radius = 1.5
+    height = 8.0
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from swarm.errors import ScenarioError
+
+MAX_UAVS = 50
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static obstacle standing on the ground. Footprint: centre (x, y), circumradius."""
+
+    shape: str  # "cylinder" or "box"
+    x_m: float
+    y_m: float
+    height_m: float
+    radius_m: float = 0.0  # cylinder
+    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # box full extents
+    yaw_rad: float = 0.0  # box
+
+    @property
+    def footprint_radius_m(self) -> float:
+        if self.shape == "cylinder":
+            return self.radius_m
+        return math.hypot(self.size_m[0], self.size_m[1]) / 2.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    altitude_m: float
+    starts_xy: tuple[tuple[float, float], ...]
+    targets_xy: tuple[tuple[float, float], ...]
+    obstacles: tuple[Obstacle, ...]
+    spacing_m: float
+    source: str  # where it came from, for messages
+
+    @property
+    def n(self) -> int:
+        return len(self.starts_xy)
+
+    def nominal_time_s(self, v_max_mps: float) -> float:
+        """Straight-line flight time of the farthest UAV at full speed [s]."""
+        return max(math.dist(s, t) for s, t in zip(self.starts_xy, self.targets_xy)) / v_max_mps
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("swarm.scenarios").iterdir()
+                  if p.name.endswith(".toml"))
+
+
+def read_text(name_or_path: str) -> tuple[str, str]:
+    """(TOML text, source description) for a built-in name or a file path."""
+    if name_or_path in builtin_names():
+        res = resources.files("swarm.scenarios").joinpath(f"{name_or_path}.toml")
+        return res.read_text(encoding="utf-8"), f"built-in scenario {name_or_path!r}"
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ScenarioError(
+            f"scenario {name_or_path!r} is neither a built-in ({', '.join(builtin_names())}) "
+            "nor a readable file; pass one of those names or a path to a .toml file"
+        )
+    try:
+        return path.read_text(encoding="utf-8"), f"scenario file {str(path)!r}"
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read ({exc}); check the path") from None
+
+
+def load(name_or_path: str, n: int | None = None) -> Scenario:
+    text, source = read_text(name_or_path)
+    return parse(text, source, n)
+
+
+def parse(text: str, source: str, n: int | None = None) -> Scenario:
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source} is not valid TOML ({exc}); fix the syntax") from None
+
+    def fail(msg: str) -> ScenarioError:
+        return ScenarioError(f"{source}: {msg}")
+
+    name = doc.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise fail("'name' must be a non-empty string")
+    altitude = _number(doc.get("altitude", 3.0), "altitude", fail)
+    if altitude <= 0:
+        raise fail(f"altitude = {altitude} must be > 0 m")
+    spacing = _number(doc.get("spacing", 4.0), "spacing", fail)
+    if spacing <= 0:
+        raise fail(f"spacing = {spacing} must be > 0 m")
+    starts = _points(doc.get("starts"), "starts", fail)
+    if not starts:
+        raise fail("'starts' must list at least one [x, y] start")
+
+    if n is not None:
+        if not 1 <= n <= MAX_UAVS:
+            raise ScenarioError(f"--n {n} is out of range; choose 1 to {MAX_UAVS}")
+    count = len(starts) if n is None else n
+
+    if "targets" in doc and "goal_offset" in doc:
+        raise fail("give either 'targets' or 'goal_offset', not both")
+    if "targets" in doc:
+        targets = _points(doc["targets"], "targets", fail)
+        if len(targets) != len(starts):
+            raise fail(f"{len(targets)} targets for {len(starts)} starts; give one target per start")
+        if count > len(starts):
+            raise fail(f"--n {count} needs {count} starts but 'targets' lists {len(targets)}; "
+                       "use goal_offset so a wedge can be generated, or lower --n")
+        targets = targets[:count]
+        starts = starts[:count]
+    else:
+        offset = _points([doc.get("goal_offset")], "goal_offset", fail)[0] if "goal_offset" in doc else None
+        if offset is None:
+            raise fail("give 'targets' or 'goal_offset'")
+        if count > len(starts):
+            starts = wedge(count, spacing, starts[0])
+        starts = starts[:count]
+        targets = [(x + offset[0], y + offset[1]) for x, y in starts]
+
+    obstacles = tuple(_obstacle(o, i, fail) for i, o in enumerate(_list(doc.get("obstacles", []), "obstacles", fail)))
+    for i, (s, t) in enumerate(zip(starts, targets)):
+        for j, ob in enumerate(obstacles):
+            for what, p in (("start", s), ("target", t)):
+                if math.dist(p, (ob.x_m, ob.y_m)) <= ob.footprint_radius_m:
+                    raise fail(f"UAV {i}'s {what} {p} lies inside obstacle {j}; move one of them")
+    for i in range(len(starts)):
+        for j in range(i):
+            if math.dist(starts[i], starts[j]) < 1e-6:
+                raise fail(f"UAVs {j} and {i} share the start {starts[i]}; give distinct starts")
+    return Scenario(name, altitude, tuple(starts), tuple(targets), obstacles, spacing, source)
+
+
+def wedge(n: int, spacing_m: float, apex: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, float]]:
+    """A filled triangular wedge behind `apex` (facing +x): row k holds k + 1 UAVs, every
+    neighbouring pair `spacing_m` apart. Order: row by row, centre-out within a row."""
+    out: list[tuple[float, float]] = []
+    row = 0
+    while len(out) < n:
+        x = apex[0] - row * spacing_m * math.sqrt(3) / 2
+        ys = [apex[1] + (j - row / 2) * spacing_m for j in range(row + 1)]
+        ys.sort(key=lambda y: (abs(y - apex[1]), -y))
+        out.extend((x, y) for y in ys)
+        row += 1
+    return out[:n]
+
+
+def _number(value: object, what: str, fail) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise fail(f"{what} = {value!r} must be a finite number")
+    return float(value)
+
+
+def _list(value: object, what: str, fail) -> list:
+    if not isinstance(value, list):
+        raise fail(f"'{what}' must be a list")
+    return value
+
+
+def _points(value: object, what: str, fail) -> list[tuple[float, float]]:
+    if value is None:
+        return []
+    out = []
+    for i, p in enumerate(_list(value, what, fail)):
+        if not isinstance(p, list) or len(p) != 2:
+            raise fail(f"{what}[{i}] = {p!r} must be a pair [x, y] in metres")
+        out.append((_number(p[0], f"{what}[{i}][0]", fail), _number(p[1], f"{what}[{i}][1]", fail)))
+    return out
+
+
+def _obstacle(o: object, i: int, fail) -> Obstacle:
+    if not isinstance(o, dict):
+        raise fail(f"obstacles[{i}] must be a table")
+    shape = o.get("shape", "cylinder")
+    x = _number(o.get("x"), f"obstacles[{i}].x", fail)
+    y = _number(o.get("y"), f"obstacles[{i}].y", fail)
+    height = _number(o.get("height", 8.0), f"obstacles[{i}].height", fail)
+    if height <= 0:
+        raise fail(f"obstacles[{i}].height = {height} must be > 0 m")
+    if shape == "cylinder":
+        radius = _number(o.get("radius"), f"obstacles[{i}].radius", fail)
+        if radius <= 0:
+            raise fail(f"obstacles[{i}].radius = {radius} must be > 0 m")
+        return Obstacle("cylinder", x, y, height, radius_m=radius)
+    if shape == "box":
+        size = o.get("size")
+        if not isinstance(size, list) or len(size) != 3:
+            raise fail(f"obstacles[{i}].size = {size!r} must be [sx, sy, sz] in metres")
+        sx, sy, sz = (_number(v, f"obstacles[{i}].size", fail) for v in size)
+        if min(sx, sy, sz) <= 0:
+            raise fail(f"obstacles[{i}].size = {size} must be positive")
+        yaw = _number(o.get("yaw", 0.0), f"obstacles[{i}].yaw", fail)
+        return Obstacle("box", x, y, sz, size_m=(sx, sy, sz), yaw_rad=yaw)
+    raise fail(f"obstacles[{i}].shape = {shape!r}; use \"cylinder\" or \"box\"")
