@@ -1,0 +1,220 @@
+"""One UAV agent process: receive -> perceive -> neighbours -> plan -> publish.
+
+Per tick k, on its own state and camera of tick k:
+1. re-declare its neighbour-cell subscriptions if it crossed a cell border;
+2. publish its own neighbour state for tick k on its cell's key;
+3. take the neighbour states of tick k-1 (every live agent published them before its command
+   for k-1, so they are here before the world released tick k), predict them one period ahead,
+   keep the k nearest within r;
+4. perceive obstacles, merge them into memory, run the planner, publish the command for k.
+
+It never reads another UAV's ground truth from the world. `python -m agents.uav --help`
+(or `swarm agent`) lists the options.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.neighbours import select_neighbours
+from agents.params import PlannerParams
+from agents.perception import merge_memory, perceive
+from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState
+from swarm import keys
+from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.clock import Clock, Stopwatch, WallClock
+from swarm.errors import ConfigError
+from swarm.messages import Camera, Command, Debug, Header, NeighbourState, UavMode, UavState
+
+log = logging.getLogger("agent")
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    run: str
+    uav_id: int
+    planner: str = "oapf"
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    params: PlannerParams = field(default_factory=PlannerParams)
+    lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
+    frame_wait_s: float = 1.0  # how long a state waits for its camera frame
+    idle_exit_s: float | None = None  # exit after this long without any state (None: never)
+
+
+class _Inbox:
+    """Latest own state and camera (rings of one), and the last two neighbour states per sender."""
+
+    def __init__(self) -> None:
+        self.cv = threading.Condition()
+        self.state: UavState | None = None
+        self.camera: Camera | None = None
+        self.nbr: dict[int, dict[int, NeighbourState]] = {}
+
+    def on_state(self, msg: UavState) -> None:
+        with self.cv:
+            if self.state is None or msg.header.tick >= self.state.header.tick:
+                self.state = msg
+                self.cv.notify_all()
+
+    def on_camera(self, msg: Camera) -> None:
+        with self.cv:
+            if self.camera is None or msg.header.tick >= self.camera.header.tick:
+                self.camera = msg
+                self.cv.notify_all()
+
+    def on_nbr(self, msg: NeighbourState) -> None:
+        with self.cv:
+            per = self.nbr.setdefault(msg.uav_id, {})
+            per[msg.header.tick] = msg
+            for old in [t for t in per if t < msg.header.tick - 1]:
+                del per[old]
+
+
+class Agent:
+    def __init__(self, opts: AgentOptions, clock: Clock):
+        if opts.planner not in PLANNERS:
+            raise ConfigError(f"unknown planner {opts.planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+        self.o = opts
+        self.p = opts.params
+        self.clock = clock
+        self.plan = PLANNERS[opts.planner]
+        self.inbox = _Inbox()
+        self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
+                       opts.run, f"uav-{opts.uav_id}")
+        i = opts.uav_id
+        self.bus.subscribe(keys.STATE, self.inbox.on_state, id=i)
+        self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, id=i)
+        self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
+        self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
+        self._cell_side = keys.cell_side_m(self.p.r_comm_m, self.p.v_max_mps * self.p.dt_s)
+        self._cell: tuple[int, int] | None = None
+        self._cell_subs: dict[tuple[int, int], object] = {}
+        self._pub_nbr = None
+        self.memory: tuple[MemObstacle, ...] = ()
+        self._next_key = 0
+        self.pstate = PlannerState()
+        self.bus.declare_alive(keys.Role.UAV, i)
+
+    def _update_cells(self, x: float, y: float) -> None:
+        cell = keys.cell_of(x, y, self._cell_side)
+        if cell == self._cell:
+            return
+        wanted = set(keys.cells_around(cell))
+        for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
+            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, cx=c[0], cy=c[1])
+        for c in sorted(set(self._cell_subs) - wanted):
+            self.bus.drop(self._cell_subs.pop(c))
+        if self._pub_nbr is not None:
+            self.bus.drop(self._pub_nbr)
+        self._pub_nbr = self.bus.publisher(keys.NBR, cx=cell[0], cy=cell[1], id=self.o.uav_id)
+        self._cell = cell
+
+    def _wait_inputs(self, after_tick: int) -> tuple[UavState, Camera | None] | None:
+        """Block until the own state of a tick > after_tick is here, then for its frame."""
+        ib = self.inbox
+        t0 = self.clock.now_s()
+        with ib.cv:
+            while ib.state is None or ib.state.header.tick <= after_tick:
+                if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
+                    return None
+                ib.cv.wait(0.2)
+            state = ib.state
+            if state.mode == UavMode.LOST.value:
+                return state, None
+            deadline = self.clock.now_s() + self.o.frame_wait_s
+            while ib.camera is None or ib.camera.header.tick < state.header.tick:
+                left = deadline - self.clock.now_s()
+                if left <= 0:
+                    log.warning("tick %d: no camera frame; planning from memory", state.header.tick)
+                    return state, None
+                ib.cv.wait(left)
+            cam = ib.camera if ib.camera.header.tick == state.header.tick else None
+            return state, cam
+
+    def _neighbours(self, tick: int) -> tuple[dict[int, NeighbourState], list[Neighbour]]:
+        """Neighbour states of tick-1, each predicted one control period ahead."""
+        with self.inbox.cv:
+            heard = {j: per[tick - 1] for j, per in self.inbox.nbr.items()
+                     if j != self.o.uav_id and (tick - 1) in per}
+        dt = self.p.dt_s
+        cands = [Neighbour(j, np.array([m.pos_world[0] + m.vel_world[0] * dt, m.pos_world[1] + m.vel_world[1] * dt]),
+                           np.array(m.vel_world[:2])) for j, m in sorted(heard.items())]
+        return heard, cands
+
+    def step(self, state: UavState, cam: Camera | None) -> Command:
+        sw = Stopwatch()
+        k = state.header.tick
+        x, y = state.pos_world[0], state.pos_world[1]
+        self._update_cells(x, y)
+        hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), k, state.header.t_sim)
+        self._pub_nbr.put(NeighbourState(hdr, self.o.uav_id, state.pos_world, state.vel_world,
+                                         state.mode == UavMode.ARRIVED.value))
+        heard, cands = self._neighbours(k)
+        own = Own(self.o.uav_id, np.array([x, y]), np.array(state.vel_world[:2]),
+                  np.array(state.start_xy), np.array(state.target_xy))
+        nbrs = select_neighbours(own.pos_xy, cands, self.p.r_comm_m, self.p.k_nn)
+        if cam is not None:
+            obs = perceive(cam, self.p, frozenset(heard))
+            self.memory, self._next_key = merge_memory(self.memory, obs, self.p, self._next_key)
+        out = self.plan(own, nbrs, self.memory, self.pstate, self.p)
+        self.pstate = out.state
+        vel = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
+        cmd = Command(hdr, self.o.uav_id, vel, compute_ms=sw.ms())
+        self._pub_cmd.put(cmd)
+        self._pub_debug.put(self._debug(hdr, out, vel))
+        return cmd
+
+    def _debug(self, hdr: Header, out, vel: tuple[float, float]) -> Debug:
+        obstacles = np.array([[m.centre_xy[0], m.centre_xy[1], m.radius_m, r]
+                              for m, r in zip(self.memory, out.risks or (0.0,) * len(self.memory))],
+                             dtype=float).reshape(-1, 4)
+        sub = out.state.sub_goal_xy
+        return Debug(hdr, self.o.uav_id, self.o.planner,
+                     _vec(out.f_att), _vec(out.f_rep), _vec(out.f_int), vel,
+                     None if sub is None else _vec(sub),
+                     float(min(1.0, max(out.risks, default=0.0))), tuple(out.neighbours), obstacles)
+
+    def run(self) -> int:
+        last = -1
+        while True:
+            got = self._wait_inputs(last)
+            if got is None:
+                log.info("no state for %.0f s; exiting", self.o.idle_exit_s)
+                return 0
+            state, cam = got
+            last = state.header.tick
+            if state.mode == UavMode.LOST.value:
+                continue  # the world holds this body; a restarted agent gets a fresh token
+            self.step(state, cam)
+
+    def close(self) -> None:
+        self.bus.close()
+
+
+def _vec(v) -> tuple[float, float]:
+    return (float(v[0]), float(v[1]))
+
+
+def serve(opts: AgentOptions, clock: Clock | None = None) -> int:
+    agent = Agent(opts, clock or WallClock())
+    try:
+        return agent.run()
+    except KeyboardInterrupt:  # the supervisor's SIGINT: a normal stop
+        return 0
+    finally:
+        agent.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    from swarm.cli import app  # one definition of the options: `swarm agent`
+
+    app(["agent", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    main()

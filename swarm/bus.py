@@ -1,0 +1,285 @@
+"""The bus: the only module that imports zenoh.
+
+A `Bus` is one Zenoh session bound to one run. It publishes registry topics as encoded
+messages, decodes and validates what it receives (a malformed sample is counted by reason,
+logged once per key and reason, and never reaches the application), and holds liveliness
+tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from swarm import codec, keys
+from swarm.errors import BusError, DecodeError
+from swarm.keys import Prio, Role, Topic
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+_PRIORITY = {
+    Prio.CONTROL: zenoh.Priority.INTERACTIVE_HIGH,
+    Prio.FRAME: zenoh.Priority.DATA,
+    Prio.INFO: zenoh.Priority.DATA_LOW,
+}
+# Control and frames must not be dropped in lockstep (a lost frame stalls a tick); info may be.
+_CONGESTION = {
+    Prio.CONTROL: zenoh.CongestionControl.BLOCK,
+    Prio.FRAME: zenoh.CongestionControl.BLOCK,
+    Prio.INFO: zenoh.CongestionControl.DROP,
+}
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    mode: str  # "router" or "client"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    lease_ms: int | None = None  # transport lease; a frozen peer is dropped after about 3/4 of it
+    extra_json5: tuple[tuple[str, str], ...] = ()  # (config key, JSON5 value) pairs
+
+
+def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(cfg.mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(cfg.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(cfg.connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if cfg.lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
+    for k, v in cfg.extra_json5:
+        conf.insert_json5(k, v)
+    return conf
+
+
+def open_session(cfg: SessionConfig) -> zenoh.Session:
+    try:
+        conf = _zenoh_config(cfg)
+    except Exception as exc:  # zenoh raises ZError for any bad config value
+        raise BusError(f"Zenoh configuration rejected ({_short(exc)}); check the endpoint syntax, e.g. tcp/127.0.0.1:7447") from None
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        text = str(exc)
+        if "Address already in use" in text:
+            raise BusError(
+                f"cannot listen on {', '.join(cfg.listen)}: the port is in use; "
+                "stop the other swarm or pass --listen tcp/127.0.0.1:PORT with a free port"
+            ) from None
+        if "Unable to connect" in text:
+            raise BusError(
+                f"no Zenoh router answers at {', '.join(cfg.connect)}; start `swarm up` first "
+                "or pass --connect with the router's endpoint"
+            ) from None
+        raise BusError(f"cannot open a Zenoh session ({_short(exc)})") from None
+
+
+def _short(exc: BaseException) -> str:
+    return str(exc).split(" at /")[0]
+
+
+class Rejections:
+    """Counts malformed or refused input by reason; logs each (key, reason) once."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.by_reason: Counter[str] = Counter()
+        self._logged: set[tuple[str, str]] = set()
+
+    def add(self, key_expr: str, reason: str, detail: str) -> None:
+        with self._lock:
+            self.by_reason[reason] += 1
+            first = (key_expr, reason) not in self._logged
+            if first:
+                self._logged.add((key_expr, reason))
+        if first:
+            log.warning("rejected message on %s: %s (%s); further ones from there are only counted",
+                        key_expr, reason, detail)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.by_reason.values())
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.by_reason)
+
+
+class Publisher:
+    def __init__(self, bus: Bus, topic: Topic, key_expr: str):
+        self.topic = topic
+        self.key_expr = key_expr
+        self._pub = bus.session.declare_publisher(
+            key_expr, priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio]
+        )
+
+    def put(self, msg: Any) -> None:
+        self._pub.put(codec.encode(msg))
+
+    def put_raw(self, payload: bytes) -> None:
+        """Send bytes as they are (fault-injection tools only)."""
+        self._pub.put(payload)
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+
+class Bus:
+    """One Zenoh session bound to run `run`, speaking as `sender`."""
+
+    def __init__(self, cfg: SessionConfig, run: str, sender: str):
+        self.run = keys.check_run_id(run)
+        self.sender = sender
+        self.rejections = Rejections()
+        self.session = open_session(cfg)
+        self._closables: list[Any] = []
+        self._seq = 0
+        self._seq_lock = threading.Lock()
+        self._closed = False
+
+    # --- headers -------------------------------------------------------------------------
+    def next_seq(self) -> int:
+        with self._seq_lock:
+            self._seq += 1
+            return self._seq
+
+    # --- publish -------------------------------------------------------------------------
+    def publisher(self, topic: Topic, **fields: object) -> Publisher:
+        pub = Publisher(self, topic, keys.key(topic, self.run, **fields))
+        self._closables.append(pub)
+        return pub
+
+    def drop(self, handle: Any) -> None:
+        """Undeclare one publisher or subscription early (e.g. a neighbour cell left behind)."""
+        if handle in self._closables:
+            self._closables.remove(handle)
+        handle.close() if isinstance(handle, Publisher) else handle.undeclare()
+
+    # --- subscribe -----------------------------------------------------------------------
+    def subscribe(self, topic: Topic, on_msg: Callable[[Any], None], check: Callable[[str, Any], str | None] | None = None,
+                  **fields: object) -> Any:
+        """Decode every sample on `topic` (placeholders not given are `*`) and pass the message
+        to `on_msg`. `check(key, msg)` may return a rejection reason. Malformed samples and
+        samples of another run are counted in `rejections` and dropped."""
+        key_expr = keys.pattern(topic, self.run, **fields)
+        run = self.run
+
+        def callback(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            try:
+                msg = codec.decode(sample.payload.to_bytes(), topic.msg)
+            except DecodeError as exc:
+                self.rejections.add(k, exc.reason, exc.detail)
+                return
+            if msg.header.run != run:
+                self.rejections.add(k, "wrong_run", f"header run {msg.header.run!r}")
+                return
+            reason = _key_mismatch(topic, k, msg) or (check(k, msg) if check else None)
+            if reason:
+                self.rejections.add(k, reason, f"from {msg.header.sender!r}")
+                return
+            on_msg(msg)
+
+        sub = self.session.declare_subscriber(key_expr, callback)
+        self._closables.append(sub)
+        return sub
+
+    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> Any:
+        """Every sample under `key_expr` as (key, bytes), undecoded (observers, recorders)."""
+
+        def callback(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                on_sample(str(sample.key_expr), sample.payload.to_bytes())
+
+        sub = self.session.declare_subscriber(key_expr, callback)
+        self._closables.append(sub)
+        return sub
+
+    # --- liveliness ----------------------------------------------------------------------
+    def declare_alive(self, role: Role, ident: object) -> Any:
+        token = self.session.liveliness().declare_token(keys.alive_key(self.run, role, ident))
+        self._closables.append(token)
+        return token
+
+    def watch_alive(self, on_change: Callable[[Role, str, bool], None], role: Role | None = None) -> Any:
+        """Call `on_change(role, id, alive)` for present tokens and every later change."""
+
+        def callback(sample: zenoh.Sample) -> None:
+            parsed = keys.parse_alive(str(sample.key_expr))
+            if parsed is not None:
+                on_change(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(
+            keys.alive_pattern(self.run, role), callback, history=True
+        )
+        self._closables.append(sub)
+        return sub
+
+    def alive_now(self, role: Role | None = None, timeout_s: float = 1.0) -> set[tuple[Role, str]]:
+        found = set()
+        for reply in self.session.liveliness().get(keys.alive_pattern(self.run, role), timeout=timeout_s):
+            if reply.ok is not None:
+                parsed = keys.parse_alive(str(reply.ok.key_expr))
+                if parsed is not None:
+                    found.add(parsed)
+        return found
+
+    # --- queryables (the scenario as loaded) -------------------------------------------
+    def serve(self, key_expr: str, payload: bytes) -> Any:
+        def callback(query: zenoh.Query) -> None:
+            query.reply(key_expr, payload)
+
+        q = self.session.declare_queryable(key_expr, callback)
+        self._closables.append(q)
+        return q
+
+    def fetch(self, key_expr: str, timeout_s: float = 2.0) -> bytes | None:
+        for reply in self.session.get(key_expr, timeout=timeout_s):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
+
+    def connected_to_router(self) -> bool:
+        """Whether this client still has a router; a client that lost it sees every token go."""
+        return bool(list(self.session.info.routers_zid()))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for handle in reversed(self._closables):
+            try:
+                handle.close() if isinstance(handle, Publisher) else handle.undeclare()
+            except zenoh.ZError as exc:  # already gone with a dead session: nothing to release
+                log.debug("undeclare failed: %s", _short(exc))
+        self._closables.clear()
+        self.session.close()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _key_mismatch(topic: Topic, key_expr: str, msg: Any) -> str | None:
+    """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
+    if "id" not in topic.fields:
+        return None
+    index = topic.template.split("/").index("{id}")
+    parts = key_expr.split("/")[2:]
+    if index >= len(parts) or parts[index] != str(msg.uav_id):
+        return "id_mismatch"
+    return None

@@ -1,0 +1,27 @@
+"""Process lifecycle helpers shared by every child process."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+
+log = logging.getLogger(__name__)
+
+
+def exit_when_orphaned(poll_s: float = 0.5, grace_s: float = 3.0) -> None:
+    """Stop this process if its parent (the supervisor) dies: no orphans survive a killed
+    `swarm up`. SIGINT first (a clean stop), then a hard exit after `grace_s`."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        log.warning("supervisor (pid %d) is gone; stopping", parent)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(grace_s)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="orphan-watch", daemon=True).start()

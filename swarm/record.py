@@ -1,0 +1,113 @@
+"""The run record: every tick's ground truth, appended to `ticks.jsonl` and flushed per tick, so
+a crash loses at most the tick being written.
+
+Row k holds the world state at tick k (what the agents were told), the command applied for
+tick k (null where none arrived), each UAV's mode, and the events of the step k -> k+1:
+
+    {"tick": k, "t_sim": s, "uav": [{"id", "pos": [x, y], "vel": [vx, vy], "yaw", "cmd", "mode"}],
+     "events": [{"kind", "uav_id", "detail"}]}
+
+JSON keeps floats exact (Python writes the shortest repr that reads back bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+TICKS_FILE = "ticks.jsonl"
+META_FILE = "meta.json"
+SUMMARY_FILE = "summary.json"
+
+
+@dataclass(frozen=True)
+class UavRow:
+    id: int
+    pos: tuple[float, float]
+    vel: tuple[float, float]
+    yaw: float
+    cmd: tuple[float, float] | None
+    mode: str
+
+
+@dataclass(frozen=True)
+class EventRow:
+    kind: str
+    uav_id: int
+    detail: str
+
+
+@dataclass(frozen=True)
+class TickRow:
+    tick: int
+    t_sim: float
+    uav: tuple[UavRow, ...]
+    events: tuple[EventRow, ...]
+
+    def to_json(self) -> str:
+        return json.dumps({
+            "tick": self.tick,
+            "t_sim": self.t_sim,
+            "uav": [{"id": u.id, "pos": list(u.pos), "vel": list(u.vel), "yaw": u.yaw,
+                     "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode} for u in self.uav],
+            "events": [{"kind": e.kind, "uav_id": e.uav_id, "detail": e.detail} for e in self.events],
+        }, separators=(",", ":"))
+
+    @staticmethod
+    def from_json(line: str) -> TickRow:
+        d = json.loads(line)
+        return TickRow(
+            d["tick"], d["t_sim"],
+            tuple(UavRow(u["id"], tuple(u["pos"]), tuple(u["vel"]), u["yaw"],
+                         None if u["cmd"] is None else tuple(u["cmd"]), u["mode"]) for u in d["uav"]),
+            tuple(EventRow(e["kind"], e["uav_id"], e["detail"]) for e in d["events"]),
+        )
+
+
+class RecordWriter:
+    """Appends tick rows; `resume_after` drops rows past a checkpointed tick (no duplicates)."""
+
+    def __init__(self, run_dir: Path):
+        self.path = Path(run_dir) / TICKS_FILE
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def append(self, row: TickRow) -> None:
+        self._f.write(row.to_json() + "\n")
+        self._f.flush()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def truncate_after(run_dir: Path, last_tick: int) -> None:
+    """Keep rows with tick <= last_tick (and drop a torn last line) before a resumed world appends."""
+    path = Path(run_dir) / TICKS_FILE
+    if not path.exists():
+        return
+    kept = [r.to_json() for r in read_ticks(run_dir) if r.tick <= last_tick]
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(line + "\n" for line in kept), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def read_ticks(run_dir: Path) -> list[TickRow]:
+    return list(iter_ticks(run_dir))
+
+
+def iter_ticks(run_dir: Path) -> Iterator[TickRow]:
+    path = Path(run_dir) / TICKS_FILE
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if not line.endswith("\n"):
+                return  # a torn last line from a crash mid-write
+            yield TickRow.from_json(line)
+
+
+def write_json(path: Path, data: object) -> None:
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)

@@ -1,0 +1,212 @@
+"""The supervisor: hosts the Zenoh router, starts children from a process table, watches them,
+restarts them by policy and stops them all (SIGINT, grace, SIGTERM, SIGKILL, by process group).
+
+Children are subprocesses (`python -m module args`), each in its own process group with its
+own log file; the supervisor never forks after opening Zenoh.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+from swarm import keys
+from swarm.bus import Bus, SessionConfig
+from swarm.clock import Clock
+from swarm.errors import SwarmError
+from swarm.record import write_json
+
+log = logging.getLogger("supervisor")
+
+PROCESSES_FILE = "processes.json"
+
+
+class Restart(str, Enum):
+    NEVER = "never"
+    ON_FAILURE = "on-failure"
+    ALWAYS = "always"
+
+
+@dataclass(frozen=True)
+class ProcSpec:
+    """One row of the process table."""
+
+    name: str
+    module: str
+    args: tuple[str, ...]
+    role: keys.Role
+    ident: str  # its liveliness id
+    restart: Restart = Restart.NEVER
+    max_restarts: int = 3
+    backoff_s: float = 0.5  # doubled after each restart
+
+
+@dataclass
+class Child:
+    spec: ProcSpec
+    proc: subprocess.Popen
+    log_path: Path
+    restarts: int = 0
+    exit_codes: list[int] = field(default_factory=list)
+    restart_at: float | None = None  # when a scheduled restart is due
+    state: str = "running"  # running, exited, restarting, stopped
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+
+class Supervisor:
+    def __init__(self, run: str, run_dir: Path, listen: tuple[str, ...], clock: Clock,
+                 router_json5: tuple[tuple[str, str], ...] = ()):
+        self.run = run
+        self.run_dir = run_dir
+        self.clock = clock
+        self.bus = Bus(SessionConfig("router", listen=listen, extra_json5=router_json5), run, "supervisor")
+        self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
+        self.children: dict[str, Child] = {}
+        self._alive: set[tuple[keys.Role, str]] = set()
+        self._cv = threading.Condition()
+        self.bus.watch_alive(self._on_alive)
+
+    def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
+        with self._cv:
+            (self._alive.add if alive else self._alive.discard)((role, ident))
+            self._cv.notify_all()
+
+    def is_alive(self, role: keys.Role, ident: str) -> bool:
+        with self._cv:
+            return (role, ident) in self._alive
+
+    # --- processes -----------------------------------------------------------------------
+    def spawn(self, spec: ProcSpec) -> Child:
+        log_path = self.run_dir / "logs" / f"{spec.name}.log"
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(log_path, "ab") as logf:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", spec.module, *spec.args],
+                stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
+                start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
+        old = self.children.get(spec.name)
+        child = Child(spec, proc, log_path)
+        if old is not None:
+            child.restarts, child.exit_codes = old.restarts, old.exit_codes
+        self.children[spec.name] = child
+        log.info("started %s pid %d", spec.name, proc.pid)
+        self._write_table()
+        return child
+
+    def wait_alive(self, specs: list[ProcSpec], timeout_s: float) -> None:
+        """Block until every spec's liveliness token is seen; raise naming the missing ones."""
+        deadline = self.clock.now_s() + timeout_s
+        with self._cv:
+            while True:
+                missing = [s for s in specs if (s.role, s.ident) not in self._alive]
+                if not missing:
+                    return
+                dead = [s.name for s in missing if self.children[s.name].proc.poll() is not None]
+                if dead or self.clock.now_s() > deadline:
+                    names = dead or [s.name for s in missing]
+                    tail = self.log_tail(names[0])
+                    why = "exited" if dead else f"did not come alive within {timeout_s:.0f} s"
+                    raise SwarmError(f"{', '.join(names)} {why}; see {self.children[names[0]].log_path}"
+                                     + (f" (last line: {tail})" if tail else ""))
+                self._cv.wait(0.1)
+
+    def log_tail(self, name: str) -> str:
+        try:
+            lines = self.children[name].log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return lines[-1][:300] if lines else ""
+
+    def poll(self) -> list[Child]:
+        """Reap exited children and apply restart policies; returns children that exited now."""
+        exited = []
+        now = self.clock.now_s()
+        for child in list(self.children.values()):
+            if child.state == "restarting" and child.restart_at is not None and now >= child.restart_at:
+                child.restarts += 1
+                new = self.spawn(child.spec)
+                log.info("restart %s: pid %d, restarts %d", child.spec.name, new.pid, new.restarts)
+                continue
+            if child.state != "running":
+                continue
+            code = child.proc.poll()
+            if code is None:
+                continue
+            child.exit_codes.append(code)
+            exited.append(child)
+            policy = child.spec.restart
+            wants = policy is Restart.ALWAYS or (policy is Restart.ON_FAILURE and code != 0)
+            if wants and child.restarts < child.spec.max_restarts:
+                child.state = "restarting"
+                child.restart_at = now + child.spec.backoff_s * (2 ** child.restarts)
+            else:
+                child.state = "exited"
+            log.info("%s pid %d exited with %d (restarts so far %d) -> %s",
+                     child.spec.name, child.pid, code, child.restarts, child.state)
+            self._write_table()
+        return exited
+
+    def signal(self, name: str, sig: signal.Signals) -> None:
+        child = self.children[name]
+        if child.proc.poll() is None:
+            os.killpg(child.pid, sig)
+
+    def stop(self, names: list[str] | None = None, grace_s: float = 3.0) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL to each child's process group; reaps all."""
+        targets = [self.children[n] for n in (names or list(self.children))]
+        for child in targets:
+            if child.state == "restarting":
+                child.state = "stopped"
+        for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+            running = [c for c in targets if c.proc.poll() is None]
+            if not running:
+                break
+            for c in running:
+                try:
+                    os.killpg(c.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = self.clock.now_s() + wait_s
+            for c in running:
+                try:
+                    c.proc.wait(max(0.0, deadline - self.clock.now_s()))
+                except subprocess.TimeoutExpired:
+                    pass
+        for c in targets:
+            if c.state == "running":
+                c.exit_codes.append(c.proc.wait())
+                c.state = "stopped"
+            else:
+                c.proc.poll()
+            # a child's own children (if any) share its group: make sure none survive
+            try:
+                os.killpg(c.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        self._write_table()
+
+    def processes(self) -> list[dict]:
+        rows = [{"name": "supervisor", "pid": os.getpid(), "exit_code": None, "state": "running", "restarts": 0}]
+        for c in self.children.values():
+            rows.append({"name": c.spec.name, "pid": c.pid,
+                         "exit_code": c.exit_codes[-1] if c.exit_codes else None,
+                         "state": c.state, "restarts": c.restarts})
+        return rows
+
+    def _write_table(self) -> None:
+        write_json(self.run_dir / PROCESSES_FILE, {"run_id": self.run, "supervisor_pid": os.getpid(),
+                                                   "processes": self.processes()})
+
+    def close(self) -> None:
+        self.bus.close()

@@ -1,0 +1,106 @@
+"""Shared fixtures: free loopback ports and subprocesses that are always stopped."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1][0] != "Z"
+    except OSError:
+        return False
+
+
+class Procs:
+    """Starts commands in their own process groups; `stop_all` kills every group it started."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, args: list[str], log: Path | None = None, **kw) -> subprocess.Popen:
+        out = open(log, "wb") if log else subprocess.PIPE
+        p = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                             cwd=kw.pop("cwd", ROOT), env={**os.environ, "PYTHONUNBUFFERED": "1", **kw.pop("env", {})}, **kw)
+        self.procs.append(p)
+        return p
+
+    def swarm(self, *args: str, log: Path | None = None) -> subprocess.Popen:
+        return self.start([sys.executable, "-m", "swarm.cli", *args], log=log)
+
+    def run(self, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+        """Run `swarm ARGS` to its end; stop its whole group if it outlives `timeout`."""
+        p = self.start([sys.executable, "-m", "swarm.cli", *args])
+        try:
+            out, _ = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.stop(p)
+            out, _ = p.communicate()
+            raise AssertionError(f"swarm {' '.join(args)} ran past {timeout} s:\n{out.decode(errors='replace')[-3000:]}")
+        return subprocess.CompletedProcess(p.args, p.returncode, out.decode(errors="replace"), "")
+
+    @staticmethod
+    def stop(p: subprocess.Popen) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if p.poll() is not None:
+                break
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+
+    def stop_all(self) -> None:
+        for p in self.procs:
+            self.stop(p)
+            try:
+                os.killpg(p.pid, signal.SIGKILL)  # anything left in its group
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+@pytest.fixture
+def procs():
+    ps = Procs()
+    try:
+        yield ps
+    finally:
+        ps.stop_all()
+
+
+def wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return pred()

@@ -1,0 +1,22 @@
+"""Import boundaries (Zenoh only in swarm/bus.py, PyBullet only in world/, Rerun only in the
+observer, msgpack only in the codec) are enforced by ruff's banned-api rule; this runs it."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ruff_finds_no_boundary_or_lint_violation():
+    out = subprocess.run([sys.executable, "-m", "ruff", "check", "--output-format", "concise", "."],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_pure_modules_import_no_transport_or_renderer():
+    code = ("import sys, agents.planners, agents.perception, agents.neighbours, swarm.metrics; "
+            "bad = {'zenoh', 'pybullet', 'rerun'} & set(sys.modules); print(sorted(bad))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,68 @@
+"""The key registry and the spatial-cell scheme."""
+
+import math
+
+import pytest
+
+from swarm import keys
+from swarm.errors import ConfigError
+
+
+def test_every_key_carries_the_run_id_and_is_unique():
+    templates = [t.template for t in keys.TOPICS]
+    assert len(set(templates)) == len(templates)
+    for topic in keys.TOPICS:
+        values = {f: 3 for f in topic.fields}
+        k = keys.key(topic, "runA", **values)
+        assert k.startswith("swarm/runA/")
+        assert keys.topic_of(k) is topic
+
+
+def test_pattern_wildcards_missing_placeholders():
+    assert keys.pattern(keys.CMD, "r") == "swarm/r/uav/*/cmd"
+    assert keys.pattern(keys.NBR, "r", cx=-1, cy=2) == "swarm/r/nbr/-1/2/*"
+
+
+def test_key_requires_every_placeholder():
+    with pytest.raises(ValueError):
+        keys.key(keys.CMD, "r")
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "x" * 65, "white space"])
+def test_bad_run_ids_are_refused(bad):
+    with pytest.raises(ConfigError):
+        keys.check_run_id(bad)
+
+
+def test_alive_keys_parse_back():
+    k = keys.alive_key("r", keys.Role.UAV, 4)
+    assert keys.parse_alive(k) == (keys.Role.UAV, "4")
+    assert keys.parse_alive("swarm/r/alive/pilot/4") is None
+    assert keys.parse_alive("swarm/r/uav/4/state") is None
+
+
+def test_cells_floor_negative_coordinates():
+    assert keys.cell_of(0.0, 0.0, 6.2) == (0, 0)
+    assert keys.cell_of(-0.01, 6.2, 6.2) == (-1, 1)
+    assert len(set(keys.cells_around((0, 0)))) == 9
+
+
+def test_block_covers_every_neighbour_within_r_after_one_step():
+    """Any point within r of where the UAV is one step later lies in the 3 x 3 block of the cell
+    it is in now: the subscription declared at tick k-1 hears every neighbour used at tick k."""
+    r, step = 6.0, 0.2
+    side = keys.cell_side_m(r, step)
+    for px, py in [(0.01, 0.01), (side - 0.01, side - 0.01), (3.0, 6.19), (-0.1, 0.1)]:
+        block = set(keys.cells_around(keys.cell_of(px, py, side)))
+        for a in range(0, 360, 15):
+            qx, qy = px + step * math.cos(math.radians(a)), py + step * math.sin(math.radians(a))
+            for b in range(0, 360, 10):
+                nx = qx + (r - 1e-9) * math.cos(math.radians(b))
+                ny = qy + (r - 1e-9) * math.sin(math.radians(b))
+                assert keys.cell_of(nx, ny, side) in block
+
+
+def test_plain_side_r_would_miss_some():
+    r, step = 6.0, 0.2
+    block = set(keys.cells_around(keys.cell_of(r - 0.01, 0.5, r)))
+    assert keys.cell_of(r - 0.01 + step + r - 0.05, 0.5, r) not in block

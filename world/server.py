@@ -1,0 +1,350 @@
+"""The world server process: owns simulated time, the PyBullet world and the run record.
+
+Lockstep (default): for tick k it publishes every UAV's state and camera, then the tick, then
+waits for a command stamped k from every live UAV (a liveliness token and not lost), or until
+the barrier timeout, then steps. Realtime: it steps at a fixed rate with each UAV's newest
+command; a command older than `stale_ticks` makes that UAV brake and hold.
+
+`python -m world.server --help` (or `swarm world`) lists the options.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import threading
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+from swarm import keys
+from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.clock import Clock, WallClock
+from swarm.config import WorldParams
+from swarm.errors import ConfigError
+from swarm.messages import Camera, Command, Event, EventKind, Header, Status, Tick, UavMode, UavState
+from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
+from swarm.scenario import Scenario
+from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from world.kinematics import Kin
+from world.sim import WorldSim
+
+log = logging.getLogger("world")
+
+TIMING_FILE = "world_timing.json"
+WORLD_FILE = "world.json"
+
+
+class ClockMode(str, Enum):
+    LOCKSTEP = "lockstep"
+    REALTIME = "realtime"
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    run: str
+    scenario: Scenario
+    run_dir: Path
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    clock: ClockMode = ClockMode.LOCKSTEP
+    until_done: bool = True
+    params: WorldParams = field(default_factory=WorldParams)
+    barrier_timeout_s: float = 2.0  # lockstep: how long tick k waits for missing commands
+    start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
+    stale_ticks: int = 3  # realtime: a command older than this many ticks means brake
+    max_ticks: int | None = None
+    resume: bool = False  # continue from the run folder's checkpoint
+    lease_ms: int = 1000
+
+
+class WorldServer:
+    def __init__(self, opts: WorldOptions, clock: Clock):
+        self.o = opts
+        self.clock = clock
+        self.p = opts.params
+        self.sc = opts.scenario
+        self.ids = list(range(self.sc.n))
+        self._cv = threading.Condition()
+        self._tick = -1
+        self._cmds: dict[int, Command] = {}  # lockstep: commands stamped with the current tick
+        self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
+        self._alive: set[int] = set()
+        self.lost: set[int] = set()
+        self.arrived: set[int] = set()
+        self._pending_events: list[EventRow] = []
+        self.collisions = {"obstacle": 0, "uav": 0}
+        self.min_sep = math.inf
+        self.min_clear = math.inf
+        self._t_state_pub: dict[int, float] = {}
+        self.rtt_ms: list[float] = []
+        self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
+        self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
+        self.sim = WorldSim(self.sc, self.p)
+        self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
+        self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
+        self._pub_tick = self.bus.publisher(keys.TICK)
+        self._pub_status = self.bus.publisher(keys.STATUS)
+        self._pub_event = self.bus.publisher(keys.EVENTS)
+        self.bus.serve(keys.scenario_key(opts.run), self.sc.source.encode())
+        self.bus.subscribe(keys.CMD, self._on_cmd)
+        self.bus.watch_alive(self._on_alive, keys.Role.UAV)
+        self.bus.declare_alive(keys.Role.WORLD, 0)
+
+    # --- callbacks (Zenoh threads: short) ------------------------------------------------
+    def _on_cmd(self, cmd: Command) -> None:
+        reason = None
+        with self._cv:
+            if cmd.uav_id not in self.ids:
+                reason = "unknown_uav"
+            elif self.o.clock is ClockMode.LOCKSTEP:
+                if cmd.header.tick > self._tick:
+                    reason = "future_tick"
+                elif cmd.header.tick < self._tick:
+                    reason = "stale_tick"
+                elif cmd.uav_id in self._cmds:
+                    reason = "duplicate"
+                else:
+                    self._cmds[cmd.uav_id] = cmd
+                    self._note_rtt(cmd)
+                    self._cv.notify_all()
+            else:
+                if cmd.header.tick > self._tick:
+                    reason = "future_tick"
+                elif cmd.uav_id not in self._latest or cmd.header.tick > self._latest[cmd.uav_id].header.tick:
+                    self._latest[cmd.uav_id] = cmd
+                    self._note_rtt(cmd)
+        if reason:
+            self.bus.rejections.add(keys.key(keys.CMD, self.o.run, id=cmd.uav_id), reason,
+                                    f"tick {cmd.header.tick} from {cmd.header.sender!r}")
+
+    def _note_rtt(self, cmd: Command) -> None:
+        t_pub = self._t_state_pub.get(cmd.uav_id)
+        if t_pub is not None and cmd.header.tick == self._tick:
+            self.rtt_ms.append((self.clock.now_s() - t_pub) * 1e3 - cmd.compute_ms)
+
+    def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
+        if not ident.isdigit() or int(ident) not in self.ids:
+            return
+        uav = int(ident)
+        with self._cv:
+            if alive:
+                self._alive.add(uav)
+                if uav in self.lost:
+                    self.lost.discard(uav)
+                    self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
+            else:
+                self._alive.discard(uav)
+                if self._tick >= 0 and uav not in self.lost:
+                    self.lost.add(uav)
+                    self._pending_events.append(EventRow(EventKind.LOST.value, uav, "liveliness token gone"))
+            self._cv.notify_all()
+
+    # --- helpers -------------------------------------------------------------------------
+    def _header(self, tick: int) -> Header:
+        return Header(self.o.run, "world", self.bus.next_seq(), tick, tick * self.p.dt_s)
+
+    def _mode(self, uav: int) -> UavMode:
+        if uav in self.lost:
+            return UavMode.LOST
+        if uav in self.arrived:
+            return UavMode.ARRIVED
+        return UavMode.FLYING
+
+    def _publish_event(self, tick: int, ev: EventRow) -> None:
+        self._pub_event.put(Event(self._header(tick), ev.kind, ev.uav_id, ev.detail))
+
+    def _status(self, tick: int, done: bool) -> Status:
+        with self._cv:
+            live = tuple(sorted(self._alive - self.lost))
+        return Status(
+            self._header(tick), live, tuple(sorted(self.lost)), tuple(sorted(self.arrived)),
+            self.collisions["obstacle"], self.collisions["uav"],
+            self.min_sep if math.isfinite(self.min_sep) else 0.0,
+            self.min_clear if math.isfinite(self.min_clear) else 0.0,
+            self.bus.rejections.total, done,
+        )
+
+    def wait_for_agents(self) -> None:
+        deadline = self.clock.now_s() + self.o.start_timeout_s
+        with self._cv:
+            while len(self._alive) < len(self.ids):
+                left = deadline - self.clock.now_s()
+                if left <= 0:
+                    missing = sorted(set(self.ids) - self._alive)
+                    raise ConfigError(f"agents {missing} did not come alive within {self.o.start_timeout_s:.0f} s; "
+                                      "start them (swarm agent --id K) or check their logs")
+                self._cv.wait(min(left, 0.2))
+
+    # --- the loop ------------------------------------------------------------------------
+    def run(self) -> int:
+        start_tick = 0
+        rec_dir = self.o.run_dir
+        if self.o.resume:
+            ckpt = load_checkpoint(rec_dir)
+            if ckpt is not None:
+                start_tick = self._restore(ckpt)
+                truncate_after(rec_dir, start_tick - 1)
+                log.info("resumed from checkpoint at tick %d", start_tick)
+        writer = RecordWriter(rec_dir)
+        self.wait_for_agents()
+        limit_s = self.p.time_limit_factor * self.sc.nominal_time_s(self.p.v_max_mps)
+        max_ticks = self.o.max_ticks if self.o.max_ticks is not None else math.ceil(limit_s / self.p.dt_s)
+        tick = start_tick
+        t_next = self.clock.now_s()
+        try:
+            while True:
+                t0 = self.clock.now_s()
+                with self._cv:
+                    self._tick = tick
+                    self._cmds = {}
+                    events = self._pending_events
+                    self._pending_events = []
+                for ev in events:
+                    self._publish_event(tick, ev)
+                render_ms, publish_ms, snapshot = self._publish_tick(tick)
+                t_wait = self.clock.now_s()
+                cmds = self._collect(tick, t_next + self.p.dt_s)
+                t_phys = self.clock.now_s()
+                step_events = self._step(tick, cmds)
+                physics_ms = (self.clock.now_s() - t_phys) * 1e3
+                writer.append(self._row(tick, snapshot, cmds, events + step_events))
+                for ev in step_events:
+                    self._publish_event(tick, ev)
+                save_checkpoint(rec_dir, self._checkpoint(tick + 1))
+                self.timing["render_ms"].append(render_ms)
+                self.timing["publish_ms"].append(publish_ms)
+                self.timing["physics_ms"].append(physics_ms)
+                self.timing["wait_ms"].append((t_phys - t_wait) * 1e3)
+                self.timing["tick_ms"].append((self.clock.now_s() - t0) * 1e3)
+                tick += 1
+                t_next += self.p.dt_s
+                flying = [i for i in self.ids if i not in self.lost and i not in self.arrived]
+                done = (self.o.until_done and not flying) or tick >= max_ticks
+                if tick % 5 == 0 or done:
+                    self._pub_status.put(self._status(tick, done))
+                if done:
+                    break
+            # the final state as the last row, so every UAV's last move is in the record
+            writer.append(self._row(tick, self._snapshot(), {}, []))
+            self._publish_event(tick, EventRow(EventKind.FINISHED.value, -1, f"{tick} ticks"))
+            self._pub_status.put(self._status(tick, True))
+        finally:
+            writer.close()
+            self._write_files(tick)
+        return 0
+
+    def _snapshot(self) -> dict[int, tuple[Kin, UavMode]]:
+        return {i: (self.sim.kin(i), self._mode(i)) for i in self.ids}
+
+    def _publish_tick(self, tick: int) -> tuple[float, float, dict[int, tuple[Kin, UavMode]]]:
+        """Publish states and cameras of tick `tick`; returns (render ms, publish ms, snapshot)."""
+        render_s = 0.0
+        t0 = self.clock.now_s()
+        snapshot = self._snapshot()
+        for i in self.ids:
+            kin, mode = snapshot[i]
+            hdr = self._header(tick)
+            state = UavState(hdr, i, (kin.pos_xy[0], kin.pos_xy[1], self.sc.altitude_m),
+                             (kin.vel_xy[0], kin.vel_xy[1], 0.0), kin.yaw_rad,
+                             self.sc.starts_xy[i], self.sc.targets_xy[i], mode.value)
+            frame = None
+            if mode is not UavMode.LOST:
+                tr = self.clock.now_s()
+                frame = self.sim.render(i)
+                render_s += self.clock.now_s() - tr
+            t_pub = self.clock.now_s()
+            with self._cv:
+                self._t_state_pub[i] = t_pub
+            self._pub_state[i].put(state)
+            if frame is not None:
+                self._pub_cam[i].put(Camera(hdr, i, frame.cam_pos_world, frame.cam_yaw_rad, frame.fx_px,
+                                            frame.fy_px, frame.cx_px, frame.cy_px, frame.near_m,
+                                            frame.far_m, frame.depth_mm, frame.seg))
+        with self._cv:
+            live = tuple(sorted(self._alive - self.lost))
+        self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live))
+        total_ms = (self.clock.now_s() - t0) * 1e3
+        return render_s * 1e3, total_ms - render_s * 1e3, snapshot
+
+    def _collect(self, tick: int, realtime_deadline_s: float) -> dict[int, tuple[float, float]]:
+        if self.o.clock is ClockMode.REALTIME:
+            self.clock.sleep_s(realtime_deadline_s - self.clock.now_s())
+            with self._cv:
+                return {i: c.vel_cmd_xy for i, c in self._latest.items()
+                        if tick - c.header.tick <= self.o.stale_ticks}
+        deadline = self.clock.now_s() + self.o.barrier_timeout_s
+        with self._cv:
+            while True:
+                waiting = [i for i in self.ids if i in self._alive and i not in self.lost and i not in self._cmds]
+                left = deadline - self.clock.now_s()
+                if not waiting or left <= 0:
+                    if waiting:
+                        log.warning("tick %d: no command from %s within %.1f s; they brake", tick, waiting, self.o.barrier_timeout_s)
+                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
+                self._cv.wait(left)
+
+    def _step(self, tick: int, cmds: dict[int, tuple[float, float]]) -> list[EventRow]:
+        with self._cv:
+            held = frozenset(self.lost | self.arrived)
+        report = self.sim.step({i: c for i, c in cmds.items() if i not in held}, held)
+        events = []
+        for kind, a, b in report.new_collisions:
+            self.collisions[kind] += 1
+            detail = f"uav {a}-{b}" if kind == "uav" else f"obstacle {b}"
+            events.append(EventRow(EventKind.COLLISION.value, a, detail))
+        for i in report.arrived:
+            if i not in self.arrived and i not in held:
+                self.arrived.add(i)
+                events.append(EventRow(EventKind.ARRIVAL.value, i, f"tick {tick + 1}"))
+        self.min_sep = min(self.min_sep, report.min_separation_m)
+        self.min_clear = min(self.min_clear, report.min_clearance_m)
+        return events
+
+    def _row(self, tick: int, snapshot: dict[int, tuple[Kin, UavMode]],
+             cmds: dict[int, tuple[float, float]], events: list[EventRow]) -> TickRow:
+        uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value)
+                     for i, (kin, mode) in snapshot.items())
+        return TickRow(tick, tick * self.p.dt_s, uavs, tuple(events))
+
+    def _checkpoint(self, next_tick: int) -> Checkpoint:
+        return Checkpoint(next_tick, {i: self.sim.kin(i) for i in self.ids}, sorted(self.arrived),
+                          sorted(self.lost), dict(self.collisions))
+
+    def _restore(self, ckpt: Checkpoint) -> int:
+        for i, kin in ckpt.kin.items():
+            self.sim.set_kin(i, kin)
+        self.arrived = set(ckpt.arrived)
+        self.collisions = dict(ckpt.collisions)
+        return ckpt.next_tick
+
+    def _write_files(self, ticks: int) -> None:
+        write_json(self.o.run_dir / TIMING_FILE, {**self.timing, "cmd_rtt_ms": self.rtt_ms})
+        write_json(self.o.run_dir / WORLD_FILE, {
+            "ticks": ticks, "rejected_messages": self.bus.rejections.total,
+            "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
+        })
+
+    def close(self) -> None:
+        self.bus.close()
+        self.sim.close()
+
+
+def serve(opts: WorldOptions, clock: Clock | None = None) -> int:
+    server = WorldServer(opts, clock or WallClock())
+    try:
+        return server.run()
+    except KeyboardInterrupt:  # the supervisor's SIGINT: a normal stop
+        return 0
+    finally:
+        server.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    from swarm.cli import app  # one definition of the options: `swarm world`
+
+    app(["world", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    main()
