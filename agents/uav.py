@@ -19,17 +19,12 @@ import sys
 import threading
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from agents.neighbours import select_neighbours
+from agents.core import AgentCore, neighbour_msg
 from agents.params import PlannerParams
-from agents.perception import merge_memory, perceive
-from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, Stopwatch, WallClock
-from swarm.errors import ConfigError
-from swarm.messages import Camera, Command, Debug, Header, NeighbourState, UavMode, UavState
+from swarm.messages import Camera, Command, Header, NeighbourState, UavMode, UavState
 
 log = logging.getLogger("agent")
 
@@ -77,12 +72,10 @@ class _Inbox:
 
 class Agent:
     def __init__(self, opts: AgentOptions, clock: Clock):
-        if opts.planner not in PLANNERS:
-            raise ConfigError(f"unknown planner {opts.planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+        self.core = AgentCore(opts.uav_id, opts.planner, opts.params)
         self.o = opts
         self.p = opts.params
         self.clock = clock
-        self.plan = PLANNERS[opts.planner]
         self.inbox = _Inbox()
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
                        opts.run, f"uav-{opts.uav_id}")
@@ -93,26 +86,28 @@ class Agent:
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
         self._cell_side = keys.cell_side_m(self.p.r_comm_m, self.p.v_max_mps * self.p.dt_s)
         self._cell: tuple[int, int] | None = None
+        self._prev_cell: tuple[int, int] | None = None
         self._cell_subs: dict[tuple[int, int], object] = {}
         self._pub_nbr = None
-        self.memory: tuple[MemObstacle, ...] = ()
-        self._next_key = 0
-        self.pstate = PlannerState()
         self.bus.declare_alive(keys.Role.UAV, i)
 
     def _update_cells(self, x: float, y: float) -> None:
+        """Subscribe the 3 x 3 blocks of this tick's and the last tick's cells (see
+        keys.cell_side_m); publish on this tick's cell."""
         cell = keys.cell_of(x, y, self._cell_side)
-        if cell == self._cell:
+        prev, self._prev_cell = self._prev_cell, cell
+        if cell == self._cell and prev == cell:
             return
-        wanted = set(keys.cells_around(cell))
+        wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
             self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, cx=c[0], cy=c[1])
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
-        if self._pub_nbr is not None:
-            self.bus.drop(self._pub_nbr)
-        self._pub_nbr = self.bus.publisher(keys.NBR, cx=cell[0], cy=cell[1], id=self.o.uav_id)
-        self._cell = cell
+        if cell != self._cell:
+            if self._pub_nbr is not None:
+                self.bus.drop(self._pub_nbr)
+            self._pub_nbr = self.bus.publisher(keys.NBR, cx=cell[0], cy=cell[1], id=self.o.uav_id)
+            self._cell = cell
 
     def _wait_inputs(self, after_tick: int) -> tuple[UavState, Camera | None] | None:
         """Block until the own state of a tick > after_tick is here, then for its frame."""
@@ -136,48 +131,22 @@ class Agent:
             cam = ib.camera if ib.camera.header.tick == state.header.tick else None
             return state, cam
 
-    def _neighbours(self, tick: int) -> tuple[dict[int, NeighbourState], list[Neighbour]]:
-        """Neighbour states of tick-1, each predicted one control period ahead."""
+    def _received(self, tick: int) -> dict[int, NeighbourState]:
+        """Neighbour states stamped tick-1, by sender."""
         with self.inbox.cv:
-            heard = {j: per[tick - 1] for j, per in self.inbox.nbr.items()
-                     if j != self.o.uav_id and (tick - 1) in per}
-        dt = self.p.dt_s
-        cands = [Neighbour(j, np.array([m.pos_world[0] + m.vel_world[0] * dt, m.pos_world[1] + m.vel_world[1] * dt]),
-                           np.array(m.vel_world[:2])) for j, m in sorted(heard.items())]
-        return heard, cands
+            return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
+                    if j != self.o.uav_id and (tick - 1) in per}
 
     def step(self, state: UavState, cam: Camera | None) -> Command:
         sw = Stopwatch()
-        k = state.header.tick
-        x, y = state.pos_world[0], state.pos_world[1]
-        self._update_cells(x, y)
-        hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), k, state.header.t_sim)
-        self._pub_nbr.put(NeighbourState(hdr, self.o.uav_id, state.pos_world, state.vel_world,
-                                         state.mode == UavMode.ARRIVED.value))
-        heard, cands = self._neighbours(k)
-        own = Own(self.o.uav_id, np.array([x, y]), np.array(state.vel_world[:2]),
-                  np.array(state.start_xy), np.array(state.target_xy))
-        nbrs = select_neighbours(own.pos_xy, cands, self.p.r_comm_m, self.p.k_nn)
-        if cam is not None:
-            obs = perceive(cam, self.p, frozenset(heard))
-            self.memory, self._next_key = merge_memory(self.memory, obs, self.p, self._next_key)
-        out = self.plan(own, nbrs, self.memory, self.pstate, self.p)
-        self.pstate = out.state
-        vel = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
-        cmd = Command(hdr, self.o.uav_id, vel, compute_ms=sw.ms())
+        self._update_cells(state.pos_world[0], state.pos_world[1])
+        hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), state.header.tick, state.header.t_sim)
+        self._pub_nbr.put(neighbour_msg(hdr, state))
+        res = self.core.step(state, cam, self._received(state.header.tick))
+        cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms())
         self._pub_cmd.put(cmd)
-        self._pub_debug.put(self._debug(hdr, out, vel))
+        self._pub_debug.put(self.core.debug(hdr, res))
         return cmd
-
-    def _debug(self, hdr: Header, out, vel: tuple[float, float]) -> Debug:
-        obstacles = np.array([[m.centre_xy[0], m.centre_xy[1], m.radius_m, r]
-                              for m, r in zip(self.memory, out.risks or (0.0,) * len(self.memory))],
-                             dtype=float).reshape(-1, 4)
-        sub = out.state.sub_goal_xy
-        return Debug(hdr, self.o.uav_id, self.o.planner,
-                     _vec(out.f_att), _vec(out.f_rep), _vec(out.f_int), vel,
-                     None if sub is None else _vec(sub),
-                     float(min(1.0, max(out.risks, default=0.0))), tuple(out.neighbours), obstacles)
 
     def run(self) -> int:
         last = -1
@@ -194,10 +163,6 @@ class Agent:
 
     def close(self) -> None:
         self.bus.close()
-
-
-def _vec(v) -> tuple[float, float]:
-    return (float(v[0]), float(v[1]))
 
 
 def serve(opts: AgentOptions, clock: Clock | None = None) -> int:

@@ -176,6 +176,52 @@ def agent(
     raise typer.Exit(serve(opts))
 
 
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that print figures (median, p99, ratios).")
+app.add_typer(bench_app, name="bench")
+
+JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to this JSON file")]
+
+
+@bench_app.command("runtime")
+@user_errors
+def bench_runtime(
+    json_: JsonOpt = None,
+    n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
+    planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
+) -> None:
+    """World tick split, command round trip and real-time factor of a real lockstep run."""
+    from tools.bench_runtime import run
+
+    run(json_path=json_, n=n, planner=planner, scenario=scenario)
+
+
+@bench_app.command("agent")
+@user_errors
+def bench_agent(
+    json_: JsonOpt = None,
+    planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
+    frames: Annotated[int, typer.Option(help="frames to time")] = 300,
+) -> None:
+    """Per-step cost of one agent at 128 x 128: decode, perception, planning."""
+    from tools.bench_agent import run
+
+    run(json_path=json_, planner=planner, frames=frames)
+
+
+@bench_app.command("paper")
+@user_errors
+def bench_paper(
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
+    distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
+) -> None:
+    """T-APF, I-APF and O-APF for n = 1, 3, 5 beside the paper's Table 2."""
+    from tools.bench_paper import run
+
+    run(json_path=json_, plots_dir=plots, distributed=distributed)
+
+
 def main() -> None:
     app()
 

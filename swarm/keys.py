@@ -130,15 +130,24 @@ def topic_of(key_expr: str) -> Topic | None:
 
 # --- spatial cells for k-NN neighbour discovery -------------------------------------------
 
+def heard_radius_m(comm_radius_m: float, max_step_m: float) -> float:
+    """Neighbour states of tick k-1 are used at tick k only from UAVs this near to the agent's
+    own tick k-1 position: r + 2 steps covers every UAV that can be within r one step later
+    (both may move one step), and the cells below guarantee every such state is received."""
+    return comm_radius_m + 2.0 * max_step_m
+
+
 def cell_side_m(comm_radius_m: float, max_step_m: float) -> float:
     """Side of a discovery cell.
 
     A 3 x 3 block around the cell of a point covers everything within one side of it. An agent
-    reads, at tick k, the neighbour states of tick k-1 through the subscription declared at tick
-    k-1, so the block must reach `r` past any point the UAV can be at one step later: side =
-    r + max step (v_max * dt).
+    keeps the blocks of its last two positions subscribed, so when the states of tick k-1
+    arrive, the block of its tick k-2 position is certainly declared; the heard radius around
+    its tick k-1 position (at most one step further) then lies inside it: side = heard radius +
+    one step. Filtering by that radius (not by which cells happened to be declared) makes
+    discovery deterministic.
     """
-    return comm_radius_m + max_step_m
+    return heard_radius_m(comm_radius_m, max_step_m) + max_step_m
 
 
 def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:

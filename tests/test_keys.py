@@ -47,18 +47,19 @@ def test_cells_floor_negative_coordinates():
     assert len(set(keys.cells_around((0, 0)))) == 9
 
 
-def test_block_covers_every_neighbour_within_r_after_one_step():
-    """Any point within r of where the UAV is one step later lies in the 3 x 3 block of the cell
-    it is in now: the subscription declared at tick k-1 hears every neighbour used at tick k."""
+def test_block_of_the_older_position_covers_the_heard_radius():
+    """States of tick k-1 are used from UAVs within the heard radius of the agent's k-1 position;
+    the block of its k-2 position (still subscribed then) holds all of them."""
     r, step = 6.0, 0.2
-    side = keys.cell_side_m(r, step)
-    for px, py in [(0.01, 0.01), (side - 0.01, side - 0.01), (3.0, 6.19), (-0.1, 0.1)]:
+    side, heard = keys.cell_side_m(r, step), keys.heard_radius_m(r, step)
+    assert heard >= r + 2 * step
+    for px, py in [(0.01, 0.01), (side - 0.01, side - 0.01), (3.0, side - 1e-3), (-0.1, 0.1)]:
         block = set(keys.cells_around(keys.cell_of(px, py, side)))
         for a in range(0, 360, 15):
             qx, qy = px + step * math.cos(math.radians(a)), py + step * math.sin(math.radians(a))
             for b in range(0, 360, 10):
-                nx = qx + (r - 1e-9) * math.cos(math.radians(b))
-                ny = qy + (r - 1e-9) * math.sin(math.radians(b))
+                nx = qx + (heard - 1e-9) * math.cos(math.radians(b))
+                ny = qy + (heard - 1e-9) * math.sin(math.radians(b))
                 assert keys.cell_of(nx, ny, side) in block
 
 

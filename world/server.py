@@ -23,10 +23,11 @@ from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
-from swarm.messages import Camera, Command, Event, EventKind, Header, Status, Tick, UavMode, UavState
+from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
 from swarm.scenario import Scenario
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from world.frames import camera_msg, state_msg
 from world.kinematics import Kin
 from world.sim import WorldSim
 
@@ -245,9 +246,7 @@ class WorldServer:
         for i in self.ids:
             kin, mode = snapshot[i]
             hdr = self._header(tick)
-            state = UavState(hdr, i, (kin.pos_xy[0], kin.pos_xy[1], self.sc.altitude_m),
-                             (kin.vel_xy[0], kin.vel_xy[1], 0.0), kin.yaw_rad,
-                             self.sc.starts_xy[i], self.sc.targets_xy[i], mode.value)
+            state = state_msg(hdr, i, kin, mode, self.sc)
             frame = None
             if mode is not UavMode.LOST:
                 tr = self.clock.now_s()
@@ -258,9 +257,7 @@ class WorldServer:
                 self._t_state_pub[i] = t_pub
             self._pub_state[i].put(state)
             if frame is not None:
-                self._pub_cam[i].put(Camera(hdr, i, frame.cam_pos_world, frame.cam_yaw_rad, frame.fx_px,
-                                            frame.fy_px, frame.cx_px, frame.cy_px, frame.near_m,
-                                            frame.far_m, frame.depth_mm, frame.seg))
+                self._pub_cam[i].put(camera_msg(hdr, i, frame))
         with self._cv:
             live = tuple(sorted(self._alive - self.lost))
         self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live))
@@ -314,6 +311,7 @@ class WorldServer:
     def _restore(self, ckpt: Checkpoint) -> int:
         for i, kin in ckpt.kin.items():
             self.sim.set_kin(i, kin)
+        self.sim.reset_contacts()  # contacts at the checkpoint were counted before the crash
         self.arrived = set(ckpt.arrived)
         self.collisions = dict(ckpt.collisions)
         return ckpt.next_tick

@@ -1,0 +1,20 @@
+"""World model -> messages. The world server and the in-process evaluator both build their
+messages here, so an agent sees the same bytes either way."""
+
+from __future__ import annotations
+
+from swarm.messages import Camera, Header, UavMode, UavState
+from swarm.scenario import Scenario
+from world.kinematics import Kin
+from world.sim import Frame
+
+
+def state_msg(hdr: Header, uav_id: int, kin: Kin, mode: UavMode, sc: Scenario) -> UavState:
+    return UavState(hdr, uav_id, (kin.pos_xy[0], kin.pos_xy[1], sc.altitude_m),
+                    (kin.vel_xy[0], kin.vel_xy[1], 0.0), kin.yaw_rad,
+                    sc.starts_xy[uav_id], sc.targets_xy[uav_id], mode.value)
+
+
+def camera_msg(hdr: Header, uav_id: int, f: Frame) -> Camera:
+    return Camera(hdr, uav_id, f.cam_pos_world, f.cam_yaw_rad, f.fx_px, f.fy_px, f.cx_px, f.cy_px,
+                  f.near_m, f.far_m, f.depth_mm, f.seg)
