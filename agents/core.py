@@ -59,12 +59,20 @@ class AgentCore:
         heard = {} if prev is None else {
             j: m for j, m in received.items()
             if j != self.uav_id and math.dist(m.pos_world[:2], prev) <= self._heard_radius_m}
+        if cam is not None:
+            self.remember(cam, frozenset(heard))
+        return self.plan(state, heard)
+
+    def remember(self, cam: Camera, heard_ids: frozenset[int]) -> None:
+        """Perceive one frame and merge it into the obstacle memory (UAVs heard from are not
+        obstacles)."""
+        obs = perceive(cam, self.p, heard_ids)
+        self.memory, self._next_key = merge_memory(self.memory, obs, self.p, self._next_key)
+
+    def plan(self, state: UavState, heard: dict[int, NeighbourState]) -> StepResult:
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
         nbrs = select_neighbours(own.pos_xy, predict(heard, self.p.dt_s), self.p.r_comm_m, self.p.k_nn)
-        if cam is not None:
-            obs = perceive(cam, self.p, frozenset(heard))
-            self.memory, self._next_key = merge_memory(self.memory, obs, self.p, self._next_key)
         out = self._plan(own, nbrs, self.memory, self.pstate, self.p)
         self.pstate = out.state
         return StepResult((float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1])), out)

@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 
-from swarm import codec, keys
-from swarm.errors import BusError, DecodeError
+from swarm import codec, keys, security
+from swarm.errors import BusError, DecodeError, SwarmError
 from swarm.keys import Prio, Role, Topic
 
 log = logging.getLogger(__name__)
@@ -46,6 +47,9 @@ class SessionConfig:
     connect: tuple[str, ...] = ()
     lease_ms: int | None = None  # transport lease; a frozen peer is dropped after about 3/4 of it
     extra_json5: tuple[tuple[str, str], ...] = ()  # (config key, JSON5 value) pairs
+    # usrpwd authentication; a client without a user reads $SWARM_AUTH_FILE if that is set
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
 
 
 def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
@@ -56,14 +60,29 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     if cfg.lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
+    cred = _credentials(cfg)
+    if cred is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(cred.password))
     for k, v in cfg.extra_json5:
         conf.insert_json5(k, v)
     return conf
 
 
+def _credentials(cfg: SessionConfig) -> security.Credentials | None:
+    if cfg.user is not None:
+        return security.Credentials(cfg.user, cfg.password or "")
+    path = os.environ.get(security.AUTH_FILE_ENV)
+    if cfg.mode == "client" and path:
+        return security.read_credentials(path)
+    return None
+
+
 def open_session(cfg: SessionConfig) -> zenoh.Session:
     try:
         conf = _zenoh_config(cfg)
+    except SwarmError:
+        raise
     except Exception as exc:  # zenoh raises ZError for any bad config value
         raise BusError(f"Zenoh configuration rejected ({_short(exc)}); check the endpoint syntax, e.g. tcp/127.0.0.1:7447") from None
     try:
@@ -75,6 +94,12 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
                 f"cannot listen on {', '.join(cfg.listen)}: the port is in use; "
                 "stop the other swarm or pass --listen tcp/127.0.0.1:PORT with a free port"
             ) from None
+        if "Unable to connect" in text and _credentials(cfg) is not None:
+            raise BusError(
+                f"no Zenoh router at {', '.join(cfg.connect)} accepted this session: none answers, "
+                "or it refused the credentials (user or password wrong) or the TLS certificate; "
+                "check --connect, --auth-file and --tls-ca"
+            ) from None
         if "Unable to connect" in text:
             raise BusError(
                 f"no Zenoh router answers at {', '.join(cfg.connect)}; start `swarm up` first "
@@ -85,6 +110,16 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
 
 def _short(exc: BaseException) -> str:
     return str(exc).split(" at /")[0]
+
+
+def live_runs(cfg: SessionConfig, role: Role = Role.WORLD, timeout_s: float = 1.0) -> set[str]:
+    """Run ids that have a liveliness token of `role` on the router `cfg` connects to."""
+    session = open_session(cfg)
+    try:
+        replies = session.liveliness().get(keys.alive_pattern("*", role), timeout=timeout_s)
+        return {str(r.ok.key_expr).split("/")[1] for r in replies if r.ok is not None}
+    finally:
+        session.close()
 
 
 class Rejections:
@@ -156,6 +191,13 @@ class Bus:
     # --- publish -------------------------------------------------------------------------
     def publisher(self, topic: Topic, **fields: object) -> Publisher:
         pub = Publisher(self, topic, keys.key(topic, self.run, **fields))
+        self._closables.append(pub)
+        return pub
+
+    def raw_publisher(self, key_expr: str) -> Any:
+        """A publisher of undecoded bytes on the control lane (benchmarks, fault injection)."""
+        pub = self.session.declare_publisher(key_expr, priority=_PRIORITY[Prio.CONTROL],
+                                             congestion_control=_CONGESTION[Prio.CONTROL])
         self._closables.append(pub)
         return pub
 

@@ -109,6 +109,11 @@ def parse_alive(key_expr: str) -> tuple[Role, str] | None:
         return None
 
 
+def bench_key(run: str, leg: str) -> str:
+    """Raw-bytes keys of the Zenoh ping-pong that benchmarks run beside a swarm ("ping", "pong")."""
+    return f"{ROOT}/{run}/bench/{leg}"
+
+
 def scenario_key(run: str) -> str:
     return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
 

@@ -239,23 +239,22 @@ class WorldServer:
         return {i: (self.sim.kin(i), self._mode(i)) for i in self.ids}
 
     def _publish_tick(self, tick: int) -> tuple[float, float, dict[int, tuple[Kin, UavMode]]]:
-        """Publish states and cameras of tick `tick`; returns (render ms, publish ms, snapshot)."""
+        """Render and publish each UAV's state and frame of tick `tick` in turn, so agent i
+        computes while the world renders UAV i+1; returns (render ms, publish ms, snapshot)."""
         render_s = 0.0
         t0 = self.clock.now_s()
         snapshot = self._snapshot()
         for i in self.ids:
             kin, mode = snapshot[i]
             hdr = self._header(tick)
-            state = state_msg(hdr, i, kin, mode, self.sc)
             frame = None
             if mode is not UavMode.LOST:
                 tr = self.clock.now_s()
                 frame = self.sim.render(i)
                 render_s += self.clock.now_s() - tr
-            t_pub = self.clock.now_s()
             with self._cv:
-                self._t_state_pub[i] = t_pub
-            self._pub_state[i].put(state)
+                self._t_state_pub[i] = self.clock.now_s()
+            self._pub_state[i].put(state_msg(hdr, i, kin, mode, self.sc))
             if frame is not None:
                 self._pub_cam[i].put(camera_msg(hdr, i, frame))
         with self._cv:

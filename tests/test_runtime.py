@@ -1,0 +1,111 @@
+"""The real runtime end to end: a Zenoh router in the supervisor, a world server and agent
+processes on a free loopback port."""
+
+from __future__ import annotations
+
+import json
+import socket
+from pathlib import Path
+
+import pytest
+
+from conftest import pid_alive
+from swarm.record import read_ticks
+
+pytestmark = pytest.mark.slow
+
+
+def _summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def _up(procs, endpoint, run_dir, *extra, n=3, planner="straight", scenario="open"):
+    return procs.run("up", "--n", str(n), "--until-done", "--planner", planner, "--scenario", scenario,
+                     "--run-dir", str(run_dir), "--listen", endpoint, *extra)
+
+
+def test_swarm_up_flies_the_open_scenario_with_real_processes(procs, endpoint, tmp_path):
+    out = _up(procs, endpoint, tmp_path / "run", n=5)
+    assert out.returncode == 0, out.stdout
+    s = _summary(tmp_path / "run")
+    assert s["success"] is True
+    assert s["arrived"] == [0, 1, 2, 3, 4]
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}
+    names = [p["name"] for p in s["processes"]]
+    assert names == ["supervisor", "world", "uav-0", "uav-1", "uav-2", "uav-3", "uav-4"]
+    pids = [p["pid"] for p in s["processes"]]
+    assert len(set(pids)) == 7
+    assert all(not pid_alive(p) for p in pids[1:]), "a child outlived swarm up"
+    assert all(p["exit_code"] == 0 for p in s["processes"][1:]), s["processes"]
+    for key in ("run_id", "scenario", "planner", "clock", "n", "min_separation_m", "min_clearance_m",
+                "path_length_m", "heading_changes", "ticks", "sim_time_s", "wall_time_s", "rejected_messages"):
+        assert key in s
+    # every tick is in the record, in order, and the per-process logs exist
+    rows = read_ticks(tmp_path / "run")
+    assert [r.tick for r in rows] == list(range(len(rows)))
+    assert len(rows) == s["ticks"]
+    assert {p.name for p in (tmp_path / "run" / "logs").iterdir()} == {f"{n}.log" for n in names[1:]}
+    # path length: each UAV flies its 45 m
+    for length in s["path_length_m"]["per_uav"].values():
+        assert 44.4 < length < 45.1
+
+
+def test_two_lockstep_runs_with_the_same_seed_give_identical_trajectories(procs, tmp_path):
+    from conftest import free_port
+
+    runs = []
+    for k in range(2):
+        d = tmp_path / f"run{k}"
+        out = _up(procs, f"tcp/127.0.0.1:{free_port()}", d, "--seed", "7", n=3, planner="oapf", scenario="paper")
+        assert out.returncode == 0, out.stdout
+        runs.append(read_ticks(d))
+    a, b = runs
+    assert len(a) == len(b) > 100
+    for ra, rb in zip(a, b):
+        assert [(u.pos, u.vel, u.cmd) for u in ra.uav] == [(u.pos, u.vel, u.cmd) for u in rb.uav], ra.tick
+
+
+def test_runs_sharing_a_router_id_space_do_not_cross(procs, endpoint, tmp_path):
+    """The run id is in every key: a second world on another run id never sees these agents."""
+    out = _up(procs, endpoint, tmp_path / "run", "--run", "alpha", n=1)
+    assert out.returncode == 0, out.stdout
+    assert _summary(tmp_path / "run")["run_id"] == "alpha"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--n", "0"], "--n 0 is out of range"),
+    (["--n", "51"], "--n 51 is out of range"),
+    (["--planner", "warp"], "unknown planner 'warp'"),
+    (["--scenario", "/no/such.toml"], "neither a built-in"),
+    (["--clock", "sundial"], "--clock 'sundial'"),
+    (["--set", "k_rep"], "name=value"),
+    (["--set", "warp=9"], "no such parameter"),
+    (["--listen", "tcp/not an endpoint"], "Zenoh"),
+])
+def test_bad_input_gets_one_line_and_exit_1(procs, tmp_path, args, needle):
+    out = procs.run("up", "--run-dir", str(tmp_path / "r"), *args, timeout=60)
+    assert out.returncode == 1, out.stdout
+    lines = [line for line in out.stdout.strip().splitlines() if line.strip()]
+    assert len(lines) == 1, out.stdout
+    assert needle in lines[0] and "Traceback" not in out.stdout
+
+
+def test_invalid_scenario_file_is_named(procs, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\nstarts = [[0.0, 0.0]]\ngoal_offset = [5.0, 0.0]\n[[obstacles]]\nshape = 'cone'\nx = 1.0\ny = 9.0\n")
+    out = procs.run("up", "--scenario", str(bad), "--run-dir", str(tmp_path / "r"), timeout=60)
+    assert out.returncode == 1
+    assert "bad.toml" in out.stdout and "cone" in out.stdout and "Traceback" not in out.stdout
+
+
+def test_a_port_in_use_is_refused_with_the_fix(procs, tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        out = procs.run("up", "--n", "1", "--listen", f"tcp/127.0.0.1:{port}",
+                        "--run-dir", str(tmp_path / "r"), timeout=60)
+    assert out.returncode == 1, out.stdout
+    assert "port is in use" in out.stdout and "Traceback" not in out.stdout
+    assert not (tmp_path / "r" / "processes.json").exists() or all(
+        not pid_alive(p["pid"]) for p in json.loads((tmp_path / "r" / "processes.json").read_text())["processes"][1:])

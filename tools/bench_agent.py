@@ -1,0 +1,84 @@
+"""`swarm bench agent`: the per-step cost of one agent at 128 x 128, split into decoding the
+camera and state messages, perception (with memory merge) and planning.
+
+Frames are real PyBullet renders of the paper scenario along the lead UAV's straight line, so
+obstacles enter and leave the view as they do in flight.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from agents.core import AgentCore
+from agents.params import PlannerParams
+from agents.planners import PLANNERS
+from swarm import codec, scenario
+from swarm.config import WorldParams
+from swarm.errors import ConfigError
+from swarm.messages import Camera, Header, UavMode, UavState
+from swarm.record import write_json
+from tools.bench_runtime import stats
+from world.frames import camera_msg, state_msg
+from world.kinematics import Kin
+from world.sim import WorldSim
+
+
+def _frames(count: int) -> list[tuple[bytes, bytes]]:
+    """Encoded (state, camera) pairs of UAV 0 flying from its start towards x = 40 m."""
+    sc = scenario.load("paper", 1)
+    wp = WorldParams()
+    out = []
+    with WorldSim(sc, wp) as sim:
+        for k in range(count):
+            x = -2.0 + 40.0 * k / max(1, count - 1)
+            y = 0.6 * np.sin(k / 15.0)
+            kin = Kin((x, y), (2.0, 0.0), 0.2 * np.sin(k / 20.0))
+            sim.set_kin(0, kin)
+            hdr = Header("bench", "world", k + 1, k, k * wp.dt_s)
+            out.append((codec.encode(state_msg(hdr, 0, kin, UavMode.FLYING, sc)),
+                        codec.encode(camera_msg(hdr, 0, sim.render(0)))))
+    return out
+
+
+def run(json_path: Path | None, planner: str = "oapf", frames: int = 300) -> dict:
+    if planner not in PLANNERS:
+        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    console = Console()
+    params = PlannerParams()
+    data = _frames(frames)
+    core = AgentCore(0, planner, params)
+    dec, per, pla, step = [], [], [], []
+    for state_b, cam_b in data:
+        t0 = time.perf_counter()
+        state = codec.decode(state_b, UavState)
+        cam = codec.decode(cam_b, Camera)
+        t1 = time.perf_counter()
+        core.remember(cam, frozenset())
+        t2 = time.perf_counter()
+        core.plan(state, {})
+        t3 = time.perf_counter()
+        dec.append((t1 - t0) * 1e3)
+        per.append((t2 - t1) * 1e3)
+        pla.append((t3 - t2) * 1e3)
+        step.append((t3 - t0) * 1e3)
+    r = {"planner": planner, "frames": frames, "step_ms": stats(step), "decode_ms": stats(dec),
+         "perception_ms": stats(per), "planning_ms": stats(pla),
+         "obstacles_in_memory_at_end": len(core.memory)}
+    t = Table(title=f"swarm bench agent: {planner}, 128 x 128, {frames} real frames")
+    t.add_column("part")
+    t.add_column("p50 [ms]", justify="right")
+    t.add_column("p99 [ms]", justify="right")
+    for label, key in (("decode state + camera", "decode_ms"), ("perception + memory", "perception_ms"),
+                       ("planning", "planning_ms"), ("whole step", "step_ms")):
+        t.add_row(label, f"{r[key]['p50']:.3f}", f"{r[key]['p99']:.3f}")
+    console.print(t)
+    console.print(f"target: perception + planning p50 < 1 ms, p99 < 3 ms; "
+                  f"{len(core.memory)} obstacles in memory at the end")
+    if json_path is not None:
+        write_json(json_path, r)
+    return r

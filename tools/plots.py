@@ -1,0 +1,90 @@
+"""PNG figures like the paper's Fig. 8 (swarm trajectories among the obstacles) and Fig. 9 (each
+UAV's heading angle over time), drawn from a run record. The only user of matplotlib (Agg)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle, Polygon  # noqa: E402
+
+from swarm import metrics  # noqa: E402
+from swarm.record import TickRow  # noqa: E402
+from swarm.scenario import Obstacle, Scenario  # noqa: E402
+
+DPI = 100
+
+
+def _obstacle_patch(ob: Obstacle):
+    style = {"facecolor": "0.6", "edgecolor": "0.25", "linewidth": 0.8, "zorder": 1}
+    if ob.shape == "cylinder":
+        return Circle((ob.x_m, ob.y_m), ob.radius_m, **style)
+    c, s = math.cos(ob.yaw_rad), math.sin(ob.yaw_rad)
+    hx, hy = ob.size_m[0] / 2, ob.size_m[1] / 2
+    corners = [(ob.x_m + c * x - s * y, ob.y_m + s * x + c * y)
+               for x, y in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))]
+    return Polygon(corners, closed=True, **style)
+
+
+def plot_trajectories(rows: Sequence[TickRow], scenario: Scenario, title: str, path: Path) -> Path:
+    """Fig. 8 style: every UAV's ground-truth path, starts (circles), slots (crosses), obstacles."""
+    traj = metrics.trajectories(rows)
+    fig, ax = plt.subplots(figsize=(7.0, 3.6), dpi=DPI)
+    for ob in scenario.obstacles:
+        ax.add_patch(_obstacle_patch(ob))
+    colours = plt.get_cmap("tab10")
+    for i, p in traj.items():
+        col = colours(i % 10)
+        ax.plot(p[:, 0], p[:, 1], color=col, linewidth=1.2, label=f"UAV {i}", zorder=2)
+        ax.plot(*scenario.starts_xy[i], "o", color=col, markersize=4, zorder=3)
+        ax.plot(*scenario.targets_xy[i], "x", color=col, markersize=6, zorder=3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east [m]")
+    ax.set_ylabel("y north [m]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, linewidth=0.3)
+    ax.legend(fontsize=7, loc="upper center", ncol=len(traj), frameon=False,
+              bbox_to_anchor=(0.5, -0.2))
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_headings(rows: Sequence[TickRow], title: str, path: Path,
+                  threshold_deg: float = metrics.HEADING_CHANGE_DEG) -> Path:
+    """Fig. 9 style: each UAV's heading psi = atan2(dy, dx) per moving control step [deg], with
+    the steps counted as heading changes (> threshold) marked."""
+    traj = metrics.trajectories(rows)
+    t_s = np.array([r.t_sim for r in rows])
+    n = max(len(traj), 1)
+    fig, axes = plt.subplots(n, 1, figsize=(7.0, 1.0 + 0.9 * n), dpi=DPI, sharex=True, squeeze=False)
+    colours = plt.get_cmap("tab10")
+    for ax, (i, p) in zip(axes[:, 0], traj.items()):
+        d = np.diff(p, axis=0)
+        moving = np.hypot(d[:, 0], d[:, 1]) > metrics.MIN_STEP_M
+        psi = np.degrees(np.arctan2(d[moving, 1], d[moving, 0]))
+        t = t_s[:-1][moving]
+        change = np.abs(np.degrees(metrics.wrap_rad(np.radians(np.diff(psi))))) > threshold_deg
+        ax.plot(t, psi, color=colours(i % 10), linewidth=1.0)
+        ax.plot(t[1:][change], psi[1:][change], ".", color="k", markersize=3)
+        ax.set_ylabel(f"UAV {i}\n[deg]", fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, linewidth=0.3)
+        ax.text(0.995, 0.92, f"{int(change.sum())} changes > {threshold_deg:g} deg",
+                transform=ax.transAxes, ha="right", va="top", fontsize=7)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
