@@ -1,7 +1,8 @@
 """Every planner and perception parameter in one frozen object, with units.
 
 Paper, Table 1: r, d, phi_tol, alpha, beta, k_att, k_rep, d_pre, gamma, delta, dis_threshold.
-The rest are added by ALGORITHM.md (not in the paper) and documented in docs/algorithm.md.
+The rest are added by ALGORITHM.md or by this implementation (not in the paper); all are
+listed with their reasons in docs/algorithm.md.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from dataclasses import dataclass
 
 from swarm.errors import ConfigError
 
+WEIGHTINGS = ("continuous", "binary")
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -17,28 +20,42 @@ class PlannerParams:
     r_comm_m: float = 6.0  # r: communication radius [m]
     d_m: float = 4.0  # d: ideal inter-UAV spacing [m]
     phi_tol_m: float = 0.7  # the paper's phi in eq 3: formation tolerance [m]
-    alpha: float = 0.1  # eq 5 attraction gain between UAVs
-    beta: float = 10.0  # eq 5 repulsion gain between UAVs
-    k_att: float = 1.0  # target attraction gain
-    k_rep: float = 500.0  # obstacle repulsion gain
-    d_pre_m: float = 6.0  # obstacle "in view" range for risk and sub-goals [m]
-    gamma: float = 1.2  # eq 16 exponent
-    delta: float = 16.0  # eq 15 sub-goal attraction scale [m]
+    alpha: float = 0.1  # eq 5 attraction gain between UAVs [1/s]
+    beta: float = 10.0  # eq 5 repulsion gain between UAVs [m^4/s]
+    k_att: float = 1.0  # target attraction gain (eq 7: [1/s]; eqs 14, 16: [m/s])
+    k_rep: float = 500.0  # eq 9 obstacle repulsion gain [m^4/s]
+    d_pre_m: float = 6.0  # obstacle "in view" range for sub-goals [m]
+    gamma: float = 1.2  # eq 15 exponent on |s - t|
+    delta: float = 16.0  # eq 16 sub-goal attraction distance scale [m]
     dis_threshold_m: float = 6.0  # perception keeps obstacles nearer than this [m]
     # --- added by ALGORITHM.md ---
-    d_o_m: float = 6.0  # repulsion radius [m]
+    d_o_m: float = 6.0  # eq 9 repulsion radius [m]
     r_uav_m: float = 0.3  # UAV body radius [m]
     m_safe_m: float = 1.5  # safety margin: d_safe = R_obs + r_uav + m_safe [m]
-    r_on: float = 0.0  # sub-goal trigger: risk must exceed this
-    eps_goal_m: float = 0.5  # arrival radius [m]
+    r_on: float = 0.0  # sub-goal trigger (and binary weighting): risk must exceed this [0..1]
+    eps_goal_m: float = 0.5  # arrival radius: hold within this of the target [m]
     eps_aux_m: float = 0.5  # sub-goal reached radius [m]
     v_max_mps: float = 2.0  # speed limit [m/s]
     dt_s: float = 0.1  # control period [s]
     k_nn: int = 3  # nearest neighbours kept
-    e_cap: float = 50.0  # exponent cap in eq 15 (float overflow guard)
+    e_cap: float = 50.0  # exponent cap in eq 16 (float overflow guard) [1]
     tau_s: float = 1.0  # final-approach time constant: v_lim = min(v_max, |t - p| / tau) [s]
+    # --- added by this implementation ---
+    weighting: str = "continuous"  # repulsion weight: "continuous" w = R, "binary" w = [R > r_on]
+    view_half_angle_deg: float = 45.0  # half-width of the "in view" fan around the heading [deg]
+    v_heading_min_mps: float = 1e-6  # below this speed the heading is unit(t - p) [m/s]
+    f_stall: float = 1e-6  # |F| below this holds position and counts a stall [m/s]
+    rho_min_m: float = 0.01  # eq 9 distance floor: keeps the force finite inside a footprint [m]
+    min_component_px: int = 10  # perception ignores connected components with fewer pixels
+    ground_z_min_m: float = 0.05  # perception drops points lower than this (ground) [m]
+    fit_radius_max_m: float = 5.0  # a fitted footprint circle larger than this is implausible [m]
 
     def __post_init__(self) -> None:
-        for name in ("r_comm_m", "d_m", "d_o_m", "r_uav_m", "v_max_mps", "dt_s", "tau_s", "k_nn"):
+        for name in ("r_comm_m", "d_m", "d_o_m", "r_uav_m", "v_max_mps", "dt_s", "tau_s", "k_nn",
+                     "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
+                     "e_cap"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be > 0")
+        if self.weighting not in WEIGHTINGS:
+            raise ConfigError(f"planner parameter weighting={self.weighting!r}; "
+                              f"choose one of {', '.join(WEIGHTINGS)}")

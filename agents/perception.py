@@ -1,0 +1,228 @@
+"""Obstacle detection and localisation from one camera frame (the paper's section 2.2.1), and
+the agent's obstacle memory. Pure functions of typed inputs.
+
+Pipeline: metric z-depth -> back-projection with the intrinsics -> world-frame points ->
+connected components per segmentation label (OpenCV, 8-connectivity) -> components whose
+nearest point is within dis_threshold -> 3-D bounding box and a footprint circle.
+
+Camera conventions (swarm.messages.Camera): the optical axis is horizontal along cam_yaw_rad;
+pixel (u, v) = (column, row) with u to the right and v downwards, and its centre at the integer
+coordinates (the OpenCV convention). A pixel at z-depth z lies at forward z, right
+z (u - cx) / fx and down z (v - cy) / fy from the camera. The publisher must give the cx, cy
+its renderer samples on the optical axis: PyBullet's TinyRenderer puts it on column W/2 and
+row H/2 - 1 (measured; see docs/algorithm.md), an ideal pinhole on (W - 1)/2, (H - 1)/2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from agents.params import PlannerParams
+from agents.planners import MemObstacle
+from swarm.messages import SEG_OBSTACLE_BASE, Camera
+
+_COLLINEAR_REL = 1e-12  # circle fit degenerate below this det / trace^2 of the point scatter
+GRADE_BOX, GRADE_FIT_CLIPPED, GRADE_FIT = 0, 1, 2  # footprint estimate quality, worst first
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One obstacle seen in one frame, world frame [m]."""
+
+    label: int  # segmentation label it came from
+    box_min_world: np.ndarray  # (3,) min x, y, z of the visible points
+    box_max_world: np.ndarray  # (3,) max x, y, z of the visible points
+    centre_xy: np.ndarray  # footprint centre
+    radius_m: float  # footprint radius
+    closest_xy: np.ndarray  # visible point nearest to the camera (horizontally)
+    nearest_m: float  # horizontal distance from the camera to closest_xy
+    pixel_count: int
+    fitted: bool  # footprint from the circle fit (else from the bounding box)
+    clipped: bool  # the component touches the image's left or right side: part may be unseen
+
+    @property
+    def grade(self) -> int:
+        """Quality of the footprint estimate (MemObstacle.estimate_grade): 0 box fallback,
+        1 circle fit to a clipped view, 2 circle fit to a whole view."""
+        if not self.fitted:
+            return GRADE_BOX
+        return GRADE_FIT_CLIPPED if self.clipped else GRADE_FIT
+
+
+def back_project(cam: Camera, pixel_idx: np.ndarray) -> np.ndarray:
+    """World-frame points (3, N), rows x, y, z [m], of the pixels with flat (raster) indices
+    `pixel_idx`, from their z-depth d:  x = x0 + d (cos + r sin),  y = y0 + d (sin - r cos),
+    z = z0 - d q, with r = (u - cx) / fx and q = (v - cy) / fy (in-place for speed)."""
+    height, width = cam.depth_mm.shape
+    r = np.tile((np.arange(width) - cam.cx_px) / cam.fx_px, height).take(pixel_idx)
+    q = np.repeat((np.arange(height) - cam.cy_px) / cam.fy_px, width).take(pixel_idx)
+    depth_m = cam.depth_mm.ravel().take(pixel_idx) * 1e-3
+    cos_yaw, sin_yaw = math.cos(cam.cam_yaw_rad), math.sin(cam.cam_yaw_rad)
+    x0, y0, z0 = cam.cam_pos_world
+    points = np.empty((3, len(pixel_idx)))
+    x, y, z = points
+    np.multiply(r, sin_yaw, out=x)
+    x += cos_yaw
+    x *= depth_m
+    x += x0
+    np.multiply(r, -cos_yaw, out=y)
+    y += sin_yaw
+    y *= depth_m
+    y += y0
+    np.multiply(q, depth_m, out=z)
+    np.subtract(z0, z, out=z)
+    return points
+
+
+def fit_circle_kasa(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Algebraic least-squares circle x^2 + y^2 + D x + E y + F = 0 (Kasa) through the points
+    (x, y) [m]: (centre, radius), or None when they do not determine a circle (collinear).
+
+    In coordinates centred on the mean the normal equations split into F = -mean(w) and a
+    2 x 2 system for (D, E), with w = x^2 + y^2.
+    """
+    mx, my = float(x.mean()), float(y.mean())
+    qx, qy = x - mx, y - my
+    w = qx * qx
+    w += qy * qy
+    sxx, sxy, syy = float(qx @ qx), float(qx @ qy), float(qy @ qy)
+    det = sxx * syy - sxy * sxy
+    if not det > _COLLINEAR_REL * (sxx + syy) ** 2:
+        return None
+    bx, by = -float(qx @ w), -float(qy @ w)
+    d_coef = (syy * bx - sxy * by) / det
+    e_coef = (sxx * by - sxy * bx) / det
+    r_sq = (d_coef * d_coef + e_coef * e_coef) / 4.0 + float(w.mean())
+    return np.array([mx - d_coef / 2.0, my - e_coef / 2.0]), math.sqrt(r_sq)
+
+
+def box_footprint(box_min_xy: np.ndarray, box_max_xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Fallback footprint: the circumcircle of a horizontal bounding box [m]."""
+    return (box_min_xy + box_max_xy) / 2.0, math.hypot(*(box_max_xy - box_min_xy)) / 2.0
+
+
+def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, nearest_m: float,
+              box_min_xy: np.ndarray, box_max_xy: np.ndarray,
+              params: PlannerParams) -> tuple[np.ndarray, float, bool]:
+    """(centre, radius, fitted) of the footprint of the visible points (x, y) [m].
+
+    The camera sees only the front surface of a cylinder, so the centre comes from a circle fit
+    to that arc. The fit is rejected (bounding-box circumcircle instead) when it is degenerate,
+    its radius exceeds fit_radius_max, or its centre is not behind the visible surface.
+    """
+    fit = fit_circle_kasa(x, y)
+    if fit is not None:
+        centre, radius = fit
+        behind = math.hypot(*(centre - cam_xy)) > nearest_m
+        if radius <= params.fit_radius_max_m and behind:
+            return centre, radius, True
+    centre, radius = box_footprint(box_min_xy, box_max_xy)
+    return centre, radius, False
+
+
+def _observe(label: int, points: np.ndarray, clipped: bool, cam_xy: np.ndarray,
+             params: PlannerParams) -> Observation | None:
+    """The observation of one connected component's points (3, N), or None if too far."""
+    x, y, z = points
+    dx, dy = x - cam_xy[0], y - cam_xy[1]
+    dist_sq = dx * dx
+    dist_sq += dy * dy
+    i_near = int(np.argmin(dist_sq))
+    nearest_m = math.sqrt(float(dist_sq[i_near]))
+    if nearest_m > params.dis_threshold_m:
+        return None
+    box_min = np.array([x.min(), y.min(), z.min()])
+    box_max = np.array([x.max(), y.max(), z.max()])
+    centre, radius, fitted = footprint(x, y, cam_xy, nearest_m, box_min[:2], box_max[:2], params)
+    closest = np.array([x[i_near], y[i_near]])
+    return Observation(label, box_min, box_max, centre, radius, closest, nearest_m, len(x), fitted, clipped)
+
+
+def perceive(cam: Camera, params: PlannerParams, live_neighbour_ids: frozenset[int]) -> tuple[Observation, ...]:
+    """Obstacles in one camera frame, ordered by label, then by OpenCV's component order.
+
+    Ignored: pixels without a hit (depth 0), label 0 (ground or sky), points lower than
+    ground_z_min, bodies of live neighbours (label 1 + uav_id, uav_id in live_neighbour_ids;
+    other UAV bodies are obstacles), components under min_component_px pixels, and components
+    whose nearest point is farther than dis_threshold.
+    """
+    seg_in = cam.seg.ravel()
+    hit_idx = np.flatnonzero((cam.depth_mm.ravel() > 0) & (seg_in != 0))
+    points = back_project(cam, hit_idx)
+    kept = points[2] >= params.ground_z_min_m
+    kept_idx = hit_idx[kept]
+    seg = np.zeros_like(seg_in)  # labels of the kept pixels, 0 elsewhere
+    seg[kept_idx] = seg_in[kept_idx]
+    column = np.zeros(seg.size, dtype=np.intp)  # pixel -> its column in `points`
+    column[hit_idx] = np.arange(len(hit_idx))
+    seg = seg.reshape(cam.seg.shape)
+    cam_xy = np.array(cam.cam_pos_world[:2], dtype=float)
+    # only labels with a kept point within dis_threshold can yield a kept component
+    dx, dy = points[0] - cam_xy[0], points[1] - cam_xy[1]
+    near = kept & (dx * dx + dy * dy <= params.dis_threshold_m**2)
+    labels = np.flatnonzero(np.bincount(seg_in[hit_idx[near]]))
+    out: list[Observation] = []
+    for label in (int(x) for x in labels):
+        if label < SEG_OBSTACLE_BASE and label - 1 in live_neighbour_ids:
+            continue
+        count, comp = cv2.connectedComponents((seg == label).view(np.uint8), connectivity=8)
+        for k in range(1, count):
+            pixel_idx = np.flatnonzero(comp == k)
+            if len(pixel_idx) < params.min_component_px:
+                continue
+            clipped = bool(np.any(comp[:, 0] == k) or np.any(comp[:, -1] == k))
+            obs = _observe(label, points.take(column.take(pixel_idx), axis=1), clipped, cam_xy, params)
+            if obs is not None:
+                out.append(obs)
+    return tuple(out)
+
+
+def _overlap_m(obs: Observation, ob: MemObstacle) -> float:
+    """How far two footprint circles overlap [m] (positive when they do)."""
+    return obs.radius_m + ob.radius_m - math.hypot(*(obs.centre_xy - ob.centre_xy))
+
+
+def _merged(ob: MemObstacle, obs: Observation) -> MemObstacle:
+    """`ob` updated by an overlapping observation: union bounding box; the footprint of the
+    better estimate (higher grade, then more pixels; ties keep the remembered one); a box
+    footprint is recomputed from the union box."""
+    box_min = np.minimum(ob.box_min_xy, obs.box_min_world[:2])
+    box_max = np.maximum(ob.box_max_xy, obs.box_max_world[:2])
+    if (obs.grade, obs.pixel_count) > (ob.estimate_grade, ob.estimate_px):
+        centre, radius, grade, px = obs.centre_xy, obs.radius_m, obs.grade, obs.pixel_count
+    else:
+        centre, radius, grade, px = ob.centre_xy, ob.radius_m, ob.estimate_grade, ob.estimate_px
+    if grade == GRADE_BOX:
+        centre, radius = box_footprint(box_min, box_max)
+    return MemObstacle(ob.key, centre, radius, box_min, box_max, grade, px)
+
+
+def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observation, ...],
+                 params: PlannerParams, next_key: int) -> tuple[tuple[MemObstacle, ...], int]:
+    """Fold one frame's observations into the obstacle memory (world frame), in order.
+
+    An observation whose footprint overlaps remembered footprints updates the one it overlaps
+    most (ties: lowest key); otherwise it becomes a new obstacle with key `next_key`. Returns
+    the memory sorted by key and the next unused key. Nothing is forgotten: an obstacle beside
+    or behind the UAV, out of the camera's view, still repels it. (`params` is part of the
+    interface; the present rule needs none of them.)
+    """
+    merged = list(memory)
+    for obs in observations:
+        best: tuple[tuple[float, int], int] | None = None
+        for i, ob in enumerate(merged):
+            overlap = _overlap_m(obs, ob)
+            if overlap > 0.0 and (best is None or (-overlap, ob.key) < best[0]):
+                best = ((-overlap, ob.key), i)
+        if best is None:
+            box_min, box_max = obs.box_min_world[:2].copy(), obs.box_max_world[:2].copy()
+            merged.append(MemObstacle(next_key, obs.centre_xy, obs.radius_m, box_min, box_max,
+                                      obs.grade, obs.pixel_count))
+            next_key += 1
+        else:
+            merged[best[1]] = _merged(merged[best[1]], obs)
+    return tuple(sorted(merged, key=lambda ob: ob.key)), next_key
