@@ -41,32 +41,57 @@ class AgentOptions:
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
 
 
+MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
+
+
 class _Inbox:
-    """Latest own state and camera (rings of one), and the last two neighbour states per sender."""
+    """Latest own state and camera (rings of one), and the last two neighbour states per sender.
+    `version` counts accepted states, so a world resumed at an earlier tick is still heard."""
 
     def __init__(self) -> None:
         self.cv = threading.Condition()
         self.state: UavState | None = None
+        self.version = 0
         self.camera: Camera | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
 
+    def _own_tick(self) -> int | None:
+        return None if self.state is None else self.state.header.tick
+
+    def check_world(self, key: str, msg: UavState | Camera) -> str | None:
+        """State and camera: from the world, and not far ahead of the last state."""
+        if msg.header.sender != "world":
+            return "wrong_sender"
+        own = self._own_tick()
+        if own is not None and msg.header.tick > own + MAX_TICK_JUMP:
+            return "future_tick"
+        return None
+
+    def check_neighbour(self, key: str, msg: NeighbourState) -> str | None:
+        if msg.header.sender != f"uav-{msg.uav_id}":
+            return "wrong_sender"
+        own = self._own_tick()
+        if own is not None and msg.header.tick > own + MAX_TICK_JUMP:
+            return "future_tick"
+        return None
+
     def on_state(self, msg: UavState) -> None:
         with self.cv:
-            if self.state is None or msg.header.tick >= self.state.header.tick:
-                self.state = msg
-                self.cv.notify_all()
+            self.state = msg
+            self.version += 1
+            self.cv.notify_all()
 
     def on_camera(self, msg: Camera) -> None:
         with self.cv:
-            if self.camera is None or msg.header.tick >= self.camera.header.tick:
-                self.camera = msg
-                self.cv.notify_all()
+            self.camera = msg
+            self.cv.notify_all()
 
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
             per = self.nbr.setdefault(msg.uav_id, {})
             per[msg.header.tick] = msg
-            for old in [t for t in per if t < msg.header.tick - 1]:
+            own = self._own_tick()
+            for old in [t for t in per if own is not None and t < own - 2]:
                 del per[old]
 
 
@@ -80,8 +105,8 @@ class Agent:
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
                        opts.run, f"uav-{opts.uav_id}")
         i = opts.uav_id
-        self.bus.subscribe(keys.STATE, self.inbox.on_state, id=i)
-        self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, id=i)
+        self.bus.subscribe(keys.STATE, self.inbox.on_state, self.inbox.check_world, id=i)
+        self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, self.inbox.check_world, id=i)
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
         self._cell_side = keys.cell_side_m(self.p.r_comm_m, self.p.v_max_mps * self.p.dt_s)
@@ -100,7 +125,7 @@ class Agent:
             return
         wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
-            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, cx=c[0], cy=c[1])
+            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour, cx=c[0], cy=c[1])
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
         if cell != self._cell:
@@ -109,27 +134,27 @@ class Agent:
             self._pub_nbr = self.bus.publisher(keys.NBR, cx=cell[0], cy=cell[1], id=self.o.uav_id)
             self._cell = cell
 
-    def _wait_inputs(self, after_tick: int) -> tuple[UavState, Camera | None] | None:
-        """Block until the own state of a tick > after_tick is here, then for its frame."""
+    def _wait_inputs(self, seen_version: int) -> tuple[UavState, Camera | None, int] | None:
+        """Block until a state newer than `seen_version` is here, then for its frame."""
         ib = self.inbox
         t0 = self.clock.now_s()
         with ib.cv:
-            while ib.state is None or ib.state.header.tick <= after_tick:
+            while ib.version <= seen_version:
                 if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
                     return None
                 ib.cv.wait(0.2)
-            state = ib.state
+            state, version = ib.state, ib.version
             if state.mode == UavMode.LOST.value:
-                return state, None
+                return state, None, version
             deadline = self.clock.now_s() + self.o.frame_wait_s
             while ib.camera is None or ib.camera.header.tick < state.header.tick:
                 left = deadline - self.clock.now_s()
                 if left <= 0:
                     log.warning("tick %d: no camera frame; planning from memory", state.header.tick)
-                    return state, None
+                    return state, None, version
                 ib.cv.wait(left)
             cam = ib.camera if ib.camera.header.tick == state.header.tick else None
-            return state, cam
+            return state, cam, version
 
     def _received(self, tick: int) -> dict[int, NeighbourState]:
         """Neighbour states stamped tick-1, by sender."""
@@ -143,25 +168,27 @@ class Agent:
         hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), state.header.tick, state.header.t_sim)
         self._pub_nbr.put(neighbour_msg(hdr, state))
         res = self.core.step(state, cam, self._received(state.header.tick))
-        cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms())
+        cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
+                      rejected=self.bus.rejections.total)
         self._pub_cmd.put(cmd)
         self._pub_debug.put(self.core.debug(hdr, res))
         return cmd
 
     def run(self) -> int:
-        last = -1
+        seen = 0
         while True:
-            got = self._wait_inputs(last)
+            got = self._wait_inputs(seen)
             if got is None:
                 log.info("no state for %.0f s; exiting", self.o.idle_exit_s)
                 return 0
-            state, cam = got
-            last = state.header.tick
+            state, cam, seen = got
             if state.mode == UavMode.LOST.value:
                 continue  # the world holds this body; a restarted agent gets a fresh token
             self.step(state, cam)
 
     def close(self) -> None:
+        if self.bus.rejections.total:
+            log.info("refused %d messages: %s", self.bus.rejections.total, self.bus.rejections.snapshot())
         self.bus.close()
 
 

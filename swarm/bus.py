@@ -316,6 +316,11 @@ class Bus:
         self.close()
 
 
+def sent_by(sender: str) -> Callable[[str, Any], str | None]:
+    """A `check` for `Bus.subscribe`: refuse messages whose header names another sender."""
+    return lambda _key, msg: None if msg.header.sender == sender else "wrong_sender"
+
+
 def _key_mismatch(topic: Topic, key_expr: str, msg: Any) -> str | None:
     """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
     if "id" not in topic.fields:

@@ -67,6 +67,25 @@ def split_sets(assignments: list[str]) -> tuple[tuple[str, ...], tuple[str, ...]
     return tuple(p), tuple(w)
 
 
+def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
+    """The router's TLS listener files; required with a tls/ endpoint, refused without one."""
+    from swarm.security import TlsFiles
+
+    wants = any(ep.startswith("tls/") for ep in listen)
+    if (cert is None) != (key is None):
+        raise ConfigError("give both --tls-cert and --tls-key, or neither")
+    if cert is None:
+        if wants:
+            raise ConfigError("a tls/ --listen endpoint needs --tls-cert FILE.pem and --tls-key FILE.pem")
+        return None
+    if not wants:
+        raise ConfigError("--tls-cert/--tls-key given but no --listen tls/HOST:PORT endpoint uses them")
+    for what, path in (("--tls-cert", cert), ("--tls-key", key)):
+        if not path.is_file():
+            raise ConfigError(f"{what} {str(path)!r} is not a readable file")
+    return TlsFiles(cert.resolve(), key.resolve())
+
+
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
@@ -88,9 +107,23 @@ def up(
     set_: SetOpt = None,
     restart: Annotated[str, typer.Option(help="restart policy: never, on-failure, always")] = "never",
     max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
+    chaos: Annotated[str | None, typer.Option(
+        help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
+    observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
+    observe_serve: Annotated[bool, typer.Option(
+        help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
+    record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
+    auth: Annotated[bool | None, typer.Option(
+        "--auth/--no-auth", help="Zenoh user/password and access control (default: on when a "
+        "--listen endpoint is reachable from other machines)")] = None,
+    auth_dir: Annotated[Path | None, typer.Option(
+        help="credentials folder, reused if present (default <run dir>/auth)")] = None,
+    tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
+    tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
 ) -> None:
     """Run a world server and one agent process per UAV over Zenoh; print and write a summary."""
     from agents.planners import PLANNERS
+    from swarm import chaos as chaos_rules
     from swarm import scenario as scenarios
     from swarm.launch import UpOptions, new_run_id, run_swarm
     from swarm.supervisor import Restart
@@ -107,12 +140,19 @@ def up(
         raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
     sc = scenarios.load(scenario, n)
     psets, wsets = split_sets(set_ or [])
+    endpoints = tuple(listen or [DEFAULT_ENDPOINT])
+    if endpoints[0].startswith("tls/"):
+        raise ConfigError(f"--listen {endpoints[0]}: the processes on this machine dial the first "
+                          "endpoint; pass --listen tcp/127.0.0.1:PORT first, then the tls/ one")
     opts = UpOptions(
         scenario_ref=scenario, scenario=sc, n=n, planner=planner, clock=clock, seed=seed,
         run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done,
         timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
         world_sets=wsets, world_params=apply_overrides(WorldParams(), wsets),
         restart=restarts[restart], max_restarts=max_restarts,
+        chaos=tuple(chaos_rules.parse(chaos or "")),
+        observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
+        tls=_tls_files(endpoints, tls_cert, tls_key),
     )
     from swarm import keys
 
@@ -150,7 +190,7 @@ def world(
         run=run, scenario=sc, run_dir=run_dir or Path("runs") / run,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume,
+        start_timeout_s=start_timeout, resume=resume, scenario_ref=scenario,
     )
     raise typer.Exit(serve(opts))
 
@@ -174,6 +214,112 @@ def agent(
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
                         params=apply_overrides(PlannerParams(), set_ or []))
     raise typer.Exit(serve(opts))
+
+
+@app.command()
+@user_errors
+def ps(
+    run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+) -> None:
+    """List the processes of a running swarm: name, pid, state, restarts."""
+    import json
+
+    from rich.table import Table
+
+    from swarm import runs
+
+    run_dir = runs.find_run_dir(run)
+    table = runs.read_processes(run_dir)
+    rows = []
+    for p in table["processes"]:
+        state = p["state"]
+        if state == "running":
+            state = runs.proc_state(p["pid"])
+        rows.append({**p, "state": state})
+    if json_:
+        print(json.dumps({"run_id": table["run_id"], "run_dir": str(run_dir), "processes": rows}))
+        return
+    t = Table(title=f"run {table['run_id']} ({run_dir})")
+    for col in ("name", "pid", "state", "restarts", "exit code"):
+        t.add_column(col)
+    for p in rows:
+        t.add_row(p["name"], str(p["pid"]), p["state"], str(p["restarts"]),
+                  "-" if p["exit_code"] is None else str(p["exit_code"]))
+    Console().print(t)
+
+
+@app.command()
+@user_errors
+def kill(
+    name: Annotated[str, typer.Argument(help="process name from `swarm ps` (world, uav-3, observer)")],
+    signal_: Annotated[str, typer.Option("--signal", help="KILL, TERM, INT, STOP or CONT")] = "KILL",
+    run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
+) -> None:
+    """Send a signal to one process of a running swarm (fault injection)."""
+    import os
+    import signal as signals
+
+    from swarm import runs
+
+    allowed = {"KILL", "TERM", "INT", "STOP", "CONT"}
+    sig_name = signal_.upper().removeprefix("SIG")
+    if sig_name not in allowed:
+        raise ConfigError(f"--signal {signal_!r}; choose one of {', '.join(sorted(allowed))}")
+    table = runs.read_processes(runs.find_run_dir(run))
+    procs = {p["name"]: p for p in table["processes"] if p["name"] != "supervisor"}
+    if name not in procs:
+        raise ConfigError(f"no process {name!r} in run {table['run_id']}; choose one of {', '.join(procs)}")
+    pid = procs[name]["pid"]
+    try:
+        os.killpg(pid, getattr(signals, f"SIG{sig_name}"))
+    except ProcessLookupError:
+        raise ConfigError(f"{name} (pid {pid}) is not running any more; see `swarm ps`") from None
+    Console().print(f"sent SIG{sig_name} to {name} (pid {pid})")
+
+
+@app.command()
+@user_errors
+def observe(
+    connect: ConnectOpt = None,
+    run: Annotated[str | None, typer.Option("--run", help="run id (default: the only run with a live world)")] = None,
+    save: Annotated[Path | None, typer.Option(help="write the recording to this .rrd file")] = None,
+    serve: Annotated[bool, typer.Option(
+        help="serve Rerun's gRPC endpoint; a viewer connects with rerun rerun+http://HOST:PORT/proxy")] = False,
+    bind: Annotated[str, typer.Option(help="address --serve listens on (0.0.0.0: every interface)")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="port --serve listens on")] = 9876,
+    spawn: Annotated[bool, typer.Option(help="open a local Rerun viewer (or use the one on --viewer-port)")] = False,
+    viewer_port: Annotated[int, typer.Option(help="port of the local viewer --spawn starts")] = 9876,
+    memory_limit: Annotated[str, typer.Option(
+        help="memory for the served recording (late viewers) and the spawned viewer, e.g. 512MiB or 25%")] = "512MiB",
+    image_hz: Annotated[float, typer.Option(help="camera frames per UAV per simulated second (0: no images)")] = 5.0,
+    trail_hz: Annotated[float, typer.Option(help="trail samples per simulated second")] = 1.0,
+    auth_file: Annotated[Path | None, typer.Option(
+        help="Zenoh credentials (user:password), e.g. the observer.cred `swarm up` wrote")] = None,
+    tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) that signed a tls/ router's")] = None,
+    until_done: Annotated[bool, typer.Option(help="exit when the run is over")] = False,
+    wait: Annotated[float, typer.Option(help="how long to wait for the router and a live run [s]")] = 30.0,
+    ident: Annotated[str, typer.Option(hidden=True, help="liveliness id (default: the pid)")] = "",
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+) -> None:
+    """Stream a run to Rerun: a local viewer, an .rrd file and/or a served gRPC endpoint (read-only)."""
+    from swarm.observer import ObserveOptions
+    from swarm.observer import observe as run_observer
+    from swarm.security import client_tls_json5, read_credentials
+
+    _logging("WARNING")
+    _watch_parent(exit_with_parent)
+    cred = read_credentials(auth_file) if auth_file is not None else None
+    if tls_ca is not None and not tls_ca.is_file():
+        raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
+    opts = ObserveOptions(
+        run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), save=save, serve=serve, serve_bind=bind,
+        serve_port=port, spawn=spawn, viewer_port=viewer_port, memory_limit=memory_limit,
+        image_hz=image_hz, trail_hz=trail_hz, until_done=until_done, wait_s=wait,
+        user=cred.user if cred else None, password=cred.password if cred else None,
+        extra_json5=client_tls_json5(tls_ca) if tls_ca else (), ident=ident,
+    )
+    raise typer.Exit(run_observer(opts))
 
 
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that print figures (median, p99, ratios).")

@@ -23,22 +23,28 @@ from swarm.errors import DecodeError
 
 T = TypeVar("T")
 
-MAX_MESSAGE_BYTES = 32 * 1024 * 1024
+MAX_MESSAGE_BYTES = 8 * 1024 * 1024
 _ARRAY_KEYS = {"dtype", "shape", "data"}
 
 
 def encode(msg: Any) -> bytes:
-    return msgpack.packb(_to_wire(msg), use_bin_type=True)
+    return pack_wire(to_wire(msg))
 
 
-def _to_wire(value: Any) -> Any:
+def pack_wire(wire: Any) -> bytes:
+    """msgpack bytes of a wire structure (tools use it to craft malformed input)."""
+    return msgpack.packb(wire, use_bin_type=True)
+
+
+def to_wire(value: Any) -> Any:
+    """A message as its wire structure: maps, lists, numbers, strings, bytes."""
     if dataclasses.is_dataclass(value):
-        return {f.name: _to_wire(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: to_wire(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, np.ndarray):
         arr = np.ascontiguousarray(value)
         return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
     if isinstance(value, tuple):
-        return [_to_wire(v) for v in value]
+        return [to_wire(v) for v in value]
     return value
 
 

@@ -93,8 +93,8 @@ class Camera:
     cy_px: float = field(metadata=_num(-1e5, 1e5))
     near_m: float = field(metadata=_num(1e-4, 1e4))
     far_m: float = field(metadata=_num(1e-3, 1e5))
-    depth_mm: np.ndarray = field(metadata={"dtype": "uint16", "ndim": 2, "max_elems": 2048 * 2048})
-    seg: np.ndarray = field(metadata={"dtype": "uint16", "ndim": 2, "max_elems": 2048 * 2048})
+    depth_mm: np.ndarray = field(metadata={"dtype": "uint16", "ndim": 2, "max_elems": 1024 * 1024})
+    seg: np.ndarray = field(metadata={"dtype": "uint16", "ndim": 2, "max_elems": 1024 * 1024})
 
 
 SEG_OBSTACLE_BASE = 1000
@@ -108,6 +108,7 @@ class Command:
     uav_id: int = field(metadata=_num(0, MAX_UAVS))
     vel_cmd_xy: tuple[float, float] = field(metadata=_vel())  # [m/s], world frame
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
+    rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,6 +146,7 @@ class EventKind(str, Enum):
     REJECTED = "rejected"
     STARTED = "started"
     FINISHED = "finished"
+    SILENT = "silent"
 
 
 @dataclass(frozen=True, slots=True)

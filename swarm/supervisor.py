@@ -22,10 +22,9 @@ from swarm.bus import Bus, SessionConfig
 from swarm.clock import Clock
 from swarm.errors import SwarmError
 from swarm.record import write_json
+from swarm.runs import PROCESSES_FILE
 
 log = logging.getLogger("supervisor")
-
-PROCESSES_FILE = "processes.json"
 
 
 class Restart(str, Enum):
@@ -46,6 +45,7 @@ class ProcSpec:
     restart: Restart = Restart.NEVER
     max_restarts: int = 3
     backoff_s: float = 0.5  # doubled after each restart
+    restart_args: tuple[str, ...] = ()  # appended when restarted (the world's --resume)
 
 
 @dataclass
@@ -86,12 +86,13 @@ class Supervisor:
             return (role, ident) in self._alive
 
     # --- processes -----------------------------------------------------------------------
-    def spawn(self, spec: ProcSpec) -> Child:
+    def spawn(self, spec: ProcSpec, restarted: bool = False) -> Child:
         log_path = self.run_dir / "logs" / f"{spec.name}.log"
         log_path.parent.mkdir(parents=True, exist_ok=True)
+        args = (*spec.args, *spec.restart_args) if restarted else spec.args
         with open(log_path, "ab") as logf:
             proc = subprocess.Popen(
-                [sys.executable, "-m", spec.module, *spec.args],
+                [sys.executable, "-m", spec.module, *args],
                 stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
                 start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
@@ -135,7 +136,7 @@ class Supervisor:
         for child in list(self.children.values()):
             if child.state == "restarting" and child.restart_at is not None and now >= child.restart_at:
                 child.restarts += 1
-                new = self.spawn(child.spec)
+                new = self.spawn(child.spec, restarted=True)
                 log.info("restart %s: pid %d, restarts %d", child.spec.name, new.pid, new.restarts)
                 continue
             if child.state != "running":

@@ -21,6 +21,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.fixture(autouse=True)
+def _private_state_dir(tmp_path, monkeypatch):
+    """Each test's swarms register in their own folder, so `swarm ps` finds only them."""
+    monkeypatch.setenv("SWARM_STATE_DIR", str(tmp_path / "state"))
+
+
 @pytest.fixture
 def endpoint() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
@@ -62,7 +68,7 @@ class Procs:
         except subprocess.TimeoutExpired:
             self.stop(p)
             out, _ = p.communicate()
-            raise AssertionError(f"swarm {' '.join(args)} ran past {timeout} s:\n{out.decode(errors='replace')[-3000:]}")
+            raise AssertionError(f"swarm {' '.join(args)} ran past {timeout} s:\n{out.decode(errors='replace')[-3000:]}") from None
         return subprocess.CompletedProcess(p.args, p.returncode, out.decode(errors="replace"), "")
 
     @staticmethod

@@ -25,7 +25,7 @@ from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
-from swarm.scenario import Scenario
+from swarm.scenario import Scenario, read_text
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.frames import camera_msg, state_msg
 from world.kinematics import Kin
@@ -54,9 +54,11 @@ class WorldOptions:
     barrier_timeout_s: float = 2.0  # lockstep: how long tick k waits for missing commands
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
     stale_ticks: int = 3  # realtime: a command older than this many ticks means brake
+    silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
+    scenario_ref: str = ""  # the name or path it was loaded from: served as TOML to observers
 
 
 class WorldServer:
@@ -78,6 +80,10 @@ class WorldServer:
         self.min_sep = math.inf
         self.min_clear = math.inf
         self._t_state_pub: dict[int, float] = {}
+        self._last_answer: dict[int, int] = {}  # last tick each UAV commanded (or joined at)
+        self._expected: set[int] = set()  # the UAVs tick k waits for: live when it was published
+        self._silent: set[int] = set()
+        self._agent_rejected: dict[int, int] = {}
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
@@ -87,7 +93,8 @@ class WorldServer:
         self._pub_tick = self.bus.publisher(keys.TICK)
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
-        self.bus.serve(keys.scenario_key(opts.run), self.sc.source.encode())
+        self.bus.serve(keys.scenario_key(opts.run),
+                       (read_text(opts.scenario_ref)[0] if opts.scenario_ref else self.sc.source).encode())
         self.bus.subscribe(keys.CMD, self._on_cmd)
         self.bus.watch_alive(self._on_alive, keys.Role.UAV)
         self.bus.declare_alive(keys.Role.WORLD, 0)
@@ -98,6 +105,8 @@ class WorldServer:
         with self._cv:
             if cmd.uav_id not in self.ids:
                 reason = "unknown_uav"
+            elif cmd.header.sender != f"uav-{cmd.uav_id}":
+                reason = "wrong_sender"
             elif self.o.clock is ClockMode.LOCKSTEP:
                 if cmd.header.tick > self._tick:
                     reason = "future_tick"
@@ -120,6 +129,9 @@ class WorldServer:
                                     f"tick {cmd.header.tick} from {cmd.header.sender!r}")
 
     def _note_rtt(self, cmd: Command) -> None:
+        """Called for each accepted command: round trip, silence tracking, agent's rejections."""
+        self._last_answer[cmd.uav_id] = cmd.header.tick
+        self._agent_rejected[cmd.uav_id] = cmd.rejected
         t_pub = self._t_state_pub.get(cmd.uav_id)
         if t_pub is not None and cmd.header.tick == self._tick:
             self.rtt_ms.append((self.clock.now_s() - t_pub) * 1e3 - cmd.compute_ms)
@@ -131,12 +143,16 @@ class WorldServer:
         with self._cv:
             if alive:
                 self._alive.add(uav)
+                self._last_answer[uav] = self._tick  # it answers from the next tick on
                 if uav in self.lost:
                     self.lost.discard(uav)
                     self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
             else:
                 self._alive.discard(uav)
-                if self._tick >= 0 and uav not in self.lost:
+                if not self.bus.connected_to_router():
+                    # every token vanishes when our own link drops: that is not mass death
+                    log.warning("token of UAV %d gone while this world has no router; not marking it lost", uav)
+                elif self._tick >= 0 and uav not in self.lost:
                     self.lost.add(uav)
                     self._pending_events.append(EventRow(EventKind.LOST.value, uav, "liveliness token gone"))
             self._cv.notify_all()
@@ -163,16 +179,16 @@ class WorldServer:
             self.collisions["obstacle"], self.collisions["uav"],
             self.min_sep if math.isfinite(self.min_sep) else 0.0,
             self.min_clear if math.isfinite(self.min_clear) else 0.0,
-            self.bus.rejections.total, done,
+            self.bus.rejections.total + sum(self._agent_rejected.values()), done,
         )
 
     def wait_for_agents(self) -> None:
         deadline = self.clock.now_s() + self.o.start_timeout_s
         with self._cv:
-            while len(self._alive) < len(self.ids):
+            while set(self.ids) - self.lost - self._alive:
                 left = deadline - self.clock.now_s()
                 if left <= 0:
-                    missing = sorted(set(self.ids) - self._alive)
+                    missing = sorted(set(self.ids) - self.lost - self._alive)
                     raise ConfigError(f"agents {missing} did not come alive within {self.o.start_timeout_s:.0f} s; "
                                       "start them (swarm agent --id K) or check their logs")
                 self._cv.wait(min(left, 0.2))
@@ -199,6 +215,10 @@ class WorldServer:
                 with self._cv:
                     self._tick = tick
                     self._cmds = {}
+                    # a UAV (re)joining during this tick missed its state: it answers from the next
+                    self._expected = self._alive - self.lost
+                    for i in self._expected:
+                        self._last_answer.setdefault(i, tick - 1)
                     events = self._pending_events
                     self._pending_events = []
                 for ev in events:
@@ -206,6 +226,7 @@ class WorldServer:
                 render_ms, publish_ms, snapshot = self._publish_tick(tick)
                 t_wait = self.clock.now_s()
                 cmds = self._collect(tick, t_next + self.p.dt_s)
+                events += self._silence(tick)
                 t_phys = self.clock.now_s()
                 step_events = self._step(tick, cmds)
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
@@ -272,13 +293,32 @@ class WorldServer:
         deadline = self.clock.now_s() + self.o.barrier_timeout_s
         with self._cv:
             while True:
-                waiting = [i for i in self.ids if i in self._alive and i not in self.lost and i not in self._cmds]
+                waiting = [i for i in sorted(self._expected) if i in self._alive and i not in self.lost
+                           and i not in self._cmds]
                 left = deadline - self.clock.now_s()
                 if not waiting or left <= 0:
                     if waiting:
                         log.warning("tick %d: no command from %s within %.1f s; they brake", tick, waiting, self.o.barrier_timeout_s)
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
                 self._cv.wait(left)
+
+    def _silence(self, tick: int) -> list[EventRow]:
+        """Flag, once per episode, live UAVs that did not answer: in lockstep one tick missed at
+        the barrier timeout, in realtime no command for `silent_after_s`."""
+        ticks = 1 if self.o.clock is ClockMode.LOCKSTEP else max(1, round(self.o.silent_after_s / self.p.dt_s))
+        out = []
+        with self._cv:
+            for i in sorted(self._expected & (self._alive - self.lost)):
+                missed = tick - self._last_answer.get(i, tick)
+                if missed >= ticks and i not in self._silent:
+                    self._silent.add(i)
+                    out.append(EventRow(EventKind.SILENT.value, i, f"no command for {missed} ticks"))
+                elif missed < ticks:
+                    self._silent.discard(i)
+        for ev in out:
+            log.warning("UAV %d is silent: %s", ev.uav_id, ev.detail)
+            self._publish_event(tick, ev)
+        return out
 
     def _step(self, tick: int, cmds: dict[int, tuple[float, float]]) -> list[EventRow]:
         with self._cv:
@@ -312,13 +352,17 @@ class WorldServer:
             self.sim.set_kin(i, kin)
         self.sim.reset_contacts()  # contacts at the checkpoint were counted before the crash
         self.arrived = set(ckpt.arrived)
+        with self._cv:  # lost before the crash, unless its agent is back already
+            self.lost = set(ckpt.lost) - self._alive
         self.collisions = dict(ckpt.collisions)
         return ckpt.next_tick
 
     def _write_files(self, ticks: int) -> None:
         write_json(self.o.run_dir / TIMING_FILE, {**self.timing, "cmd_rtt_ms": self.rtt_ms})
         write_json(self.o.run_dir / WORLD_FILE, {
-            "ticks": ticks, "rejected_messages": self.bus.rejections.total,
+            "ticks": ticks, "rejected_messages": self.bus.rejections.total + sum(self._agent_rejected.values()),
+            "rejected_by_world": self.bus.rejections.total,
+            "rejected_by_agents": {str(k): v for k, v in sorted(self._agent_rejected.items())},
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
         })
 

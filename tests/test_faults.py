@@ -1,0 +1,155 @@
+"""Faults with real processes and real signals: killed and frozen agents, a killed world, a
+killed supervisor, and bad input on every key the runtime listens to."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import pid_alive, wait_until
+
+from swarm.record import read_ticks
+
+pytestmark = pytest.mark.slow
+
+
+def _summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def _events(run_dir: Path, kind: str) -> list[tuple[int, int]]:
+    return [(r.tick, e.uav_id) for r in read_ticks(run_dir) for e in r.events if e.kind == kind]
+
+
+def _rows_so_far(run_dir: Path) -> int:
+    try:
+        with open(run_dir / "ticks.jsonl") as f:
+            return sum(1 for _ in f)
+    except OSError:
+        return 0
+
+
+def test_killed_agent_without_restart_is_lost_and_the_others_arrive(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    out = procs.run("up", "--n", "5", "--until-done", "--run-dir", str(d), "--listen", endpoint,
+                    "--chaos", "kill uav-1:at=3s", "--restart", "never")
+    assert out.returncode == 0, out.stdout
+    s = _summary(d)
+    assert s["lost"] == [1]
+    assert s["arrived"] == [0, 2, 3, 4]
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}
+    assert s["success"] is False  # not every UAV arrived: reported, not hidden
+    lost = _events(d, "lost")
+    assert [u for _, u in lost] == [1]
+    # the dead body holds where it was and stays in the record
+    rows = read_ticks(d)
+    held = [r.uav[1].pos for r in rows if r.tick > lost[0][0]]
+    assert len(set(held)) == 1
+    # the others never came nearer the held body than two radii
+    hx, hy = held[0]
+    for r in rows[lost[0][0]:]:
+        for u in r.uav:
+            if u.id != 1:
+                assert ((u.pos[0] - hx) ** 2 + (u.pos[1] - hy) ** 2) ** 0.5 > 0.6
+    uav1 = next(p for p in s["processes"] if p["name"] == "uav-1")
+    assert uav1["exit_code"] == -signal.SIGKILL and uav1["restarts"] == 0
+
+
+def test_killed_agent_with_on_failure_restarts_and_all_arrive(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    out = procs.run("up", "--n", "5", "--until-done", "--run-dir", str(d), "--listen", endpoint,
+                    "--chaos", "kill uav-3:at=3s", "--restart", "on-failure")
+    assert out.returncode == 0, out.stdout
+    s = _summary(d)
+    assert s["success"] is True, s
+    assert s["arrived"] == [0, 1, 2, 3, 4] and s["lost"] == []
+    assert [u for _, u in _events(d, "lost")] == [3]
+    assert [u for _, u in _events(d, "restarted")] == [3]
+    uav3 = next(p for p in s["processes"] if p["name"] == "uav-3")
+    assert uav3["restarts"] == 1
+    assert "uav-3" in out.stdout and "restarts 0, now restarting" in out.stdout
+
+
+def test_a_frozen_agent_is_detected_within_two_seconds(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    up = procs.swarm("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
+                     "--run", "frozen", log=tmp_path / "up.log")
+    assert wait_until(lambda: _rows_so_far(d) > 20, 60), (tmp_path / "up.log").read_text()
+    ps = procs.run("ps", "--run", "frozen", "--json", timeout=30)
+    table = {p["name"]: p for p in json.loads(ps.stdout)["processes"]}
+    assert table["uav-2"]["state"] == "running"
+    t0 = time.monotonic()
+    assert procs.run("kill", "uav-2", "--signal", "STOP", "--run", "frozen", timeout=30).returncode == 0
+    seen = wait_until(lambda: any(e.kind == "lost" and e.uav_id == 2
+                                  for r in read_ticks(d) for e in r.events), 10, step_s=0.02)
+    detect_s = time.monotonic() - t0
+    assert seen, (tmp_path / "up.log").read_text()
+    assert detect_s < 2.0, detect_s
+    ps = procs.run("ps", "--run", "frozen", "--json", timeout=30)
+    assert {p["name"]: p for p in json.loads(ps.stdout)["processes"]}["uav-2"]["state"] == "stopped"
+    os.killpg(table["uav-2"]["pid"], signal.SIGCONT)
+    assert up.wait(120) == 0
+    assert 2 in _summary(d)["lost"] or 2 in _summary(d)["arrived"]
+
+
+def test_a_killed_world_resumes_from_its_checkpoint_without_gap_or_duplicate(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    out = procs.run("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
+                    "--chaos", "kill world:at=5s", "--restart", "on-failure")
+    assert out.returncode == 0, out.stdout
+    s = _summary(d)
+    world = next(p for p in s["processes"] if p["name"] == "world")
+    assert world["restarts"] == 1
+    ticks = [r.tick for r in read_ticks(d)]
+    assert ticks == list(range(len(ticks))), "the record has a gap or a duplicated tick"
+    assert s["success"] is True and s["arrived"] == [0, 1, 2]
+    assert "resumed from checkpoint" in (d / "logs" / "world.log").read_text()
+
+
+def test_children_exit_by_themselves_when_the_supervisor_is_killed(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    up = procs.swarm("up", "--n", "3", "--run-dir", str(d), "--listen", endpoint, log=tmp_path / "up.log")
+    assert wait_until(lambda: _rows_so_far(d) > 5, 60), (tmp_path / "up.log").read_text()
+    children = [p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"][1:]]
+    assert len(children) == 4
+    os.kill(up.pid, signal.SIGKILL)  # the supervisor alone, not its group
+    t0 = time.monotonic()
+    gone = wait_until(lambda: not any(pid_alive(p) for p in children), 15)
+    assert gone, [p for p in children if pid_alive(p)]
+    assert time.monotonic() - t0 < 10
+
+
+def _inject(procs, run: str, endpoint: str, key: str, uav: int, rate: float, duration: float):
+    return procs.start([sys.executable, "-m", "tools.inject", "--run", run, "--connect", endpoint,
+                        "--key", key, "--id", str(uav), "--rate", str(rate), "--duration", str(duration)])
+
+
+def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endpoint, tmp_path):
+    d = tmp_path / "run"
+    up = procs.swarm("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
+                     "--run", "fuzzed", log=tmp_path / "up.log")
+    assert wait_until(lambda: _rows_so_far(d) > 3, 60), (tmp_path / "up.log").read_text()
+    injectors = [_inject(procs, "fuzzed", endpoint, "cmd", 0, 10000, 2.0)]  # a 10 kHz flood
+    injectors += [_inject(procs, "fuzzed", endpoint, key, 1, 300, 2.0) for key in ("state", "camera", "nbr", "tick")]
+    for p in injectors:
+        assert p.wait(60) == 0, p.stdout.read().decode()
+    assert up.wait(180) == 0, (tmp_path / "up.log").read_text()
+    s = _summary(d)
+    assert s["success"] is True and s["collisions"] == {"obstacle": 0, "uav": 0}
+    assert s["rejected_messages"] > 1000
+    world = json.loads((d / "world.json").read_text())
+    for reason in ("not_msgpack", "wrong_type", "non_finite", "too_large", "id_mismatch", "wrong_run", "wrong_sender"):
+        assert world["rejected_by_reason"].get(reason, 0) > 0, (reason, world["rejected_by_reason"])
+    assert sum(world["rejected_by_agents"].values()) > 0
+    # never applied: every command the world applied came from the agent's own stream
+    for r in read_ticks(d):
+        for u in r.uav:
+            assert u.cmd != (2.0, 2.0) or u.id != 0
+    # logged once per key and reason, not per sample
+    log = (d / "logs" / "world.log").read_text()
+    assert log.count("rejected message on swarm/fuzzed/uav/0/cmd: not_msgpack") == 1

@@ -1,0 +1,110 @@
+"""Bad input for fault-injection tests: publishes malformed or hostile samples on a running
+swarm's keys at a given rate, for a given time, then exits.
+
+    python -m tools.inject --connect tcp/127.0.0.1:7447 --run RUN --key cmd --id 0 \
+        --kind garbage --rate 10000 --duration 2
+
+Kinds: garbage (random bytes), wrong_shape (valid msgpack, not the message), nan, inf, huge
+(an oversized array), future_tick (a valid message stamped far ahead), other_id (a valid
+command for another UAV's id on this key), wrong_run (a valid message of another run),
+spoofed (a valid message claiming another sender).
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import time
+
+import numpy as np
+
+from swarm import codec, keys
+from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavState
+
+KINDS = ("garbage", "wrong_shape", "nan", "inf", "huge", "future_tick", "other_id", "wrong_run", "spoofed")
+TOPICS = {"cmd": keys.CMD, "state": keys.STATE, "camera": keys.CAMERA, "nbr": keys.NBR, "tick": keys.TICK}
+
+
+def _valid(topic: keys.Topic, run: str, uav_id: int, tick: int, sender: str):
+    h = Header(run, sender, 1, tick, tick * 0.1)
+    if topic is keys.CMD:
+        return Command(h, uav_id, (2.0, 2.0))
+    if topic is keys.STATE:
+        return UavState(h, uav_id, (0.0, 0.0, 3.0), (0.0, 0.0, 0.0), 0.0, (0.0, 0.0), (1.0, 1.0))
+    if topic is keys.CAMERA:
+        img = np.zeros((128, 128), np.uint16)
+        return Camera(h, uav_id, (0.0, 0.0, 3.0), 0.0, 64.0, 64.0, 64.0, 63.0, 0.1, 30.0, img, img)
+    if topic is keys.NBR:
+        return NeighbourState(h, uav_id, (0.0, 0.0, 3.0), (0.0, 0.0, 0.0))
+    return Tick(h, 0.1)
+
+
+def payloads(kind: str, topic: keys.Topic, run: str, uav_id: int, rng: random.Random) -> bytes:
+    """One bad sample of `kind` for `topic` (each call may differ)."""
+    sender = "world" if topic in (keys.STATE, keys.CAMERA, keys.TICK) else f"uav-{uav_id}"
+    if kind == "garbage":
+        return rng.randbytes(rng.randint(1, 200))
+    if kind == "wrong_shape":
+        return codec.pack_wire(rng.choice([[1, 2, 3], {"header": 5}, {"header": {"run": run}, "uav_id": "x"}]))
+    wire = codec.to_wire(_valid(topic, run, uav_id, 5, sender))
+    if kind in ("nan", "inf"):
+        value = float("nan") if kind == "nan" else float("inf")
+        wire["header"]["t_sim"] = value
+        return codec.pack_wire(wire)
+    if kind == "huge":
+        wire["header"]["sender"] = "x" * 100_000
+        return codec.pack_wire(wire)
+    if kind == "future_tick":
+        wire["header"]["tick"] = 10**9
+        return codec.pack_wire(wire)
+    if kind == "other_id":
+        wire["uav_id"] = uav_id + 1
+        return codec.pack_wire(wire)
+    if kind == "wrong_run":
+        wire["header"]["run"] = run + "-other"
+        return codec.pack_wire(wire)
+    if kind == "spoofed":
+        wire["header"]["sender"] = "intruder"
+        return codec.pack_wire(wire)
+    raise ValueError(kind)
+
+
+def inject(run: str, connect: tuple[str, ...], key: str, uav_id: int, kinds: list[str],
+           rate_hz: float, duration_s: float, seed: int = 0) -> int:
+    topic = TOPICS[key]
+    rng = random.Random(seed)
+    values = {"id": uav_id, "cx": 0, "cy": 0}
+    key_expr = keys.key(topic, run, **{f: values[f] for f in topic.fields})
+    sent = 0
+    with Bus(SessionConfig("client", connect=connect), run, "inject") as bus:
+        pub = bus.raw_publisher(key_expr)
+        period = 1.0 / rate_hz
+        t_end = time.monotonic() + duration_s
+        t_next = time.monotonic()
+        while time.monotonic() < t_end:
+            pub.put(payloads(kinds[sent % len(kinds)], topic, run, uav_id, rng))
+            sent += 1
+            t_next += period
+            delay = t_next - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    return sent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--run", required=True)
+    ap.add_argument("--connect", action="append", default=None)
+    ap.add_argument("--key", choices=sorted(TOPICS), required=True)
+    ap.add_argument("--id", type=int, default=0)
+    ap.add_argument("--kind", action="append", choices=KINDS, default=None, help="repeatable; default all")
+    ap.add_argument("--rate", type=float, default=1000.0, help="samples per second")
+    ap.add_argument("--duration", type=float, default=2.0, help="seconds")
+    a = ap.parse_args()
+    n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate, a.duration)
+    print(f"sent {n} samples on {a.key}")
+
+
+if __name__ == "__main__":
+    main()
