@@ -9,7 +9,16 @@ import pytest
 from swarm import codec
 from swarm.errors import DecodeError
 from swarm.messages import (
-    MESSAGE_TYPES, Camera, Command, Debug, Event, Header, NeighbourState, Status, Tick, UavState,
+    MESSAGE_TYPES,
+    Camera,
+    Command,
+    Debug,
+    Event,
+    Header,
+    NeighbourState,
+    Status,
+    Tick,
+    UavState,
 )
 
 H = Header("run1", "world", 7, 12, 1.2)

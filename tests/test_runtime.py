@@ -8,8 +8,8 @@ import socket
 from pathlib import Path
 
 import pytest
-
 from conftest import pid_alive
+
 from swarm.record import read_ticks
 
 pytestmark = pytest.mark.slow
