@@ -112,14 +112,17 @@ def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, nearest_m: float
 
     The camera sees only the front surface of a cylinder, so the centre comes from a circle fit
     to that arc. The fit is rejected (bounding-box circumcircle instead) when it is degenerate,
-    its radius exceeds fit_radius_max, or its centre is not behind the visible surface.
+    its radius exceeds fit_radius_max, or its centre is not behind the visible surface. The
+    radius is at least the farthest visible point's distance from the centre, so the footprint
+    covers everything seen even where the obstacle is not round (a box's corner).
     """
     fit = fit_circle_kasa(x, y)
     if fit is not None:
         centre, radius = fit
         behind = math.hypot(*(centre - cam_xy)) > nearest_m
         if radius <= params.fit_radius_max_m and behind:
-            return centre, radius, True
+            reach = float(np.sqrt(((x - centre[0]) ** 2 + (y - centre[1]) ** 2).max()))
+            return centre, max(radius, reach), True
     centre, radius = box_footprint(box_min_xy, box_max_xy)
     return centre, radius, False
 
