@@ -174,6 +174,7 @@ def world(
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
     start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
+    render_workers: Annotated[int, typer.Option(help="processes drawing the cameras (0: in the main thread)")] = 1,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
     """The world server: PyBullet world, cameras, clock and run record (python -m world.server)."""
@@ -190,7 +191,7 @@ def world(
         run=run, scenario=sc, run_dir=run_dir or Path("runs") / run,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume, scenario_ref=scenario,
+        start_timeout_s=start_timeout, resume=resume, render_workers=render_workers, scenario_ref=scenario,
     )
     raise typer.Exit(serve(opts))
 
@@ -353,6 +354,18 @@ def bench_agent(
     from tools.bench_agent import run
 
     run(json_path=json_, planner=planner, frames=frames)
+
+
+@bench_app.command("faults")
+@user_errors
+def bench_faults(
+    json_: JsonOpt = None,
+    trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
+) -> None:
+    """How fast killed or frozen agents, a killed world and a killed supervisor are handled."""
+    from tools.bench_faults import run
+
+    run(json_path=json_, trials=trials)
 
 
 @bench_app.command("paper")

@@ -14,6 +14,7 @@ import logging
 import math
 import sys
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -29,7 +30,8 @@ from swarm.scenario import Scenario, read_text
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.frames import camera_msg, state_msg
 from world.kinematics import Kin
-from world.sim import WorldSim
+from world.render_pool import RenderPool
+from world.sim import Frame, WorldSim
 
 log = logging.getLogger("world")
 
@@ -58,6 +60,7 @@ class WorldOptions:
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
+    render_workers: int = 1  # processes drawing the cameras; 0 renders in the main thread
     scenario_ref: str = ""  # the name or path it was loaded from: served as TOML to observers
 
 
@@ -88,6 +91,7 @@ class WorldServer:
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
         self.sim = WorldSim(self.sc, self.p)
+        self.pool = RenderPool(self.sc, self.p, opts.render_workers) if opts.render_workers > 0 else None
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
         self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
         self._pub_tick = self.bus.publisher(keys.TICK)
@@ -259,20 +263,31 @@ class WorldServer:
     def _snapshot(self) -> dict[int, tuple[Kin, UavMode]]:
         return {i: (self.sim.kin(i), self._mode(i)) for i in self.ids}
 
+    def _frames(self, snapshot: dict[int, tuple[Kin, UavMode]]) -> Iterator[tuple[int, Frame, float]]:
+        ids = [i for i in self.ids if snapshot[i][1] is not UavMode.LOST]
+        if self.pool is not None:
+            yield from self.pool.render({i: kin for i, (kin, _) in snapshot.items()}, ids)
+            return
+        for i in ids:
+            t0 = self.clock.now_s()
+            frame = self.sim.render(i)
+            yield i, frame, (self.clock.now_s() - t0) * 1e3
+
     def _publish_tick(self, tick: int) -> tuple[float, float, dict[int, tuple[Kin, UavMode]]]:
-        """Render and publish each UAV's state and frame of tick `tick` in turn, so agent i
-        computes while the world renders UAV i+1; returns (render ms, publish ms, snapshot)."""
-        render_s = 0.0
+        """Publish each UAV's state and frame of tick `tick` as soon as its frame is drawn, so
+        agent i computes while UAV i+1 is rendered; returns (render ms summed over frames,
+        publish ms, snapshot)."""
         t0 = self.clock.now_s()
         snapshot = self._snapshot()
+        frames = self._frames(snapshot)
+        render_ms = 0.0
         for i in self.ids:
             kin, mode = snapshot[i]
             hdr = self._header(tick)
             frame = None
             if mode is not UavMode.LOST:
-                tr = self.clock.now_s()
-                frame = self.sim.render(i)
-                render_s += self.clock.now_s() - tr
+                _, frame, ms = next(frames)
+                render_ms += ms
             with self._cv:
                 self._t_state_pub[i] = self.clock.now_s()
             self._pub_state[i].put(state_msg(hdr, i, kin, mode, self.sc))
@@ -282,7 +297,7 @@ class WorldServer:
             live = tuple(sorted(self._alive - self.lost))
         self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live))
         total_ms = (self.clock.now_s() - t0) * 1e3
-        return render_s * 1e3, total_ms - render_s * 1e3, snapshot
+        return render_ms, total_ms - render_ms, snapshot
 
     def _collect(self, tick: int, realtime_deadline_s: float) -> dict[int, tuple[float, float]]:
         if self.o.clock is ClockMode.REALTIME:
@@ -368,6 +383,8 @@ class WorldServer:
 
     def close(self) -> None:
         self.bus.close()
+        if self.pool is not None:
+            self.pool.close()
         self.sim.close()
 
 
