@@ -109,3 +109,44 @@ def test_a_port_in_use_is_refused_with_the_fix(procs, tmp_path):
     assert "port is in use" in out.stdout and "Traceback" not in out.stdout
     assert not (tmp_path / "r" / "processes.json").exists() or all(
         not pid_alive(p["pid"]) for p in json.loads((tmp_path / "r" / "processes.json").read_text())["processes"][1:])
+
+
+def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs, endpoint, tmp_path):
+    import os
+    import signal
+    import time
+
+    from conftest import wait_until
+
+    d = tmp_path / "run"
+    up = procs.swarm("up", "--n", "2", "--until-done", "--clock", "realtime", "--planner", "straight",
+                     "--scenario", "open", "--run-dir", str(d), "--listen", endpoint, log=tmp_path / "up.log")
+
+    def rows() -> int:
+        try:
+            return len(read_ticks(d))
+        except OSError:
+            return 0
+
+    assert wait_until(lambda: rows() > 30, 60), (tmp_path / "up.log").read_text()
+    t0, r0 = time.monotonic(), rows()
+    time.sleep(1.0)
+    rate_hz = (rows() - r0) / (time.monotonic() - t0)
+    assert 7.0 < rate_hz < 11.0, rate_hz  # about 10 Hz of wall time, not as fast as possible
+    pid = next(p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"] if p["name"] == "uav-1")
+    os.killpg(pid, signal.SIGSTOP)
+    stopped_at = rows()
+    assert wait_until(lambda: any(e.kind == "lost" for r in read_ticks(d) for e in r.events), 10)
+    os.killpg(pid, signal.SIGCONT)
+    assert up.wait(120) == 0
+    after = [r for r in read_ticks(d) if r.tick >= stopped_at]
+    lost_tick = next(r.tick for r in after if any(e.kind == "lost" for e in r.events))
+    speeds = [(r.uav[1].vel[0] ** 2 + r.uav[1].vel[1] ** 2) ** 0.5 for r in after if r.tick <= lost_tick]
+    cmds = [r.uav[1].cmd for r in after if r.tick <= lost_tick]
+    assert cmds[-1] is None  # stale: no command applied
+    assert speeds[0] > 1.5 and min(speeds) < 0.5, speeds  # it braked before it was declared lost
+    s = _summary(d)
+    assert s["clock"] == "realtime" and 0 in s["arrived"]
+    # resumed by SIGCONT, the agent's session comes back: it rejoins rather than staying lost
+    rejoined = any(e.kind == "restarted" and e.uav_id == 1 for r in read_ticks(d) for e in r.events)
+    assert (1 in s["arrived"]) == rejoined
