@@ -17,7 +17,16 @@ from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState, PlanOutput
 from swarm.errors import ConfigError
 from swarm.keys import heard_radius_m
-from swarm.messages import Camera, Debug, Header, NeighbourState, UavMode, UavState
+from swarm.messages import (
+    MAX_UAVS,
+    SEG_OBSTACLE_BASE,
+    Camera,
+    Debug,
+    Header,
+    NeighbourState,
+    UavMode,
+    UavState,
+)
 
 
 def predict(heard: dict[int, NeighbourState], dt_s: float) -> list[Neighbour]:
@@ -30,6 +39,17 @@ def neighbour_msg(hdr: Header, state: UavState) -> NeighbourState:
     """What an agent tells the others about itself for tick `hdr.tick`."""
     return NeighbourState(hdr, state.uav_id, state.pos_world, state.vel_world,
                           state.mode == UavMode.ARRIVED.value)
+
+
+LISTEN_STEPS = 2  # an agent's first steps, before any neighbour state can have reached it
+ALL_UAV_IDS = frozenset(range(MAX_UAVS + 1))
+CAMERA_AHEAD_MARGIN_M = 0.1  # the camera sits r_uav + 5 cm ahead of the UAV's centre (world/sim.py)
+
+
+def neighbour_reach_m(p: PlannerParams) -> float:
+    """How far away a neighbour can matter: within r for the formation, or close enough for its
+    body to be seen within dis_threshold of the camera (it must be heard, or it is an obstacle)."""
+    return max(p.r_comm_m, p.dis_threshold_m + 2.0 * p.r_uav_m + CAMERA_AHEAD_MARGIN_M)
 
 
 @dataclass(frozen=True)
@@ -46,28 +66,51 @@ class AgentCore:
         self.planner = planner
         self.p = params
         self._plan = PLANNERS[planner]
-        self.memory: tuple[MemObstacle, ...] = ()
+        self.static_memory: tuple[MemObstacle, ...] = ()
+        self._bodies: dict[int, tuple[int, MemObstacle]] = {}  # seg label -> (step seen, body)
         self._next_key = 0
+        self._steps = 0
         self.pstate = PlannerState()
         self._prev_xy: tuple[float, float] | None = None
-        self._heard_radius_m = heard_radius_m(params.r_comm_m, params.v_max_mps * params.dt_s)
+        self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
+
+    @property
+    def memory(self) -> tuple[MemObstacle, ...]:
+        """Obstacles the planner avoids: the static memory, then unheard UAV bodies by label."""
+        return self.static_memory + tuple(body for _, (_, body) in sorted(self._bodies.items()))
 
     def step(self, state: UavState, cam: Camera | None, received: dict[int, NeighbourState]) -> StepResult:
         """`received`: neighbour states of tick k-1 by sender id. Only those within the heard
-        radius of this UAV's own tick k-1 position are used, whatever else arrived."""
+        radius of this UAV's own tick k-1 position are used, whatever else arrived. In its first
+        LISTEN_STEPS steps an agent uses none (the others' subscriptions to its cell may not have
+        been in place when they were sent) and takes no UAV body for an obstacle (it could not
+        have heard from anyone yet)."""
+        self._steps += 1
+        listening = self._steps > LISTEN_STEPS
         prev, self._prev_xy = self._prev_xy, state.pos_world[:2]
-        heard = {} if prev is None else {
+        heard = {} if prev is None or not listening else {
             j: m for j, m in received.items()
             if j != self.uav_id and math.dist(m.pos_world[:2], prev) <= self._heard_radius_m}
         if cam is not None:
-            self.remember(cam, frozenset(heard))
+            self.remember(cam, frozenset(heard) if listening else ALL_UAV_IDS)
         return self.plan(state, heard)
 
     def remember(self, cam: Camera, heard_ids: frozenset[int]) -> None:
-        """Perceive one frame and merge it into the obstacle memory (UAVs heard from are not
-        obstacles)."""
+        """Perceive one frame: static obstacles merge into the lasting memory; the body of a UAV
+        not heard from (lost, or out of reach) is an obstacle while it is seen and for
+        body_memory_ticks after, and is dropped as soon as that UAV is heard."""
         obs = perceive(cam, self.p, heard_ids)
-        self.memory, self._next_key = merge_memory(self.memory, obs, self.p, self._next_key)
+        static = tuple(o for o in obs if o.label >= SEG_OBSTACLE_BASE)
+        self.static_memory, self._next_key = merge_memory(self.static_memory, static, self.p, self._next_key)
+        for o in obs:
+            if o.label < SEG_OBSTACLE_BASE:
+                self._bodies[o.label] = (self._steps, MemObstacle(
+                    -o.label, o.centre_xy, o.radius_m, o.box_min_world[:2].copy(),
+                    o.box_max_world[:2].copy(), o.grade, o.pixel_count))
+        for label in list(self._bodies):
+            seen, _ = self._bodies[label]
+            if label - 1 in heard_ids or self._steps - seen > self.p.body_memory_ticks:
+                del self._bodies[label]
 
     def plan(self, state: UavState, heard: dict[int, NeighbourState]) -> StepResult:
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),

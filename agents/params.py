@@ -49,6 +49,7 @@ class PlannerParams:
     min_component_px: int = 10  # perception ignores connected components with fewer pixels
     ground_z_min_m: float = 0.05  # perception drops points lower than this (ground) [m]
     fit_radius_max_m: float = 5.0  # a fitted footprint circle larger than this is implausible [m]
+    body_memory_ticks: int = 15  # an unheard UAV body stays an obstacle this long after last seen [ticks]
 
     def __post_init__(self) -> None:
         for name in ("r_comm_m", "d_m", "d_o_m", "r_uav_m", "v_max_mps", "dt_s", "tau_s", "k_nn",

@@ -19,12 +19,12 @@ import sys
 import threading
 from dataclasses import dataclass, field
 
-from agents.core import AgentCore, neighbour_msg
+from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
 from agents.params import PlannerParams
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, Stopwatch, WallClock
-from swarm.messages import Camera, Command, Header, NeighbourState, UavMode, UavState
+from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavMode, UavState
 
 log = logging.getLogger("agent")
 
@@ -38,6 +38,7 @@ class AgentOptions:
     params: PlannerParams = field(default_factory=PlannerParams)
     lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
     frame_wait_s: float = 1.0  # how long a state waits for its camera frame
+    nbr_wait_s: float = 0.5  # how long a tick waits for the neighbour states it must have
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
 
 
@@ -53,6 +54,7 @@ class _Inbox:
         self.state: UavState | None = None
         self.version = 0
         self.camera: Camera | None = None
+        self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
 
     def _own_tick(self) -> int | None:
@@ -86,6 +88,11 @@ class _Inbox:
             self.camera = msg
             self.cv.notify_all()
 
+    def on_tick(self, msg: Tick) -> None:
+        with self.cv:
+            self.tick = msg
+            self.cv.notify_all()
+
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
             per = self.nbr.setdefault(msg.uav_id, {})
@@ -93,6 +100,7 @@ class _Inbox:
             own = self._own_tick()
             for old in [t for t in per if own is not None and t < own - 2]:
                 del per[old]
+            self.cv.notify_all()
 
 
 class Agent:
@@ -107,12 +115,16 @@ class Agent:
         i = opts.uav_id
         self.bus.subscribe(keys.STATE, self.inbox.on_state, self.inbox.check_world, id=i)
         self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, self.inbox.check_world, id=i)
+        self.bus.subscribe(keys.TICK, self.inbox.on_tick, self.inbox.check_world)
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
-        self._cell_side = keys.cell_side_m(self.p.r_comm_m, self.p.v_max_mps * self.p.dt_s)
+        step_m = self.p.v_max_mps * self.p.dt_s
+        self._cell_side = keys.cell_side_m(keys.heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
         self._cell_subs: dict[tuple[int, int], object] = {}
+        self._cell_since: dict[tuple[int, int], int] = {}  # step in which each cell was subscribed
+        self._steps = 0
         self._pub_nbr = None
         self.bus.declare_alive(keys.Role.UAV, i)
 
@@ -126,8 +138,10 @@ class Agent:
         wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
             self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour, cx=c[0], cy=c[1])
+            self._cell_since[c] = self._steps
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
+            del self._cell_since[c]
         if cell != self._cell:
             if self._pub_nbr is not None:
                 self.bus.drop(self._pub_nbr)
@@ -156,6 +170,33 @@ class Agent:
             cam = ib.camera if ib.camera.header.tick == state.header.tick else None
             return state, cam, version
 
+    def _wait_neighbours(self, tick: int) -> None:
+        """Wait, at most nbr_wait_s, for the neighbour states of tick-1 that must come: those of
+        UAVs whose cell (from the tick's directory) this agent has subscribed since before
+        tick-1. Zenoh keeps order on one link but not across links, so without this wait a
+        state could arrive just after it was needed."""
+        if self._steps < 2:
+            return
+        settled = {c for c, since in self._cell_since.items() if since <= self._steps - 1}
+        ib = self.inbox
+        deadline = self.clock.now_s() + self.o.nbr_wait_s
+        with ib.cv:
+            while ib.tick is None or ib.tick.header.tick < tick:
+                left = deadline - self.clock.now_s()
+                if left <= 0:
+                    log.warning("tick %d: no tick message; planning with the neighbour states at hand", tick)
+                    return
+                ib.cv.wait(left)
+            if ib.tick.header.tick != tick:
+                return
+            expected = {j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and (cx, cy) in settled}
+            while missing := sorted(j for j in expected if tick - 1 not in ib.nbr.get(j, {})):
+                left = deadline - self.clock.now_s()
+                if left <= 0:
+                    log.warning("tick %d: no neighbour state from %s within %.1f s", tick, missing, self.o.nbr_wait_s)
+                    return
+                ib.cv.wait(left)
+
     def _received(self, tick: int) -> dict[int, NeighbourState]:
         """Neighbour states stamped tick-1, by sender."""
         with self.inbox.cv:
@@ -164,12 +205,13 @@ class Agent:
 
     def step(self, state: UavState, cam: Camera | None) -> Command:
         sw = Stopwatch()
+        self._steps += 1
         self._update_cells(state.pos_world[0], state.pos_world[1])
         hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), state.header.tick, state.header.t_sim)
         self._pub_nbr.put(neighbour_msg(hdr, state))
         res = self.core.step(state, cam, self._received(state.header.tick))
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
-                      rejected=self.bus.rejections.total)
+                      rejected=self.bus.rejections.total, nbr_cell=self._cell)
         self._pub_cmd.put(cmd)
         self._pub_debug.put(self.core.debug(hdr, res))
         return cmd
@@ -184,6 +226,7 @@ class Agent:
             state, cam, seen = got
             if state.mode == UavMode.LOST.value:
                 continue  # the world holds this body; a restarted agent gets a fresh token
+            self._wait_neighbours(state.header.tick)
             self.step(state, cam)
 
     def close(self) -> None:

@@ -135,14 +135,15 @@ def topic_of(key_expr: str) -> Topic | None:
 
 # --- spatial cells for k-NN neighbour discovery -------------------------------------------
 
-def heard_radius_m(comm_radius_m: float, max_step_m: float) -> float:
+def heard_radius_m(reach_m: float, max_step_m: float) -> float:
     """Neighbour states of tick k-1 are used at tick k only from UAVs this near to the agent's
-    own tick k-1 position: r + 2 steps covers every UAV that can be within r one step later
-    (both may move one step), and the cells below guarantee every such state is received."""
-    return comm_radius_m + 2.0 * max_step_m
+    own tick k-1 position: `reach_m` (how far a neighbour can matter) + 2 steps covers every UAV
+    that can be within reach one step later (both may move one step), and the cells below
+    guarantee every such state is received."""
+    return reach_m + 2.0 * max_step_m
 
 
-def cell_side_m(comm_radius_m: float, max_step_m: float) -> float:
+def cell_side_m(heard_m: float, max_step_m: float) -> float:
     """Side of a discovery cell.
 
     A 3 x 3 block around the cell of a point covers everything within one side of it. An agent
@@ -152,7 +153,7 @@ def cell_side_m(comm_radius_m: float, max_step_m: float) -> float:
     one step. Filtering by that radius (not by which cells happened to be declared) makes
     discovery deterministic.
     """
-    return heard_radius_m(comm_radius_m, max_step_m) + max_step_m
+    return heard_m + max_step_m
 
 
 def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:

@@ -45,11 +45,19 @@ class Header:
 
 @dataclass(frozen=True, slots=True)
 class Tick:
-    """World -> all: tick `header.tick` begins; states and cameras of this tick are out."""
+    """World -> all: tick `header.tick` begins; its states and cameras follow.
+
+    `nbr_cells` is a directory, not ground truth: (uav_id, cx, cy) of the cell each agent said,
+    in its command for the previous tick, that it published its neighbour state on. Zenoh does
+    not order samples across links, so an agent uses it to wait for exactly the neighbour
+    states of the previous tick that it must have.
+    """
 
     header: Header
     dt_s: float = field(metadata=_num(1e-4, 10.0))  # control period [s]
     live: tuple[int, ...] = field(default=(), metadata={"max_len": MAX_UAVS, **_num(0, MAX_UAVS)})
+    nbr_cells: tuple[tuple[int, int, int], ...] = field(
+        default=(), metadata={"max_len": MAX_UAVS, **_num(-2**31, 2**31)})
 
 
 class UavMode(str, Enum):
@@ -109,6 +117,7 @@ class Command:
     vel_cmd_xy: tuple[float, float] = field(metadata=_vel())  # [m/s], world frame
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
     rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
+    nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,7 +51,8 @@ def test_block_of_the_older_position_covers_the_heard_radius():
     """States of tick k-1 are used from UAVs within the heard radius of the agent's k-1 position;
     the block of its k-2 position (still subscribed then) holds all of them."""
     r, step = 6.0, 0.2
-    side, heard = keys.cell_side_m(r, step), keys.heard_radius_m(r, step)
+    heard = keys.heard_radius_m(r, step)
+    side = keys.cell_side_m(heard, step)
     assert heard >= r + 2 * step
     for px, py in [(0.01, 0.01), (side - 0.01, side - 0.01), (3.0, side - 1e-3), (-0.1, 0.1)]:
         block = set(keys.cells_around(keys.cell_of(px, py, side)))

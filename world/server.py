@@ -86,6 +86,7 @@ class WorldServer:
         self._last_answer: dict[int, int] = {}  # last tick each UAV commanded (or joined at)
         self._expected: set[int] = set()  # the UAVs tick k waits for: live when it was published
         self._silent: set[int] = set()
+        self._nbr_cells: tuple[tuple[int, int, int], ...] = ()  # from the last tick's commands
         self._agent_rejected: dict[int, int] = {}
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
@@ -274,10 +275,14 @@ class WorldServer:
             yield i, frame, (self.clock.now_s() - t0) * 1e3
 
     def _publish_tick(self, tick: int) -> tuple[float, float, dict[int, tuple[Kin, UavMode]]]:
-        """Publish each UAV's state and frame of tick `tick` as soon as its frame is drawn, so
-        agent i computes while UAV i+1 is rendered; returns (render ms summed over frames,
+        """Publish the tick (with the neighbour-cell directory of the last commands), then each
+        UAV's state and frame as soon as its frame is drawn, so agent i computes while UAV i+1
+        is rendered; returns (render ms summed over frames,
         publish ms, snapshot)."""
         t0 = self.clock.now_s()
+        with self._cv:
+            live = tuple(sorted(self._alive - self.lost))
+        self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live, self._nbr_cells))
         snapshot = self._snapshot()
         frames = self._frames(snapshot)
         render_ms = 0.0
@@ -293,9 +298,6 @@ class WorldServer:
             self._pub_state[i].put(state_msg(hdr, i, kin, mode, self.sc))
             if frame is not None:
                 self._pub_cam[i].put(camera_msg(hdr, i, frame))
-        with self._cv:
-            live = tuple(sorted(self._alive - self.lost))
-        self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live))
         total_ms = (self.clock.now_s() - t0) * 1e3
         return render_ms, total_ms - render_ms, snapshot
 
@@ -312,6 +314,8 @@ class WorldServer:
                            and i not in self._cmds]
                 left = deadline - self.clock.now_s()
                 if not waiting or left <= 0:
+                    self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in self._cmds.items()
+                                                   if c.nbr_cell is not None))
                     if waiting:
                         log.warning("tick %d: no command from %s within %.1f s; they brake", tick, waiting, self.o.barrier_timeout_s)
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
