@@ -1,5 +1,21 @@
 """Metrics computed from the world's ground truth (the run record), never from agents' beliefs.
-Used by `summary.json`, the benchmarks and the observer alike. Definitions: ALGORITHM.md."""
+Used by `summary.json`, the benchmarks and the observer alike. Definitions: ALGORITHM.md
+"Metrics"; the choices it leaves open are fixed here:
+
+- A step's heading psi_k = atan2(dy, dx) exists only if the step moves (> 1e-6 m); a hovering or
+  held UAV has none, so waiting never counts as a heading change.
+- Heading changes on the resampled path: the path is resampled every 0.5 m of arc, and the
+  leftover arc shorter than 0.5 m at the end is dropped.
+- Design formation: the pairs of slots (starts) whose distance satisfies eq 3 at the design,
+  d - phi_tol < |s_i - s_j| < d + phi_tol (in the paper wedge: every 4 m edge, no non-edge).
+- Formation share: the fraction of recorded ticks (every row, arrival and hover included) on
+  which every design edge satisfies eq 3. Undefined (None) without edges (one UAV).
+- Avoidance: a tick on which some UAV's centre is within `avoid_range_m` (default d_o = 6 m,
+  the obstacle repulsion radius) of an obstacle's footprint surface. The re-form time is the
+  time from the last such tick to the first tick at or after it on which the formation holds;
+  None if it never holds again, or if there was no avoidance.
+- Collisions: the world's collision events (counted once at onset), obstacle or UAV-UAV.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +28,15 @@ from swarm.record import TickRow
 from swarm.scenario import Obstacle, Scenario
 
 HEADING_CHANGE_DEG = 5.0
+RESAMPLE_STEP_M = 0.5
+MIN_STEP_M = 1e-6  # a step shorter than this has no heading [m]
+# Defaults of the formation metrics: PlannerParams' d_m, phi_tol_m and d_o_m (ALGORITHM.md).
+D_M = 4.0
+PHI_TOL_M = 0.7
+AVOID_RANGE_M = 6.0
 
+
+# --- trajectories --------------------------------------------------------------------------
 
 def trajectories(rows: Sequence[TickRow]) -> dict[int, np.ndarray]:
     """uav id -> (T, 2) positions [m], one per recorded tick."""
@@ -23,13 +47,26 @@ def trajectories(rows: Sequence[TickRow]) -> dict[int, np.ndarray]:
     return {k: np.asarray(v, dtype=float) for k, v in sorted(out.items())}
 
 
+def positions(rows: Sequence[TickRow], ids: Sequence[int]) -> np.ndarray:
+    """(T, len(ids), 2) positions [m] of the given UAVs on every recorded tick."""
+    out = np.empty((len(rows), len(ids), 2))
+    for t, row in enumerate(rows):
+        by_id = {u.id: u.pos for u in row.uav}
+        for c, i in enumerate(ids):
+            out[t, c] = by_id[i]
+    return out
+
+
+# --- path length and headings --------------------------------------------------------------
+
 def path_length_m(path: np.ndarray) -> float:
+    """sum_k |p(k+1) - p(k)| [m]."""
     if len(path) < 2:
         return 0.0
     return float(np.hypot(*np.diff(path, axis=0).T).sum())
 
 
-def headings_rad(path: np.ndarray, min_step_m: float = 1e-6) -> np.ndarray:
+def headings_rad(path: np.ndarray, min_step_m: float = MIN_STEP_M) -> np.ndarray:
     """psi_k = atan2(dy, dx) of each step that moves (a hovering step has no heading)."""
     if len(path) < 2:
         return np.zeros(0)
@@ -39,6 +76,7 @@ def headings_rad(path: np.ndarray, min_step_m: float = 1e-6) -> np.ndarray:
 
 
 def wrap_rad(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -50,8 +88,9 @@ def heading_changes(path: np.ndarray, threshold_deg: float = HEADING_CHANGE_DEG)
     return int((np.abs(wrap_rad(np.diff(psi))) > math.radians(threshold_deg)).sum())
 
 
-def resample_by_arc(path: np.ndarray, step_m: float = 0.5) -> np.ndarray:
-    """The path resampled every `step_m` of arc length (so counts do not depend on dt)."""
+def resample_by_arc(path: np.ndarray, step_m: float = RESAMPLE_STEP_M) -> np.ndarray:
+    """The points at arc length 0, step, 2 step, ... along the path (so counts do not depend on
+    dt); a path shorter than one step keeps its two ends."""
     if len(path) < 2:
         return path
     seg = np.hypot(*np.diff(path, axis=0).T)
@@ -65,9 +104,12 @@ def resample_by_arc(path: np.ndarray, step_m: float = 0.5) -> np.ndarray:
 
 
 def total_turning_rad(path: np.ndarray) -> float:
+    """sum_k |wrap(psi_{k+1} - psi_k)| over the moving steps [rad]."""
     psi = headings_rad(path)
     return float(np.abs(wrap_rad(np.diff(psi))).sum()) if len(psi) > 1 else 0.0
 
+
+# --- separation, clearance, collisions -----------------------------------------------------
 
 def surface_distance_m(p_xy: np.ndarray, ob: Obstacle) -> float:
     """Signed distance from a point to an obstacle's footprint surface [m] (negative inside)."""
@@ -79,6 +121,20 @@ def surface_distance_m(p_xy: np.ndarray, ob: Obstacle) -> float:
     qx, qy = abs(lx) - ob.size_m[0] / 2, abs(ly) - ob.size_m[1] / 2
     outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
     return outside + min(max(qx, qy), 0.0)
+
+
+def clearance_per_tick_m(pos: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """(T,) smallest UAV-centre to footprint-surface distance on each tick of `pos` (T, N, 2) [m];
+    inf without obstacles."""
+    out = np.full(len(pos), math.inf)
+    for ob in obstacles:
+        if ob.shape == "cylinder":
+            d = np.hypot(pos[..., 0] - ob.x_m, pos[..., 1] - ob.y_m) - ob.radius_m
+        else:
+            d = np.array([[surface_distance_m(p, ob) for p in tick] for tick in pos]).reshape(pos.shape[:2])
+        if d.size:
+            out = np.minimum(out, d.min(axis=1))
+    return out
 
 
 def min_separation_m(traj: dict[int, np.ndarray]) -> float:
@@ -110,7 +166,75 @@ def collision_counts(rows: Sequence[TickRow]) -> dict[str, int]:
     return counts
 
 
-def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float) -> dict:
+# --- formation ------------------------------------------------------------------------------
+
+def design_edges(slots_xy: Sequence[tuple[float, float]], d_m: float = D_M,
+                 phi_tol_m: float = PHI_TOL_M) -> list[tuple[int, int]]:
+    """Pairs (i, j), i < j, of slots whose design distance satisfies eq 3."""
+    return [(i, j) for j in range(len(slots_xy)) for i in range(j)
+            if holds_eq3(math.dist(slots_xy[i], slots_xy[j]), d_m, phi_tol_m)]
+
+
+def holds_eq3(dist_m, d_m: float = D_M, phi_tol_m: float = PHI_TOL_M):
+    """Eq 3: d - phi_tol < dist < d + phi_tol (elementwise for arrays)."""
+    return (dist_m > d_m - phi_tol_m) & (dist_m < d_m + phi_tol_m)
+
+
+def edge_lengths_m(pos: np.ndarray, edges: Sequence[tuple[int, int]]) -> np.ndarray:
+    """(T, E) edge lengths |p_i - p_j| [m] on every tick of `pos` (T, N, 2), columns = edges."""
+    if not edges:
+        return np.zeros((len(pos), 0))
+    a = np.array([i for i, _ in edges])
+    b = np.array([j for _, j in edges])
+    diff = pos[:, a] - pos[:, b]
+    return np.hypot(diff[..., 0], diff[..., 1])
+
+
+def formation_holds(pos: np.ndarray, edges: Sequence[tuple[int, int]], d_m: float = D_M,
+                    phi_tol_m: float = PHI_TOL_M) -> np.ndarray:
+    """(T,) bool: every design edge satisfies eq 3 on that tick (True without edges)."""
+    return holds_eq3(edge_lengths_m(pos, edges), d_m, phi_tol_m).all(axis=1)
+
+
+def reform_time_s(holds: np.ndarray, avoiding: np.ndarray, dt_s: float) -> float | None:
+    """Time from the last avoiding tick to the first tick at or after it on which the formation
+    holds [s]; None if there was no avoidance or the formation never holds again."""
+    av = np.flatnonzero(avoiding)
+    if not len(av):
+        return None
+    last = int(av[-1])
+    after = np.flatnonzero(holds[last:])
+    return None if not len(after) else float(after[0]) * dt_s
+
+
+def formation_metrics(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, d_m: float = D_M,
+                      phi_tol_m: float = PHI_TOL_M, avoid_range_m: float = AVOID_RANGE_M) -> dict:
+    ids = list(range(scenario.n))
+    edges = design_edges(scenario.starts_xy, d_m, phi_tol_m)
+    pos = positions(rows, ids) if rows else np.zeros((0, len(ids), 2))
+    avoiding = clearance_per_tick_m(pos, scenario.obstacles) < avoid_range_m
+    last_av = np.flatnonzero(avoiding)
+    out = {
+        "formation_edges": [list(e) for e in edges],
+        "formation_edge_error_m": None,
+        "formation_hold_share": None,
+        "last_avoidance_s": float(last_av[-1]) * dt_s if len(last_av) else None,
+        "reform_time_s": None,
+    }
+    if edges and len(pos):
+        err = np.abs(edge_lengths_m(pos, edges) - d_m)
+        holds = formation_holds(pos, edges, d_m, phi_tol_m)
+        out["formation_edge_error_m"] = {"mean": float(err.mean()), "max": float(err.max()),
+                                         "final_max": float(err[-1].max())}
+        out["formation_hold_share"] = float(holds.mean())
+        out["reform_time_s"] = reform_time_s(holds, avoiding, dt_s)
+    return out
+
+
+# --- the summary ----------------------------------------------------------------------------
+
+def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: float = D_M,
+              phi_tol_m: float = PHI_TOL_M, avoid_range_m: float = AVOID_RANGE_M) -> dict:
     """The metric part of summary.json (field names shared with the benchmarks)."""
     traj = trajectories(rows)
     last = {u.id: u.mode for u in rows[-1].uav} if rows else {}
@@ -133,6 +257,7 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float) -> dict:
                             "resampled_0_5m_total": sum(per_hc_arc.values()),
                             "resampled_0_5m_per_uav": per_hc_arc},
         "total_turning_rad": {"total": sum(per_turn.values()), "per_uav": per_turn},
+        **formation_metrics(rows, scenario, dt_s, d_m, phi_tol_m, avoid_range_m),
         "ticks": len(rows),
         "sim_time_s": rows[-1].t_sim if rows else 0.0,
         "dt_s": dt_s,

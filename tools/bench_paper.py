@@ -25,6 +25,7 @@ from pathlib import Path
 
 from rich import box
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -175,15 +176,18 @@ def paper_table2() -> dict:
 
 
 def checks(ours: dict) -> dict[str, bool]:
-    """The paper's claims, tested on our numbers."""
+    """The paper's claims, tested on our numbers: heading changes counted per control tick (the
+    paper's way) and, labelled, on the path resampled every 0.5 m."""
     out: dict[str, bool] = {}
     for k, n in enumerate(NS):
         out[f"n={n}: O-APF path < T-APF path"] = ours["oapf"]["path_length_m"][k] < ours["tapf"]["path_length_m"][k]
-        h = {m: ours[m]["heading_changes"][k] for m in METHODS}
-        out[f"n={n}: heading changes O < I < T"] = h["oapf"] < h["iapf"] < h["tapf"]
-    red = ours["oapf"]["heading_changes_rate_over_t"][NS.index(5)]
-    out[f"n=5: O-APF heading-change reduction (T-X)/T >= {CLAIM_N5_HEADING_REDUCTION:.1%}"] = (
-        red is not None and red >= CLAIM_N5_HEADING_REDUCTION)
+        for key, label in (("heading_changes", "per tick"), ("heading_changes_resampled_0_5m", "0.5 m arc")):
+            h = {m: ours[m][key][k] for m in METHODS}
+            out[f"n={n}: heading changes ({label}) O < I < T"] = h["oapf"] < h["iapf"] < h["tapf"]
+    for key, label in (("heading_changes", "per tick"), ("heading_changes_resampled_0_5m", "0.5 m arc")):
+        red = ours["oapf"][f"{key}_rate_over_t"][NS.index(5)]
+        out[f"n=5: O-APF heading-change reduction ({label}) (T-X)/T >= {CLAIM_N5_HEADING_REDUCTION:.1%}"] = (
+            red is not None and red >= CLAIM_N5_HEADING_REDUCTION)
     return out
 
 
@@ -205,11 +209,11 @@ def print_table2(console: Console, ours: dict, paper: dict, source: str) -> None
              ("heading_changes", "Angle change [N]", "d",
               (("ours, per tick", "heading_changes"), ("ours, 0.5 m arc", "heading_changes_resampled_0_5m"))))
     for paper_key, title, fmt, our_rows in parts:
-        t = Table(title=f"Table 2, {title}, n = {ns} UAVs: the paper's and ours ({source})",
+        t = Table(title=escape(f"Table 2, {title}, n = {ns} UAVs: the paper's and ours ({source})"),
                   title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
         t.add_column("Algorithm")
         t.add_column("source")
-        t.add_column(f"{title.split(' [')[0]} ({ns})", justify="right")
+        t.add_column(escape(f"{title.split(' [')[0]} ({ns})"), justify="right")
         t.add_column("Rate (T-X)/X", justify="right")
         t.add_column("Rate (T-X)/T", justify="right")
         for m in METHODS:
@@ -231,12 +235,13 @@ def print_table2(console: Console, ours: dict, paper: dict, source: str) -> None
 
 
 def print_details(console: Console, records: list[dict]) -> None:
-    t = Table(title="Every metric, from the ground truth of each run record", title_justify="left",
-              box=box.SIMPLE_HEAD, pad_edge=False)
-    for name in ("method", "n", "suc-\ncess", "coll.\nobs/uav", "min\nsep [m]", "min\nclear [m]",
-                 "turning\n[rad]", "form.\nholds", "edge error\nmean/max [m]", "re-form\n[s]",
-                 "sim\n[s]"):
-        t.add_column(name, justify="left" if name == "method" else "right")
+    t = Table(title=escape("Every metric, from the ground truth of each run record (sep, clear: "
+                           "minima [m]; edge error [m]; re-form [s] after the last avoidance)"),
+              title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1),
+              collapse_padding=True)
+    for name in ("method", "n", "suc-\ncess", "coll.\no/u", "sep", "clear", "turn\n[rad]",
+                 "form\nholds", "edge err\nmean/max", "re-\nform", "sim\n[s]"):
+        t.add_column(escape(name), justify="left" if name == "method" else "right")
     fmt = lambda v, f=".2f": "-" if v is None else format(v, f)  # noqa: E731
     for r in records:
         err = r["formation_edge_error_m"]

@@ -51,7 +51,7 @@ def plot_trajectories(rows: Sequence[TickRow], scenario: Scenario, title: str, p
     ax.set_title(title, fontsize=10)
     ax.grid(True, linewidth=0.3)
     ax.legend(fontsize=7, loc="upper center", ncol=len(traj), frameon=False,
-              bbox_to_anchor=(0.5, -0.2))
+              bbox_to_anchor=(0.5, -0.3))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, bbox_inches="tight")

@@ -1,0 +1,141 @@
+"""The in-process evaluator: the world model, perception and planner of the distributed system,
+stepped in one process without Zenoh, for fast sweeps.
+
+It reproduces the lockstep world server (world/server.py) tick for tick, so a lockstep
+distributed run and an in-process run of the same scenario, planner, parameters and n give the
+same record. Per tick k:
+
+1. snapshot every UAV's (Kin, mode), mode arrived or flying (lost UAVs cannot occur here);
+2. build each UAV's state (world.frames.state_msg, header tick k, t_sim = k dt) and camera
+   (WorldSim.render, world.frames.camera_msg);
+3. each agent (agents.core.AgentCore) steps on its state, its camera and the neighbour states
+   of tick k-1 of every other UAV (agents.core.neighbour_msg; nothing at tick 0), exactly what a
+   live agent publishes before its command; arrived agents keep stepping and publishing, as in
+   the distributed system, but the world holds them;
+4. the commands of the UAVs that are not held are applied with WorldSim.step; a UAV reported
+   within eps_goal of its target becomes arrived and is held from then on;
+5. row k holds the snapshot, the commands and the events of the step.
+
+The loop ends when `until_done` and no UAV is flying, or at max_ticks = ceil(time_limit_factor *
+nominal time / dt); a final row holds the final state with no commands.
+
+Messages are passed as the same frozen objects the codec would decode (the codec keeps float64
+and array bytes exact), so an agent computes the same command from them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from agents.core import AgentCore, neighbour_msg
+from agents.params import PlannerParams
+from swarm import metrics
+from swarm.config import WorldParams
+from swarm.errors import ConfigError
+from swarm.messages import EventKind, Header, NeighbourState, UavMode
+from swarm.record import EventRow, TickRow, UavRow
+from swarm.scenario import Scenario
+from world.frames import camera_msg, state_msg
+from world.sim import WorldSim
+
+ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    planner: str = "oapf"
+    planner_params: PlannerParams = field(default_factory=PlannerParams)
+    world_params: WorldParams = field(default_factory=WorldParams)
+    until_done: bool = True
+    max_ticks: int | None = None  # None: ceil(time_limit_factor * nominal time / dt)
+    run: str = "eval"  # run id stamped into the message headers
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    rows: list[TickRow]
+    summary: dict  # metrics.summarise of the rows (the metric fields of summary.json)
+
+
+def max_ticks_for(scenario: Scenario, world_params: WorldParams) -> int:
+    """The world server's default tick limit: time_limit_factor x nominal time [ticks]."""
+    limit_s = world_params.time_limit_factor * scenario.nominal_time_s(world_params.v_max_mps)
+    return math.ceil(limit_s / world_params.dt_s)
+
+
+def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
+             progress: ProgressFn | None = None) -> list[TickRow]:
+    """Step the whole swarm in this process; returns the run record (as ticks.jsonl would hold it)."""
+    wp, pp = opts.world_params, opts.planner_params
+    if not math.isclose(wp.dt_s, pp.dt_s) or not math.isclose(wp.v_max_mps, pp.v_max_mps):
+        raise ConfigError(f"world dt_s={wp.dt_s}, v_max_mps={wp.v_max_mps} differ from the planner's "
+                          f"dt_s={pp.dt_s}, v_max_mps={pp.v_max_mps}; set both (swarm up --set does)")
+    ids = list(range(scenario.n))
+    cores = {i: AgentCore(i, opts.planner, pp) for i in ids}
+    max_ticks = opts.max_ticks if opts.max_ticks is not None else max_ticks_for(scenario, wp)
+    arrived: set[int] = set()
+    heard: dict[int, NeighbourState] = {}  # neighbour states of the previous tick, by sender
+    rows: list[TickRow] = []
+    seq = 0
+    with WorldSim(scenario, wp) as sim:
+        tick = 0
+        while True:
+            t_sim = tick * wp.dt_s
+            snapshot = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
+            cmds: dict[int, tuple[float, float]] = {}
+            published: dict[int, NeighbourState] = {}
+            for i in ids:
+                kin, mode = snapshot[i]
+                seq += 1
+                hdr = Header(opts.run, "world", seq, tick, t_sim)
+                state = state_msg(hdr, i, kin, mode, scenario)
+                cam = camera_msg(hdr, i, sim.render(i))
+                agent_hdr = Header(opts.run, f"uav-{i}", tick + 1, tick, t_sim)
+                published[i] = neighbour_msg(agent_hdr, state)
+                received = {j: m for j, m in heard.items() if j != i}
+                cmds[i] = cores[i].step(state, cam, received).vel_cmd_xy
+            heard = published
+
+            held = frozenset(arrived)
+            report = sim.step({i: c for i, c in cmds.items() if i not in held}, held)
+            events = []
+            for kind, a, b in report.new_collisions:
+                detail = f"uav {a}-{b}" if kind == "uav" else f"obstacle {b}"
+                events.append(EventRow(EventKind.COLLISION.value, a, detail))
+            for i in report.arrived:
+                if i not in arrived and i not in held:
+                    arrived.add(i)
+                    events.append(EventRow(EventKind.ARRIVAL.value, i, f"tick {tick + 1}"))
+            rows.append(_row(tick, wp.dt_s, snapshot, cmds, events))
+
+            tick += 1
+            if progress is not None:
+                progress(tick, max_ticks)
+            flying = [i for i in ids if i not in arrived]
+            if (opts.until_done and not flying) or tick >= max_ticks:
+                break
+        final = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
+        rows.append(_row(tick, wp.dt_s, final, {}, []))
+    return rows
+
+
+def evaluate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
+             progress: ProgressFn | None = None) -> Evaluation:
+    """`simulate`, then the metrics of summary.json on its record."""
+    rows = simulate(scenario, opts, progress)
+    return Evaluation(rows, summarise(rows, scenario, opts))
+
+
+def summarise(rows: list[TickRow], scenario: Scenario, opts: EvalOptions) -> dict:
+    pp = opts.planner_params
+    return metrics.summarise(rows, scenario, opts.world_params.dt_s, d_m=pp.d_m,
+                             phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m)
+
+
+def _row(tick: int, dt_s: float, snapshot, cmds: dict[int, tuple[float, float]],
+         events: list[EventRow]) -> TickRow:
+    uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value)
+                 for i, (kin, mode) in snapshot.items())
+    return TickRow(tick, tick * dt_s, uavs, tuple(events))
