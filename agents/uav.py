@@ -173,8 +173,8 @@ class Agent:
     def _wait_neighbours(self, tick: int) -> None:
         """Wait, at most nbr_wait_s, for the neighbour states of tick-1 that must come: those of
         UAVs whose cell (from the tick's directory) this agent has subscribed since before
-        tick-1. Zenoh keeps order on one link but not across links, so without this wait a
-        state could arrive just after it was needed."""
+        tick-1. With direct callbacks they are already here on one router; the wait keeps the
+        guarantee where order is not kept (several routers, other transports)."""
         if self._steps < 2:
             return
         settled = {c for c, since in self._cell_since.items() if since <= self._steps - 1}

@@ -103,7 +103,8 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         if "Unable to connect" in text:
             raise BusError(
                 f"no Zenoh router answers at {', '.join(cfg.connect)}; start `swarm up` first "
-                "or pass --connect with the router's endpoint"
+                "or pass --connect with the router's endpoint (a router open to other machines "
+                "also wants credentials: --auth-file)"
             ) from None
         raise BusError(f"cannot open a Zenoh session ({_short(exc)})") from None
 
@@ -234,7 +235,7 @@ class Bus:
                 return
             on_msg(msg)
 
-        sub = self.session.declare_subscriber(key_expr, callback)
+        sub = self.session.declare_subscriber(key_expr, _direct(callback))
         self._closables.append(sub)
         return sub
 
@@ -263,6 +264,7 @@ class Bus:
             if parsed is not None:
                 on_change(parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)
 
+        # liveliness changes are rare and their handlers may query the session: default thread
         sub = self.session.liveliness().declare_subscriber(
             keys.alive_pattern(self.run, role), callback, history=True
         )
@@ -314,6 +316,14 @@ class Bus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _direct(fn: Callable[[Any], None]) -> zenoh.handlers.Callback:
+    """Run a callback on Zenoh's receiving thread itself. zenoh-python's default hands each
+    subscriber's samples to a Python thread of its own, which costs a thread switch per sample
+    and loses the order between subscribers (a neighbour state sent before a command was seen
+    after the next tick's state). Our callbacks only decode and store, so they may run there."""
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def sent_by(sender: str) -> Callable[[str, Any], str | None]:

@@ -46,6 +46,12 @@ def _watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
+def _workers(count: int) -> int:
+    if not 0 <= count <= 8:
+        raise ConfigError(f"--render-workers {count}; choose 0 (render in the world's main thread) to 8")
+    return count
+
+
 def split_sets(assignments: list[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Route `name=value` to the planner, the world, or both (v_max_mps, dt_s, ... are shared)."""
     from agents.params import PlannerParams
@@ -109,6 +115,7 @@ def up(
     max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
+    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes (0: its main thread)")] = 1,
     observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
     observe_serve: Annotated[bool, typer.Option(
         help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
@@ -150,7 +157,7 @@ def up(
         timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
         world_sets=wsets, world_params=apply_overrides(WorldParams(), wsets),
         restart=restarts[restart], max_restarts=max_restarts,
-        chaos=tuple(chaos_rules.parse(chaos or "")),
+        chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=_tls_files(endpoints, tls_cert, tls_key),
     )
@@ -182,6 +189,7 @@ def world(
     from world.server import ClockMode, WorldOptions, serve
 
     _logging()
+    _workers(render_workers)
     _watch_parent(exit_with_parent)
     modes = {m.value: m for m in ClockMode}
     if clock not in modes:
@@ -288,9 +296,8 @@ def observe(
     serve: Annotated[bool, typer.Option(
         help="serve Rerun's gRPC endpoint; a viewer connects with rerun rerun+http://HOST:PORT/proxy")] = False,
     bind: Annotated[str, typer.Option(help="address --serve listens on (0.0.0.0: every interface)")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="port --serve listens on")] = 9876,
-    spawn: Annotated[bool, typer.Option(help="open a local Rerun viewer (or use the one on --viewer-port)")] = False,
-    viewer_port: Annotated[int, typer.Option(help="port of the local viewer --spawn starts")] = 9876,
+    port: Annotated[int, typer.Option(help="port of the served endpoint (--serve, --spawn)")] = 9876,
+    spawn: Annotated[bool, typer.Option(help="open a local Rerun viewer (a client of the served endpoint)")] = False,
     memory_limit: Annotated[str, typer.Option(
         help="memory for the served recording (late viewers) and the spawned viewer, e.g. 512MiB or 25%")] = "512MiB",
     image_hz: Annotated[float, typer.Option(help="camera frames per UAV per simulated second (0: no images)")] = 5.0,
@@ -315,7 +322,7 @@ def observe(
         raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
     opts = ObserveOptions(
         run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), save=save, serve=serve, serve_bind=bind,
-        serve_port=port, spawn=spawn, viewer_port=viewer_port, memory_limit=memory_limit,
+        serve_port=port, spawn=spawn, memory_limit=memory_limit,
         image_hz=image_hz, trail_hz=trail_hz, until_done=until_done, wait_s=wait,
         user=cred.user if cred else None, password=cred.password if cred else None,
         extra_json5=client_tls_json5(tls_ca) if tls_ca else (), ident=ident,
@@ -336,11 +343,12 @@ def bench_runtime(
     n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
+    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes")] = 1,
 ) -> None:
     """World tick split, command round trip and real-time factor of a real lockstep run."""
     from tools.bench_runtime import run
 
-    run(json_path=json_, n=n, planner=planner, scenario=scenario)
+    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
 
 
 @bench_app.command("agent")

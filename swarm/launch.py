@@ -6,6 +6,7 @@ import dataclasses
 import json
 import logging
 import os
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -15,17 +16,20 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from swarm import keys, metrics
-from swarm.bus import DEFAULT_ENDPOINT
+from swarm import keys, metrics, runs, security
+from swarm.bus import DEFAULT_ENDPOINT, sent_by
+from swarm.chaos import ChaosRule, ChaosSchedule
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
 from swarm.errors import SwarmError
-from swarm.messages import Status
+from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, read_ticks, write_json
 from swarm.scenario import Scenario
 from swarm.supervisor import ProcSpec, Restart, Supervisor
 
 log = logging.getLogger("swarm")
+
+OBSERVER_GRACE_S = 60.0  # an observer stopped at the end still writes and compacts its .rrd
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,22 @@ class UpOptions:
     restart: Restart = Restart.NEVER
     max_restarts: int = 3
     extra_specs: tuple[ProcSpec, ...] = ()
+    chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/chaos.py)
+    render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
     router_json5: tuple[tuple[str, str], ...] = ()
+    # an observer started with the swarm (swarm/observer.py): local viewer, served, recorded
+    observe: bool = False
+    observe_serve: bool = False
+    record: Path | None = None
+    # router authentication and access control (swarm/security.py); None: on when any listen
+    # endpoint is reachable from other machines
+    auth: bool | None = None
+    auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
+    tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
+
+    @property
+    def auth_on(self) -> bool:
+        return security.reachable_from_elsewhere(self.listen) if self.auth is None else self.auth
 
 
 def new_run_id(scenario_name: str) -> str:
@@ -70,27 +89,54 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
     world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
-                  *(a for s in o.world_sets for a in ("--set", s)))
+                  "--render-workers", str(o.render_workers), *(a for s in o.world_sets for a in ("--set", s)))
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
-                      restart=o.restart, max_restarts=o.max_restarts)]
+                      restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
     for i in range(o.n):
         args = (*common, "--id", str(i), "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s)))
         table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
+    table.extend(observer_specs(o, run_dir, connect))
     table.extend(o.extra_specs)
     return table
 
 
+def auth_files(o: UpOptions, run_dir: Path) -> security.AuthFiles | None:
+    if not o.auth_on:
+        return None
+    folder = o.auth_dir or run_dir / "auth"
+    return security.AuthFiles(folder, folder / security.DICTIONARY_FILE)
+
+
+def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
+    """The observer row when one was asked for; it reads with the observer credentials."""
+    if not (o.observe or o.observe_serve or o.record):
+        return []
+    args = ["--run", o.run_id, "--connect", connect, "--exit-with-parent", "--ident", "0", "--until-done"]
+    args += ["--spawn"] if o.observe else []
+    args += ["--serve"] if o.observe_serve else []
+    args += ["--save", str(o.record.resolve())] if o.record else []
+    files = auth_files(o, run_dir)
+    if files is not None:
+        args += ["--auth-file", str(files.credentials(security.OBSERVER_USER))]
+    return [ProcSpec("observer", "swarm.observer", tuple(args), keys.Role.OBSERVER, "0")]
+
+
 class _Progress:
-    """The world's latest status, kept by a bus callback."""
+    """The world's latest status and simulated time, kept by bus callbacks."""
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.status: Status | None = None
+        self.t_sim_s = 0.0
 
     def on_status(self, msg: Status) -> None:
         with self.lock:
             self.status = msg
+
+    def on_tick(self, msg: Tick) -> None:
+        with self.lock:
+            self.t_sim_s = msg.header.t_sim
 
 
 def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
@@ -106,17 +152,43 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         "world_params": dataclasses.asdict(o.world_params),
     })
     t_wall0 = time.monotonic()
-    sup = Supervisor(o.run_id, run_dir, o.listen, clock, o.router_json5)
+    files = auth_files(o, run_dir)
+    router_json5 = o.router_json5
+    if files is not None:
+        security.ensure_credentials(files.folder)
+        router_json5 = (*security.router_json5(files, o.tls), *router_json5)
+    elif security.reachable_from_elsewhere(o.listen):
+        console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
+                      "anyone who reaches it can send commands (drop --no-auth)")
+    saved_env = os.environ.get(security.AUTH_FILE_ENV)
+    if files is not None:  # the children (world, agents) authenticate as the swarm user
+        os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
+    try:
+        sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)
+    except BaseException:
+        _restore_env(saved_env)
+        raise
     progress = _Progress()
-    sup.bus.subscribe(keys.STATUS, progress.on_status)
+    sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
+    sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
+    runs.register(o.run_id, run_dir)
     table = process_table(o, run_dir, local_endpoint(o.listen[0]))
+    # an observer subscribes before the world starts, so a recording holds every tick
+    first = [s for s in table if s.role is keys.Role.OBSERVER]
     interrupted = False
     try:
-        for spec in table:
+        for spec in first:
             sup.spawn(spec)
+        sup.wait_alive(first, timeout_s=60.0)
+        for spec in table:
+            if spec not in first:
+                sup.spawn(spec)
         sup.wait_alive(table, timeout_s=60.0)
         console.print(f"[bold]run {o.run_id}[/]: world + {o.n} agents alive ({o.planner}, {o.clock}); "
                       f"record in {run_dir}")
+        if security.reachable_from_elsewhere(o.listen):
+            for line in security.attach_instructions(o.listen, o.run_id, files, socket.gethostname()):
+                console.print(line, highlight=False, soft_wrap=True)
         if on_started is not None:
             on_started(sup)
         _watch(sup, o, progress, console, clock, t_wall0)
@@ -124,8 +196,12 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         interrupted = True
         console.print("interrupted: stopping every process")
     finally:
-        sup.stop()
+        sup.stop([n for n in sup.children if n not in {s.name for s in first}])
+        if first:  # last, with time to finish and compact its recording
+            sup.stop([s.name for s in first], grace_s=OBSERVER_GRACE_S)
         sup.close()
+        runs.unregister(o.run_id)
+        _restore_env(saved_env)
     summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0)
     summary["interrupted"] = interrupted
     write_json(run_dir / SUMMARY_FILE, summary)
@@ -133,13 +209,27 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     return summary
 
 
+def _restore_env(saved: str | None) -> None:
+    if saved is None:
+        os.environ.pop(security.AUTH_FILE_ENV, None)
+    else:
+        os.environ[security.AUTH_FILE_ENV] = saved
+
+
 def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console, clock: Clock,
            t0: float) -> None:
     last_print = -1.0
+    chaos = ChaosSchedule(list(o.chaos), o.seed)
     while True:
         for child in sup.poll():
             console.print(f"{child.spec.name} (pid {child.pid}) exited with {child.exit_codes[-1]}, "
                           f"restarts {child.restarts}, now {child.state}")
+        with progress.lock:
+            t_sim = progress.t_sim_s
+        running = [n for n, c in sup.children.items() if c.state == "running"]
+        for name, rule in chaos.due(t_sim, running):
+            console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
+            sup.signal(name, rule.sig)
         world = sup.children["world"]
         if world.state == "exited":
             if world.exit_codes[-1] != 0:

@@ -48,9 +48,9 @@ class Tick:
     """World -> all: tick `header.tick` begins; its states and cameras follow.
 
     `nbr_cells` is a directory, not ground truth: (uav_id, cx, cy) of the cell each agent said,
-    in its command for the previous tick, that it published its neighbour state on. Zenoh does
-    not order samples across links, so an agent uses it to wait for exactly the neighbour
-    states of the previous tick that it must have.
+    in its command for the previous tick, that it published its neighbour state on. An agent
+    uses it to wait for exactly the neighbour states of the previous tick that it must have,
+    so it never plans on a partial set even where sample order is not kept.
     """
 
     header: Header

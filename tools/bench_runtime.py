@@ -62,14 +62,16 @@ def _wait_port(port: int, timeout_s: float) -> bool:
     return False
 
 
-def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console) -> dict:
+def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
+            render_workers: int = 1) -> dict:
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
     run_dir = work_dir / run_id
     up = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done", "--planner", planner,
-         "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id],
+         "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
+         "--render-workers", str(render_workers)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     pong = None
     try:
@@ -98,7 +100,8 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
     frames = [n] * len(timing["render_ms"])
     loop_s = sum(timing["tick_ms"]) / 1e3
     return {
-        "n": n, "planner": planner, "scenario": scenario, "success": summary["success"],
+        "n": n, "planner": planner, "scenario": scenario, "render_workers": render_workers,
+        "success": summary["success"],
         "ticks": len(timing["tick_ms"]), "sim_time_s": summary["sim_time_s"],
         "render_ms_per_frame": stats(np.asarray(timing["render_ms"]) / np.asarray(frames)),
         "render_ms": stats(timing["render_ms"]),
@@ -113,11 +116,13 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
     }
 
 
-def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper") -> dict:
+def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper",
+        render_workers: int = 1) -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
-        r = measure(n, planner, scenario, Path(tmp), console)
-    t = Table(title=f"swarm bench runtime: {n} UAVs, 128 x 128 cameras, lockstep, {planner}")
+        r = measure(n, planner, scenario, Path(tmp), console, render_workers)
+    t = Table(title=f"swarm bench runtime: {n} UAVs, 128 x 128 cameras, lockstep, {planner}, "
+                    f"{render_workers} render worker(s)")
     t.add_column("figure")
     t.add_column("p50", justify="right")
     t.add_column("p99", justify="right")
