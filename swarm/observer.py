@@ -1,0 +1,750 @@
+"""The observer: the whole swarm in Rerun, live, saved to an .rrd, or served to a viewer elsewhere.
+
+`python -m swarm.observer --help` (or `swarm observe`) lists the options; `observe(opts)` is the
+typed entry. The only module that imports Rerun.
+
+It only reads: Zenoh callbacks decode (`Bus.subscribe`) and store (a bounded FIFO for small
+messages, a byte-bounded buffer for the camera frames the image rate picks) and never block, so
+a late, departing or killed observer changes nothing for the swarm. One logging thread turns
+what is stored into Rerun rows, each stamped with the message's own `header.tick` ("tick") and
+`header.t_sim` ("sim_time"); Rerun's wall-clock `log_time` / `log_tick` timelines are off. It
+subscribes to ticks, status, states, debug, events and (unless `image_hz` is 0) cameras, not
+to commands or neighbour states.
+
+Entity paths (mirroring the key expressions):
+
+    world/obstacles                    static: cylinders and boxes of the scenario as loaded
+    world/uav/{id}                     position and label, every state
+    world/uav/{id}/target              static: the UAV's formation slot
+    world/uav/{id}/trail               the last `trail_points` positions sampled at `trail_hz`
+    world/uav/{id}/forces              arrows f_att, f_rep, f_int, v_cmd (length clamped), every debug
+    world/uav/{id}/sub_goal            the planner's sub-goal (cleared when it has none)
+    world/uav/{id}/links               lines to the neighbours the planner used
+    world/uav/{id}/riskiest            the remembered obstacle of highest risk
+    world/uav/{id}/camera              pinhole (static) and pose, at `image_hz`
+    world/uav/{id}/camera/depth        depth image [mm], at `image_hz`
+    world/uav/{id}/camera/seg          segmentation image (annotation context on `world`)
+    metrics/min_separation_m           smallest UAV-UAV distance of the tick
+    metrics/formation_error_m          largest design-edge error ||p_i - p_j| - d| of the tick
+    metrics/path_length_m              path flown so far, one series per UAV
+    metrics/heading_changes            heading changes (> 5 degrees) so far, one series per UAV
+    metrics/risk/{id}                  risk of the riskiest remembered obstacle
+    events                             collision, arrival, lost, restarted, ... as text log rows
+
+Rates are in simulated time, so a recording does not depend on the machine's speed. Memory is
+bounded: the FIFO, the frame buffer, the recent ticks and the trails have fixed sizes, rows
+are sent to the sinks as they are made, and a served recording keeps at most `memory_limit` for
+late viewers (Rerun drops the oldest data, never the static data). If the logging thread falls
+behind, the oldest waiting messages are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# Rerun's analytics pipeline (re_analytics, 0.41) does not start where `CI` is set: it has no
+# RERUN_* switch, and `rerun analytics disable` would change the user's global configuration.
+# `TELEMETRY_ENABLED=false` keeps its OpenTelemetry exporter off. Set before Rerun is imported,
+# inherited by the viewer this process spawns. The SDK itself opens no connection to any host.
+RERUN_PRIVACY_ENV = {"CI": "1", "TELEMETRY_ENABLED": "false"}
+for _k, _v in RERUN_PRIVACY_ENV.items():
+    os.environ.setdefault(_k, _v)
+# The live .rrd is written without a footer on purpose (see compact_rrd): no warning for that.
+os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+from swarm import keys, metrics, scenario  # noqa: E402
+from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, live_runs  # noqa: E402
+from swarm.clock import Clock, WallClock  # noqa: E402
+from swarm.errors import BusError, ConfigError, ScenarioError  # noqa: E402
+from swarm.messages import (  # noqa: E402
+    SEG_OBSTACLE_BASE,
+    Camera,
+    Debug,
+    Event,
+    EventKind,
+    Status,
+    Tick,
+    UavMode,
+    UavState,
+)
+
+log = logging.getLogger("observer")
+
+APP_ID = "swarm"
+DEFAULT_GRPC_PORT = 9876
+_FIFO_LEN = 10_000  # small messages waiting for the logging thread (about 1-2 KiB each decoded)
+_ARROW_MAX_M = 4.0  # force arrows are drawn |f| long, clamped to this [m]
+_TICKS_KEPT = 100  # debug (lowest priority) may arrive many ticks after its states when busy
+DRAIN_S = 5.0  # asked to stop before the run's end (until_done): how long to wait for it
+WORLD_GONE_S = 10.0  # without its final event, a world whose token is gone this long has ended
+_FRAME_BYTES = 32 * 1024 * 1024  # picked camera frames waiting (64 KiB each at 128 x 128)
+
+
+@dataclass(frozen=True)
+class ObserveOptions:
+    run: str | None = None  # None: the one run with a live world on the router
+    connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    save: Path | None = None  # write an .rrd
+    serve: bool = False  # serve Rerun's gRPC endpoint for viewers elsewhere
+    serve_bind: str = "127.0.0.1"
+    serve_port: int = DEFAULT_GRPC_PORT
+    spawn: bool = False  # open a local viewer, a client of the served endpoint (loopback unless --serve)
+    memory_limit: str = "512MiB"  # the served recording's buffer and the spawned viewer's memory
+    image_hz: float = 5.0  # camera frames per UAV per simulated second; 0: no images at all
+    trail_hz: float = 1.0  # trail samples per simulated second
+    trail_points: int = 300  # samples a trail keeps
+    until_done: bool = False  # exit once the run is over (final status, or the world is gone)
+    wait_s: float = 30.0  # how long to wait for the router and for a live run
+    user: str | None = None  # Zenoh credentials (a router reachable from elsewhere needs them)
+    password: str | None = None
+    extra_json5: tuple[tuple[str, str], ...] = ()  # e.g. the TLS root CA
+    ident: str = ""  # liveliness id (default: the pid)
+    lease_ms: int = 1000  # a frozen observer is dropped by the router after about 0.75 s
+    nice: int = 10  # niceness added to this process once its viewer runs: the swarm has the CPU first
+
+    def __post_init__(self) -> None:
+        if not (self.save or self.serve or self.spawn):
+            raise ConfigError("the observer needs a sink: pass --save FILE.rrd, --serve and/or --spawn")
+        if self.image_hz < 0 or self.trail_hz <= 0 or self.trail_points < 2:
+            raise ConfigError(f"rates must be positive (image_hz {self.image_hz} >= 0, trail_hz "
+                              f"{self.trail_hz} > 0, trail_points {self.trail_points} >= 2)")
+
+
+# --- pure helpers (no I/O) ------------------------------------------------------------------
+
+_PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
+                     [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]],
+                    dtype=np.uint8)
+_LOST_COLOUR = (90, 90, 90)
+_OBSTACLE_COLOUR = (150, 110, 80)
+_EVENT_LEVEL = {EventKind.COLLISION.value: "ERROR", EventKind.LOST.value: "WARN",
+                EventKind.REJECTED.value: "WARN", EventKind.RESTARTED.value: "INFO",
+                EventKind.ARRIVAL.value: "INFO", EventKind.STARTED.value: "INFO",
+                EventKind.FINISHED.value: "INFO"}
+
+
+def uav_colour(uav_id: int) -> tuple[int, int, int]:
+    return tuple(int(c) for c in _PALETTE[uav_id % len(_PALETTE)])
+
+
+def next_sample_t(t_sim: float, hz: float) -> float:
+    """The first time on the 1/hz grid strictly after `t_sim` [s] (so picks are deterministic)."""
+    return (math.floor(t_sim * hz + 1e-6) + 1) / hz
+
+
+def clamp_arrow(v: tuple[float, float], max_m: float = _ARROW_MAX_M) -> tuple[float, float, float]:
+    n = math.hypot(v[0], v[1])
+    s = 1.0 if n <= max_m else max_m / n
+    return (v[0] * s, v[1] * s, 0.0)
+
+
+def camera_rotation(yaw_rad: float) -> np.ndarray:
+    """Columns: the camera's right, down and forward axes in the world (Rerun's RDF frame)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[s, 0.0, c], [-c, 0.0, s], [0.0, -1.0, 0.0]])
+
+
+class TickMetrics:
+    """Per-tick metrics from the states of one tick, via `swarm.metrics` (no Rerun)."""
+
+    def __init__(self) -> None:
+        self.prev_xy: dict[int, np.ndarray] = {}
+        self.path_m: dict[int, float] = {}
+        self.last_heading: dict[int, float] = {}
+        self.heading_changes: dict[int, int] = {}
+        self._edges: list[tuple[int, int]] | None = None
+        self._edge_ids: list[int] = []
+
+    def update(self, states: dict[int, UavState]) -> dict[str, float]:
+        """Metrics after the tick whose states are `states` (uav id -> state)."""
+        ids = sorted(states)
+        xy = {i: np.array(states[i].pos_world[:2]) for i in ids}
+        for i in ids:
+            prev = self.prev_xy.get(i)
+            if prev is not None:
+                step = np.stack([prev, xy[i]])
+                self.path_m[i] = self.path_m.get(i, 0.0) + metrics.path_length_m(step)
+                psi = metrics.headings_rad(step)
+                if len(psi):
+                    last = self.last_heading.get(i)
+                    turn = metrics.wrap_rad(np.array([psi[0] - last]))[0] if last is not None else 0.0
+                    if abs(turn) > math.radians(metrics.HEADING_CHANGE_DEG):
+                        self.heading_changes[i] = self.heading_changes.get(i, 0) + 1
+                    self.last_heading[i] = float(psi[0])
+            self.path_m.setdefault(i, 0.0)
+            self.heading_changes.setdefault(i, 0)
+            self.prev_xy[i] = xy[i]
+        out: dict[str, float] = {}
+        if len(ids) >= 2:
+            out["min_separation_m"] = metrics.min_separation_m({i: xy[i][None] for i in ids})
+        if self._edges is None or any(i not in states for i in self._edge_ids):
+            self._edge_ids = ids
+            self._edges = metrics.design_edges([states[i].start_xy for i in ids])
+        if self._edges and all(i in states for i in self._edge_ids):
+            pos = np.stack([xy[i] for i in self._edge_ids])[None]
+            err = np.abs(metrics.edge_lengths_m(pos, self._edges) - metrics.D_M)
+            out["formation_error_m"] = float(err.max())
+        return out
+
+
+# --- the observer ---------------------------------------------------------------------------
+
+class _Inbox:
+    """What the Zenoh callbacks store for the logging thread. Callbacks never block."""
+
+    def __init__(self, image_hz: float, clock: Clock) -> None:
+        self.clock = clock
+        self.cv = threading.Condition()
+        self.fifo: deque = deque(maxlen=_FIFO_LEN)
+        self.frames: deque = deque()  # frames picked by the image rate, at most _FRAME_BYTES
+        self._frame_bytes = 0
+        self.dropped = 0
+        self._image_hz = image_hz
+        self._next_frame_t: dict[int, float] = {}
+        self.world_gone_at: float | None = None  # when the world's token went (None: there or never seen)
+
+    def put(self, msg: object) -> None:
+        with self.cv:
+            if len(self.fifo) == self.fifo.maxlen:
+                self.dropped += 1
+            self.fifo.append(msg)
+            self.cv.notify()
+
+    def on_camera(self, msg: Camera) -> None:
+        t = msg.header.t_sim
+        with self.cv:
+            if t + 1e-9 < self._next_frame_t.get(msg.uav_id, -math.inf):
+                return
+            self._next_frame_t[msg.uav_id] = next_sample_t(t, self._image_hz)
+            self.frames.append(msg)
+            self._frame_bytes += msg.depth_mm.nbytes + msg.seg.nbytes
+            while self._frame_bytes > _FRAME_BYTES:  # the logging thread fell behind: oldest go
+                old = self.frames.popleft()
+                self._frame_bytes -= old.depth_mm.nbytes + old.seg.nbytes
+                self.dropped += 1
+            self.cv.notify()
+
+    def on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
+        if role is keys.Role.WORLD:
+            with self.cv:
+                self.world_gone_at = None if alive else self.clock.now_s()
+                self.cv.notify()
+
+    def take(self, timeout_s: float) -> tuple[list, list[Camera]]:
+        with self.cv:
+            if not self.fifo and not self.frames:
+                self.cv.wait(timeout_s)
+            msgs = list(self.fifo)
+            self.fifo.clear()
+            frames = list(self.frames)
+            self.frames.clear()
+            self._frame_bytes = 0
+        return msgs, frames
+
+
+class Observer:
+    """Streams one run to Rerun: `step()` logs what arrived, `finish()` the rest; `observe()`
+    is the loop around it."""
+
+    def __init__(self, opts: ObserveOptions, run: str, clock: Clock | None = None):
+        self.o = opts
+        self.run_id = run
+        self.clock = clock or WallClock()
+        self.rec = rr.RecordingStream(APP_ID, recording_id=run)
+        self.rec.set_log_time_enabled(False)
+        self.rec.set_log_tick_enabled(False)
+        self.viewer: subprocess.Popen | None = None
+        self.served_url: str | None = None
+        self.rec.set_sinks(*self._sinks())
+        if opts.spawn:
+            self.viewer = start_viewer(self._local_url(), opts.memory_limit)
+        self.rec.send_recording_name(f"swarm run {run}")
+        self.inbox = _Inbox(opts.image_hz, self.clock)
+        self.metrics = TickMetrics()
+        self.ticks: dict[int, dict[int, UavState]] = {}  # the last few ticks' states, by uav id
+        self.scenario_tried = False
+        self.metrics_done_tick: int | None = None
+        self.ids: set[int] = set()
+        self.trails: dict[int, deque] = {}
+        self.next_trail_t: dict[int, float] = {}
+        self.pinholes: set[int] = set()
+        self.styled: set[int] = set()
+        self.modes: dict[int, str] = {}
+        self.sub_goals: dict[int, tuple | None] = {}
+        self.had_links: dict[int, bool] = {}
+        self.had_risky: dict[int, bool] = {}
+        self.series_ids: tuple[int, ...] = ()
+        self.debug_unanchored = 0
+        self.pending_debug: deque = deque(maxlen=_FIFO_LEN)
+        self.obstacles: tuple[scenario.Obstacle, ...] | None = None
+        self.blueprint_ids: tuple[int, ...] = ()
+        self.finished = False
+        self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms,
+                                     extra_json5=opts.extra_json5, user=opts.user,
+                                     password=opts.password), run, f"observer-{opts.ident or os.getpid()}")
+        try:
+            ib = self.inbox
+            for topic in (keys.TICK, keys.STATUS, keys.STATE, keys.DEBUG, keys.EVENTS):
+                self.bus.subscribe(topic, ib.put)
+            if opts.image_hz > 0:
+                self.bus.subscribe(keys.CAMERA, ib.on_camera)
+            self.bus.watch_alive(ib.on_alive, keys.Role.WORLD)
+            self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            self.bus.declare_alive(keys.Role.OBSERVER, opts.ident or os.getpid())
+        except BaseException:
+            self.close()
+            raise
+
+    # --- sinks ---------------------------------------------------------------------------
+    def _sinks(self) -> list:
+        o = self.o
+        sinks: list = []
+        if o.save is not None:
+            o.save.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(o.save), write_footer=False))  # compact_rrd adds it at the end
+        if o.serve or o.spawn:
+            # A local viewer too is a client of this server: whatever happens to the viewer, what
+            # waits for it is bounded by memory_limit (a push sink to a closed viewer would buffer
+            # without limit).
+            bind = o.serve_bind if o.serve else "127.0.0.1"
+            _check_port_free(bind, o.serve_port)  # Rerun's server thread would fail later, quietly
+            sinks.append(rr.GrpcServerSink(bind_ip=bind, port=o.serve_port, server_memory_limit=o.memory_limit))
+            host = socket.gethostname() if bind in ("0.0.0.0", "::") else bind
+            self.served_url = f"rerun+http://{host if ':' not in host else f'[{host}]'}:{o.serve_port}/proxy"
+        return sinks
+
+    def _local_url(self) -> str:
+        bind = self.o.serve_bind if self.o.serve else "127.0.0.1"
+        host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+        return f"rerun+http://{host if ':' not in host else f'[{host}]'}:{self.o.serve_port}/proxy"
+
+    # --- static things -------------------------------------------------------------------
+    def _log_scenario(self) -> None:
+        """Obstacles from the world's scenario queryable (asked once, when its first tick is here)."""
+        self.scenario_tried = True
+        payload = self.bus.fetch(keys.scenario_key(self.run_id), timeout_s=2.0)
+        if payload is None:
+            log.warning("no scenario on %s: obstacles are not shown", keys.scenario_key(self.run_id))
+            return
+        try:
+            sc = scenario.parse(payload.decode("utf-8", errors="replace"), f"run {self.run_id}'s scenario")
+        except ScenarioError as exc:
+            log.warning("the world's scenario is not a TOML scenario (%s): obstacles are not shown", exc)
+            return
+        self.obstacles = sc.obstacles
+        cyl = [ob for ob in sc.obstacles if ob.shape == "cylinder"]
+        box = [ob for ob in sc.obstacles if ob.shape == "box"]
+        idx = {id(ob): j for j, ob in enumerate(sc.obstacles)}
+        if cyl:
+            self.rec.log("world/obstacles/cylinders", rr.Cylinders3D(
+                lengths=[ob.height_m for ob in cyl], radii=[ob.radius_m for ob in cyl],
+                centers=[(ob.x_m, ob.y_m, ob.height_m / 2) for ob in cyl], colors=[_OBSTACLE_COLOUR],
+                labels=[f"obstacle {idx[id(ob)]}" for ob in cyl], show_labels=False,
+                class_ids=[SEG_OBSTACLE_BASE + idx[id(ob)] for ob in cyl]), static=True)
+        if box:
+            self.rec.log("world/obstacles/boxes", rr.Boxes3D(
+                sizes=[ob.size_m for ob in box], centers=[(ob.x_m, ob.y_m, ob.size_m[2] / 2) for ob in box],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=ob.yaw_rad) for ob in box],
+                colors=[_OBSTACLE_COLOUR], labels=[f"obstacle {idx[id(ob)]}" for ob in box], show_labels=False,
+                fill_mode="solid"), static=True)
+        self._log_annotations()
+
+    def _log_annotations(self) -> None:
+        """Segmentation labels: 0 ground/sky, 1 + uav id, SEG_OBSTACLE_BASE + obstacle index."""
+        infos = [rr.AnnotationInfo(id=0, label="ground / sky", color=(40, 40, 40))]
+        infos += [rr.AnnotationInfo(id=1 + i, label=f"uav {i}", color=uav_colour(i)) for i in sorted(self.ids)]
+        infos += [rr.AnnotationInfo(id=SEG_OBSTACLE_BASE + j, label=f"obstacle {j}", color=_OBSTACLE_COLOUR)
+                  for j in range(len(self.obstacles or ()))]
+        self.rec.log("world", rr.AnnotationContext(infos), static=True)
+
+    def _new_uavs(self, ids: set[int]) -> None:
+        new = ids - self.ids
+        if not new:
+            return
+        self.ids |= new
+        self._log_annotations()
+        self.blueprint_ids = tuple(sorted(self.ids))
+        self.rec.send_blueprint(default_blueprint(self.blueprint_ids), make_active=True, make_default=True)
+
+    # --- the loop --------------------------------------------------------------------------
+    def _time(self, tick: int, t_sim: float) -> None:
+        self.rec.set_time("tick", sequence=tick)
+        self.rec.set_time("sim_time", duration=t_sim)
+
+    def step(self, timeout_s: float = 0.1) -> int:
+        """Log what arrived (waiting up to `timeout_s` for something); returns messages handled."""
+        msgs, frames = self.inbox.take(timeout_s)
+        for m in msgs:
+            if isinstance(m, UavState):
+                self._on_state(m)
+            elif isinstance(m, Debug):
+                self.pending_debug.append(m)
+            elif isinstance(m, Tick):
+                self._new_uavs(set(m.live) | set(self.ticks.get(m.header.tick, {})))
+                if not self.scenario_tried:
+                    self._log_scenario()
+            elif isinstance(m, Event):
+                self._on_event(m)
+            elif isinstance(m, Status):
+                self._on_status(m)
+        for f in frames:
+            self._on_camera(f)
+        self._flush_debug()
+        return len(msgs) + len(frames)
+
+    def _flush_debug(self, force: bool = False) -> None:
+        """Log the debug messages whose tick's states are all here. Zenoh keeps no order across
+        keys: an agent's debug of tick k can arrive before the world's states of tick k (which
+        give its position and its neighbours'), or many ticks later (lowest priority). States of
+        tick k all arrive before any of tick k+1 (one publisher session, one priority)."""
+        newest = max(self.ticks) if self.ticks else None
+        waiting: deque = deque(maxlen=self.pending_debug.maxlen)
+        for d in self.pending_debug:
+            states = self.ticks.get(d.header.tick, {})
+            complete = bool(self.ids) and self.ids <= set(states)
+            if force or complete or (newest is not None and d.header.tick < newest):
+                self._on_debug(d)
+            else:
+                waiting.append(d)
+        self.pending_debug = waiting
+
+    def _style(self, i: int) -> None:
+        """Static look of UAV `i`'s entities, logged once: the rows per tick then carry only what
+        changes (a Rerun row costs about 20 us per component in Python)."""
+        c = uav_colour(i)
+        static = [
+            (f"world/uav/{i}", rr.Points3D.from_fields(radii=[0.35], colors=[c], class_ids=[1 + i])),
+            (f"world/uav/{i}/trail", rr.LineStrips3D.from_fields(radii=[0.05], colors=[c])),
+            (f"world/uav/{i}/forces", rr.Arrows3D.from_fields(
+                colors=[(40, 160, 40), (220, 50, 50), (60, 120, 230), (240, 240, 240)], radii=[0.04],
+                labels=["f_att", "f_rep", "f_int", "v_cmd"], show_labels=False)),
+            (f"world/uav/{i}/links", rr.LineStrips3D.from_fields(radii=[0.03], colors=[c])),
+            (f"world/uav/{i}/sub_goal", rr.Points3D.from_fields(radii=[0.2], colors=[(255, 200, 0)],
+                                                                labels=[f"sub-goal {i}"])),
+            (f"world/uav/{i}/riskiest", rr.Points3D.from_fields(colors=[(255, 120, 0)])),
+        ]
+        for path, arch in static:
+            self.rec.log(path, arch, static=True)
+
+    def _on_state(self, s: UavState) -> None:
+        h = s.header
+        if h.tick not in self.ticks:
+            self._finish_tick()
+            self.ticks[h.tick] = {}
+            while len(self.ticks) > _TICKS_KEPT:
+                del self.ticks[min(self.ticks)]
+        self.ticks[h.tick][s.uav_id] = s
+        i = s.uav_id
+        if i not in self.styled:
+            self.styled.add(i)
+            self._style(i)
+            self.rec.log(f"world/uav/{i}/target", rr.Points3D([(*s.target_xy, s.pos_world[2])], radii=[0.25],
+                                                               colors=[uav_colour(i)], labels=[f"t{i}"]), static=True)
+        self._time(h.tick, h.t_sim)
+        pos = np.array([s.pos_world])
+        if self.modes.get(i) != s.mode:  # the label says the mode; it is sent when it changes
+            self.modes[i] = s.mode
+            label = f"uav {i}" + ("" if s.mode == UavMode.FLYING.value else f" ({s.mode})")
+            self.rec.log(f"world/uav/{i}", rr.Points3D.from_fields(positions=pos, labels=[label]))
+        else:
+            self.rec.log(f"world/uav/{i}", rr.Points3D.from_fields(positions=pos))
+        if h.t_sim + 1e-9 >= self.next_trail_t.get(i, -math.inf):
+            self.next_trail_t[i] = next_sample_t(h.t_sim, self.o.trail_hz)
+            trail = self.trails.setdefault(i, deque(maxlen=self.o.trail_points))
+            trail.append(s.pos_world)
+            if len(trail) >= 2:
+                self.rec.log(f"world/uav/{i}/trail", rr.LineStrips3D.from_fields(strips=[np.array(trail)]))
+
+    def _finish_tick(self) -> None:
+        """Metrics of the newest tick whose states are here (called when a newer one begins)."""
+        if not self.ticks or self.metrics_done_tick == max(self.ticks):
+            return
+        self.metrics_done_tick = max(self.ticks)
+        states = self.ticks[self.metrics_done_tick]
+        if not states:
+            return
+        any_state = next(iter(states.values()))
+        self._time(any_state.header.tick, any_state.header.t_sim)
+        m = self.metrics.update(states)
+        for name, value in m.items():
+            self.rec.log(f"metrics/{name}", rr.Scalars(value))
+        ids = sorted(self.metrics.path_m)
+        if tuple(ids) != self.series_ids:  # one series per UAV, named once
+            self.series_ids = tuple(ids)
+            names = [f"uav {i}" for i in ids]
+            colours = [uav_colour(i) for i in ids]
+            for path in ("metrics/path_length_m", "metrics/heading_changes"):
+                self.rec.log(path, rr.SeriesLines(names=names, colors=colours), static=True)
+        self.rec.log("metrics/path_length_m", rr.Scalars([self.metrics.path_m[i] for i in ids]))
+        self.rec.log("metrics/heading_changes", rr.Scalars([float(self.metrics.heading_changes[i]) for i in ids]))
+
+    def _on_debug(self, d: Debug) -> None:
+        i = d.uav_id
+        states = self.ticks.get(d.header.tick, {})
+        own = states.get(i)
+        if own is None:
+            self.debug_unanchored += 1
+            return  # its state is not here (late join or dropped): nothing to anchor the arrows to
+        self._time(d.header.tick, d.header.t_sim)
+        p = own.pos_world
+        vectors = [clamp_arrow(d.f_att), clamp_arrow(d.f_rep), clamp_arrow(d.f_int), clamp_arrow(d.vel_cmd_xy)]
+        self.rec.log(f"world/uav/{i}/forces", rr.Arrows3D.from_fields(origins=np.array([p] * 4),
+                                                                      vectors=np.array(vectors)))
+        sub = None if d.sub_goal_xy is None else (d.sub_goal_xy[0], d.sub_goal_xy[1], p[2])
+        if sub != self.sub_goals.get(i, "unset"):  # a sub-goal holds still: sent when it changes
+            self.sub_goals[i] = sub
+            self.rec.log(f"world/uav/{i}/sub_goal", rr.Points3D.cleared() if sub is None
+                         else rr.Points3D.from_fields(positions=np.array([sub])))
+        strips = [np.array([p, (states[j].pos_world[0], states[j].pos_world[1], p[2])])
+                  for j in d.neighbours if j in states]
+        if strips or self.had_links.get(i):
+            self.had_links[i] = bool(strips)
+            self.rec.log(f"world/uav/{i}/links", rr.LineStrips3D.from_fields(strips=strips) if strips
+                         else rr.LineStrips3D.cleared())
+        if len(d.obstacles):
+            k = int(np.argmax(d.obstacles[:, 3]))
+            x, y, r, risk = d.obstacles[k]
+            self.rec.log(f"world/uav/{i}/riskiest", rr.Points3D.from_fields(
+                positions=np.array([(x, y, p[2])]), radii=[max(0.1, float(r))], labels=[f"risk {risk:.2f}"]))
+            self.had_risky[i] = True
+        elif self.had_risky.get(i):
+            self.had_risky[i] = False
+            self.rec.log(f"world/uav/{i}/riskiest", rr.Points3D.cleared())
+        self.rec.log(f"metrics/risk/{i}", rr.Scalars(d.risk_max))
+
+    def _on_camera(self, c: Camera) -> None:
+        i = c.uav_id
+        self._time(c.header.tick, c.header.t_sim)
+        h, w = c.depth_mm.shape
+        if i not in self.pinholes:
+            self.pinholes.add(i)
+            self.rec.log(f"world/uav/{i}/camera", rr.Pinhole(
+                focal_length=[c.fx_px, c.fy_px], principal_point=[c.cx_px, c.cy_px], width=w, height=h,
+                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=1.0), static=True)
+            self.rec.log(f"world/uav/{i}/camera/depth", rr.DepthImage.from_fields(
+                meter=1000.0, depth_range=(0.0, c.far_m * 1000.0)), static=True)
+            self.rec.log(f"world/uav/{i}/camera/seg", rr.SegmentationImage.from_fields(
+                opacity=0.5, draw_order=1.0), static=True)
+        self.rec.log(f"world/uav/{i}/camera", rr.Transform3D(translation=c.cam_pos_world,
+                                                             mat3x3=camera_rotation(c.cam_yaw_rad)))
+        self.rec.log(f"world/uav/{i}/camera/depth", rr.DepthImage(c.depth_mm))
+        self.rec.log(f"world/uav/{i}/camera/seg", rr.SegmentationImage(c.seg))
+
+    def _on_event(self, e: Event) -> None:
+        if e.kind == EventKind.FINISHED.value:
+            self.finished = True
+        self._time(e.header.tick, e.header.t_sim)
+        who = f"uav {e.uav_id}: " if e.uav_id >= 0 else ""
+        self.rec.log("events", rr.TextLog(f"{who}{e.kind}" + (f" ({e.detail})" if e.detail else ""),
+                                          level=_EVENT_LEVEL.get(e.kind, "INFO")))
+
+    def _on_status(self, st: Status) -> None:
+        if st.done:
+            self._finish_tick()
+
+    # --- lifetime ----------------------------------------------------------------------------
+    def over(self) -> bool:
+        """The run ended: the world said so (its final event), or its process has been gone for
+        `WORLD_GONE_S` (a restarted world comes back sooner)."""
+        gone = self.inbox.world_gone_at
+        return self.finished or (gone is not None and self.clock.now_s() - gone > WORLD_GONE_S)
+
+    def finish(self) -> None:
+        """Log what is still stored, then flush every sink."""
+        while self.step(timeout_s=0.0):
+            pass
+        self._flush_debug(force=True)
+        self._finish_tick()
+        self.rec.flush()
+
+    def close(self) -> None:
+        if getattr(self, "bus", None) is not None:
+            self.bus.close()
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def default_blueprint(ids: tuple[int, ...]) -> rrb.Blueprint:
+    """3-D view of the swarm, a camera panel per UAV, metric time series and the event log."""
+    hide = [f"- /world/uav/{i}/camera/seg" for i in ids]
+    world = rrb.Spatial3DView(origin="/world", name="swarm", contents=["+ /world/**", *hide])
+    cams = [rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", name=f"uav {i} camera") for i in ids]
+    series = rrb.Vertical(
+        rrb.TimeSeriesView(origin="/metrics", name="separation and formation error [m]",
+                           contents=["/metrics/min_separation_m", "/metrics/formation_error_m"]),
+        rrb.TimeSeriesView(origin="/metrics/path_length_m", name="path length [m]"),
+        rrb.TimeSeriesView(origin="/metrics/heading_changes", name="heading changes"),
+        rrb.TimeSeriesView(origin="/metrics/risk", name="risk of the riskiest obstacle"),
+    )
+    left = rrb.Vertical(world, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
+    right = rrb.Vertical(rrb.Grid(*cams, name="cameras"), series, row_shares=[1, 2]) if cams else series
+    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
+                         rrb.TimePanel(timeline="sim_time"), collapse_panels=False)
+
+
+# --- the local viewer -----------------------------------------------------------------------
+
+def rerun_executable() -> str:
+    found = shutil.which("rerun")
+    if found:
+        return found
+    import rerun_cli
+
+    return str(Path(rerun_cli.__file__).parent / "rerun")
+
+
+def _check_port_free(host: str, port: int) -> None:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            raise ConfigError(f"cannot serve the recording on {host}:{port} ({exc.strerror}); "
+                              "pass --port with a free port, or --bind with an address of this machine") from None
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def start_viewer(url: str, memory_limit: str, settle_s: float = 3.0) -> subprocess.Popen:
+    """Start a native viewer that connects to `url` (its own server on a free loopback port). It
+    runs in its own session, so it stays open after the observer ends; one that exits within
+    `settle_s` (no display, say) is an error."""
+    cmd = [rerun_executable(), url, "--bind", "127.0.0.1", "--port", str(_free_port()),
+           "--memory-limit", memory_limit]
+    errors = tempfile.TemporaryFile()
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errors,
+                            start_new_session=True, env={**os.environ, **RERUN_PRIVACY_ENV})
+    try:
+        code = proc.wait(settle_s)
+    except subprocess.TimeoutExpired:
+        return proc
+    errors.seek(0)
+    lines = [ln.split(" at /")[0].strip() for ln in errors.read().decode(errors="replace").splitlines()
+             if "Error" in ln or "error" in ln]
+    raise ConfigError(f"the Rerun viewer exited with {code} ({lines[-1][:160] if lines else 'no output'}); "
+                      "a viewer needs a display: use --serve here and run `rerun URL` where there is one")
+
+
+# --- entry -----------------------------------------------------------------------------------
+
+def find_run(opts: ObserveOptions, clock: Clock | None = None) -> str:
+    """The run to observe: the one given (once the router answers), or the only run with a live
+    world, waiting up to `wait_s` for the router and for that world."""
+    clock = clock or WallClock()
+    cfg = SessionConfig("client", connect=opts.connect, extra_json5=opts.extra_json5,
+                        user=opts.user, password=opts.password)
+    deadline = clock.now_s() + opts.wait_s
+    while True:
+        try:
+            runs = sorted(live_runs(cfg, timeout_s=0.5))
+        except BusError:
+            if clock.now_s() > deadline:
+                raise
+            clock.sleep_s(0.5)
+            continue
+        if opts.run is not None:
+            return keys.check_run_id(opts.run)
+        if len(runs) == 1:
+            return runs[0]
+        if len(runs) > 1:
+            raise ConfigError(f"several runs are live ({', '.join(runs)}); pick one with --run")
+        if clock.now_s() > deadline:
+            raise ConfigError(f"no run has a live world at {', '.join(opts.connect)} after {opts.wait_s:.0f} s; "
+                              "start `swarm up` or pass --run")
+        clock.sleep_s(0.5)
+
+
+def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -> int:
+    """Observe one run until SIGINT/SIGTERM (or its end with `until_done`); returns the exit code."""
+    clock = clock or WallClock()
+    run = find_run(opts, clock)
+    stop = threading.Event()
+    obs = Observer(opts, run, clock)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():  # a stop request finishes the file
+        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if opts.nice:
+            os.nice(opts.nice)
+        if obs.served_url:
+            print(f"serving run {run}: rerun {obs.served_url}", file=sys.stderr, flush=True)
+        if on_started is not None:
+            on_started(obs)
+        stop_by: float | None = None
+        while True:
+            obs.step(timeout_s=0.1)
+            if opts.until_done and obs.over():
+                break
+            if stop.is_set():  # with until_done, what is still on its way may finish the run first
+                stop_by = stop_by if stop_by is not None else clock.now_s() + (DRAIN_S if opts.until_done else 0.0)
+                if clock.now_s() >= stop_by:
+                    break
+        obs.finish()
+        if obs.inbox.dropped or obs.debug_unanchored:
+            log.warning("dropped %d messages the logging thread could not keep up with; %d debug messages "
+                        "had no state of their tick", obs.inbox.dropped, obs.debug_unanchored)
+    finally:
+        obs.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if opts.save is not None:
+        compact_rrd(opts.save)
+    return 0
+
+
+def compact_rrd(path: Path) -> bool:
+    """Rewrite the recording at `path` with merged chunks and its footer (`rerun rrd optimize`).
+
+    The live file is written without the footer: a file sink keeps the footer's chunk manifest
+    in memory for the whole run, a few KiB per chunk, which outgrew the data itself here (35 MB
+    of memory for a 17 MB file in a 3-minute run). The rewrite merges the many small chunks
+    (6300 -> 241, 12 MB -> 3 MB) and adds the footer. It replaces the file only once complete;
+    if it fails, the footer-less file stays, which every Rerun tool reads."""
+    tmp = path.with_name(path.name + ".compacting")
+    try:
+        res = subprocess.run([rerun_executable(), "rrd", "optimize", str(path), "-o", str(tmp)],
+                             stdin=subprocess.DEVNULL, capture_output=True, start_new_session=True,
+                             env={**os.environ, **RERUN_PRIVACY_ENV})
+    except OSError as exc:
+        log.warning("could not compact %s (%s); it stays as written, without a footer", path, exc)
+        return False
+    if res.returncode != 0 or not tmp.exists():
+        tail = res.stderr.decode(errors="replace").strip().splitlines()
+        log.warning("could not compact %s (%s); it stays as written, without a footer", path,
+                    tail[-1][:200] if tail else f"exit {res.returncode}")
+        tmp.unlink(missing_ok=True)
+        return False
+    os.replace(tmp, path)
+    return True
+
+
+def main(argv: list[str] | None = None) -> None:
+    from swarm.cli import app  # one definition of the options: `swarm observe`
+
+    app(["observe", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    main()

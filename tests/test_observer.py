@@ -1,0 +1,283 @@
+"""The observer: pure helpers, security config, and real runs recorded with `--record` read back
+with Rerun's RrdReader (entity paths and row counts for every UAV), a late observer that is
+killed mid-run (the swarm's trajectories do not change), and no connection to any other host."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, free_port, wait_until
+
+from swarm import metrics, security
+from swarm.errors import ConfigError
+from swarm.messages import Header, UavState
+from swarm.record import read_ticks
+
+rr_chunk = pytest.importorskip("rerun.chunk")
+observer = pytest.importorskip("swarm.observer")
+
+N = 3
+RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+
+
+# --- reading recordings -------------------------------------------------------------------
+
+def read_rrd(path: Path) -> tuple[Counter, Counter, dict[str, set[str]], dict[str, list[int]]]:
+    """(temporal rows, static rows, timelines, ticks) per entity path of the first recording."""
+    rows, static, timelines, ticks = Counter(), Counter(), {}, {}
+    for ch in rr_chunk.RrdReader(path).stream():
+        if ch.is_static:
+            static[ch.entity_path] += ch.num_rows
+            continue
+        rows[ch.entity_path] += ch.num_rows
+        timelines.setdefault(ch.entity_path, set()).update(ch.timeline_names)
+        batch = ch.to_record_batch()
+        if "tick" in batch.schema.names:
+            ticks.setdefault(ch.entity_path, []).extend(batch.column("tick").to_pylist())
+    return rows, static, timelines, ticks
+
+
+def picks(times: list[float], hz: float) -> int:
+    """How many of `times` the observer's rate rule keeps (the first at or after each grid step)."""
+    n, nxt = 0, -math.inf
+    for t in times:
+        if t + 1e-9 >= nxt:
+            n += 1
+            nxt = observer.next_sample_t(t, hz)
+    return n
+
+
+def trajectories(run_dir: Path) -> dict[int, np.ndarray]:
+    return metrics.trajectories(read_ticks(run_dir))
+
+
+# --- pure helpers ---------------------------------------------------------------------------
+
+def test_sample_grid_is_deterministic_and_capped():
+    times = [k * 0.1 for k in range(231)]
+    assert picks(times, 5.0) == 116  # every second tick at 10 Hz
+    assert picks(times, 1.0) == 24
+    assert observer.next_sample_t(0.2, 5.0) == pytest.approx(0.4)
+
+
+def test_arrows_are_clamped_and_camera_frame_is_rdf():
+    assert np.hypot(*observer.clamp_arrow((300.0, 400.0))[:2]) == pytest.approx(4.0)
+    assert observer.clamp_arrow((1.0, 0.5)) == (1.0, 0.5, 0.0)
+    r = observer.camera_rotation(math.pi / 2)  # looking north
+    assert np.allclose(r.T @ r, np.eye(3))
+    assert np.allclose(r[:, 2], [0, 1, 0]) and np.allclose(r[:, 0], [1, 0, 0]) and np.allclose(r[:, 1], [0, 0, -1])
+
+
+def _state(uav: int, tick: int, xy, start) -> UavState:
+    return UavState(Header("r", "world", tick, tick, tick * 0.1), uav, (xy[0], xy[1], 3.0), (0.0, 0.0, 0.0),
+                    0.0, start, (45.0, 0.0))
+
+
+def test_tick_metrics_match_the_batch_metrics():
+    rng = np.random.default_rng(3)
+    starts = [(0.0, 0.0), (-3.4641016151377544, 2.0), (-3.4641016151377544, -2.0)]
+    paths = {i: np.array(starts[i]) + np.cumsum(rng.normal(0.2, 0.1, (60, 2)), axis=0) for i in range(3)}
+    paths[0][20:25] = paths[0][19]  # a hover: no heading, no change counted
+    tm = observer.TickMetrics()
+    for k in range(60):
+        out = tm.update({i: _state(i, k, paths[i][k], starts[i]) for i in range(3)})
+    for i in range(3):
+        assert tm.path_m[i] == pytest.approx(metrics.path_length_m(paths[i]))
+        assert tm.heading_changes[i] == metrics.heading_changes(paths[i])
+    assert out["min_separation_m"] == pytest.approx(metrics.min_separation_m({i: p[-1:] for i, p in paths.items()}))
+    edges = metrics.design_edges(starts)
+    last = np.stack([paths[i][-1] for i in range(3)])[None]
+    assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
+
+
+def test_options_need_a_sink():
+    with pytest.raises(ConfigError, match="sink"):
+        observer.ObserveOptions(run="r")
+
+
+def test_default_blueprint_builds():
+    bp = observer.default_blueprint((0, 1, 2))
+    assert bp is not None
+
+
+# --- security (plain data) ------------------------------------------------------------------
+
+def test_credentials_are_private_and_reused(tmp_path):
+    files = security.ensure_credentials(tmp_path / "auth")
+    cred = security.read_credentials(files.credentials(security.OBSERVER_USER))
+    assert cred.user == "observer" and len(cred.password) >= 24 and "password" not in repr(cred)
+    for p in (files.dictionary, files.credentials("swarm"), files.credentials("observer")):
+        assert p.stat().st_mode & 0o777 == 0o600
+    assert (tmp_path / "auth").stat().st_mode & 0o777 == 0o700
+    again = security.ensure_credentials(tmp_path / "auth")
+    assert security.read_credentials(again.credentials("observer")) == cred
+    assert files.dictionary.read_text().splitlines() == [
+        f"swarm:{security.read_credentials(files.credentials('swarm')).password}", f"observer:{cred.password}"]
+    (tmp_path / "bad.cred").write_text("no colon here\n")
+    with pytest.raises(ConfigError, match="user:password"):
+        security.read_credentials(tmp_path / "bad.cred")
+
+
+def test_access_control_lets_the_observer_read_only():
+    acl = security.access_control()
+    assert acl["default_permission"] == "deny"
+    rules = {r["id"]: r for r in acl["rules"]}
+    policy = next(p for p in acl["policies"] if p["subjects"] == ["observer"])
+    sent_by_observer = {m for rid in policy["rules"] for m in rules[rid]["messages"]
+                        if "ingress" in rules[rid]["flows"]}
+    assert not {"put", "delete", "declare_queryable", "reply"} & sent_by_observer
+    token_rules = [rules[rid] for rid in policy["rules"]
+                   if "liveliness_token" in rules[rid]["messages"] and "ingress" in rules[rid]["flows"]]
+    assert [r["key_exprs"] for r in token_rules] == [["swarm/*/alive/observer/*"]]
+    keys_ = dict(security.router_json5(security.AuthFiles(Path("/a"), Path("/a/users.txt"))))
+    assert json.loads(keys_["transport/auth/usrpwd/dictionary_file"]) == "/a/users.txt"
+
+
+@pytest.mark.parametrize("ep, loop", [("tcp/127.0.0.1:7447", True), ("tcp/localhost:7447", True),
+                                      ("tcp/[::1]:7447", True), ("tcp/0.0.0.0:7447", False),
+                                      ("tls/10.0.0.2:7447", False), ("tcp/myhost:7447", False)])
+def test_loopback_endpoints(ep, loop):
+    assert security.is_loopback(ep) is loop
+
+
+# --- real runs ---------------------------------------------------------------------------------
+
+def up(procs, run_dir: Path, endpoint: str, *extra: str, n: int = N, run: str | None = None):
+    args = ["up", "--n", str(n), *RUN_ARGS, "--run-dir", str(run_dir), "--listen", endpoint, *extra]
+    if run:
+        args += ["--run", run]
+    out = procs.run(*args)
+    assert out.returncode == 0, out.stdout[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """A run without any observer: the trajectories every other run must reproduce."""
+    from conftest import Procs
+
+    ps = Procs()
+    try:
+        d = tmp_path_factory.mktemp("reference")
+        up(ps, d / "run", f"tcp/127.0.0.1:{free_port()}")
+        return trajectories(d / "run")
+    finally:
+        ps.stop_all()
+
+
+@pytest.mark.slow
+def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
+    rrd = tmp_path / "run.rrd"
+    up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    ticks = read_ticks(tmp_path / "run")
+    published = ticks[:-1]  # the last row is the final state, recorded but not published
+    times = [r.t_sim for r in published]
+    rows, static, timelines, tick_values = read_rrd(rrd)
+
+    for i in range(N):
+        base = f"/world/uav/{i}"
+        assert rows[base] == len(published), base  # one position per published tick
+        assert sorted(tick_values[base]) == [r.tick for r in published]  # stamped with the message's tick
+        # debug travels on the info lane, which Zenoh may thin under load: at most one per tick
+        assert 0 < rows[f"{base}/forces"] <= len(published)
+        assert rows[f"{base}/camera/depth"] == rows[f"{base}/camera/seg"] == picks(times, 5.0)
+        assert rows[f"{base}/trail"] == picks(times, 1.0) - 1  # a line needs two samples
+        assert static[f"{base}/target"] == 1 and static[f"{base}/camera"] == 1  # slot, pinhole
+        assert rows[f"/metrics/risk/{i}"] == rows[f"{base}/forces"]
+    for series in ("/metrics/min_separation_m", "/metrics/formation_error_m", "/metrics/path_length_m",
+                   "/metrics/heading_changes"):
+        assert rows[series] == len(published), series
+    assert static["/world/obstacles/cylinders"] == 1
+    assert static["/world"] >= 2  # view coordinates, annotation context
+    events = [e for r in ticks for e in r.events]
+    assert any(e.kind == "collision" for e in events)  # straight through the paper's obstacles
+    assert 0 < rows["/events"] <= len(events) + 1  # the world's events and "finished" (info lane)
+    # simulated time only: no wall-clock timeline anywhere
+    assert set().union(*timelines.values()) == {"tick", "sim_time"}
+    assert rr_chunk.RrdReader(rrd).blueprints(), "the default blueprint is in the file"
+    # the observer changed nothing: same trajectories as without it
+    traj = trajectories(tmp_path / "run")
+    assert traj.keys() == reference.keys()
+    for i in reference:
+        np.testing.assert_array_equal(traj[i], reference[i])
+
+
+@pytest.mark.slow
+def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path, reference):
+    run = "late-kill"
+    swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
+                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
+    ticks_file = tmp_path / "run" / "ticks.jsonl"
+    assert wait_until(lambda: ticks_file.exists() and len(ticks_file.read_text().splitlines()) >= 20, 120), \
+        (tmp_path / "up.log").read_text()[-2000:]
+    obs = procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--save",
+                       str(tmp_path / "late.rrd")], log=tmp_path / "observer.log")  # finds the run itself
+    assert wait_until(lambda: (tmp_path / "late.rrd").exists() and (tmp_path / "late.rrd").stat().st_size > 20_000,
+                      60), (tmp_path / "observer.log").read_text()
+    os.killpg(obs.pid, signal.SIGKILL)
+    obs.wait(10)
+    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["arrived"] == list(range(N))
+    traj = trajectories(tmp_path / "run")
+    for i in reference:
+        np.testing.assert_array_equal(traj[i], reference[i])
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("strace") is None, reason="strace is not installed")
+def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
+    """Rerun's analytics are off and the SDK calls home nowhere: the only inet connections the
+    observer (and its Rerun threads) open go to the router on loopback."""
+    trace = tmp_path / "connect.trace"
+    home = tmp_path / "home"
+    home.mkdir()
+    obs = procs.start(["strace", "-f", "-qq", "-e", "trace=connect", "-o", str(trace), sys.executable, "-m",
+                       "swarm.observer", "--connect", endpoint, "--run", "nohost", "--save", str(tmp_path / "x.rrd"),
+                       "--serve", "--port", str(free_port()), "--until-done", "--wait", "60"],
+                      log=tmp_path / "observer.log", env={"HOME": str(home)})
+    up(procs, tmp_path / "run", endpoint, n=1, run="nohost")
+    assert obs.wait(60) == 0, (tmp_path / "observer.log").read_text()
+    inet = [ln for ln in trace.read_text().splitlines() if "AF_INET" in ln]
+    port = endpoint.rsplit(":", 1)[1]
+    assert inet, "strace saw no connection at all: the trace is broken"
+    for ln in inet:
+        assert 'inet_addr("127.0.0.1")' in ln or "::1" in ln, ln
+        assert f"htons({port})" in ln, ln
+    assert not list(home.rglob("*")), "Rerun wrote analytics state under HOME"
+
+
+def test_observer_module_is_the_only_rerun_importer():
+    code = ("import sys, swarm.cli, swarm.launch, swarm.security, swarm.bus; "
+            "print('rerun' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_a_viewer_without_display_is_a_clear_error(monkeypatch):
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    with pytest.raises(ConfigError, match="needs a display"):
+        observer.start_viewer(f"rerun+http://127.0.0.1:{free_port()}/proxy", "100MiB")
+
+
+def test_a_taken_serve_port_is_a_clear_error(endpoint):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ConfigError, match="in use"):
+            observer.Observer(observer.ObserveOptions(run="r", connect=(endpoint,), serve=True, serve_port=port), "r")
