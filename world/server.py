@@ -57,6 +57,7 @@ class WorldOptions:
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
     stale_ticks: int = 3  # realtime: a command older than this many ticks means brake
     silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
+    silent_grace_s: float = 0.1  # lockstep: how long a silent UAV is waited for once the others answered
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -307,17 +308,25 @@ class WorldServer:
             with self._cv:
                 return {i: c.vel_cmd_xy for i, c in self._latest.items()
                         if tick - c.header.tick <= self.o.stale_ticks}
+        # A UAV already flagged silent gets only a short grace after the others have answered:
+        # one agent that is up but mute must not cost every tick the whole barrier timeout.
         deadline = self.clock.now_s() + self.o.barrier_timeout_s
+        grace_end: float | None = None
         with self._cv:
             while True:
                 waiting = [i for i in sorted(self._expected) if i in self._alive and i not in self.lost
                            and i not in self._cmds]
-                left = deadline - self.clock.now_s()
+                now = self.clock.now_s()
+                if waiting and all(i in self._silent for i in waiting):
+                    grace_end = grace_end if grace_end is not None else now + self.o.silent_grace_s
+                    left = min(deadline, grace_end) - now
+                else:
+                    left = deadline - now
                 if not waiting or left <= 0:
                     self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in self._cmds.items()
                                                    if c.nbr_cell is not None))
-                    if waiting:
-                        log.warning("tick %d: no command from %s within %.1f s; they brake", tick, waiting, self.o.barrier_timeout_s)
+                    if loud := [i for i in waiting if i not in self._silent]:  # silent ones were reported
+                        log.warning("tick %d: no command from %s within %.1f s; they brake", tick, loud, self.o.barrier_timeout_s)
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
                 self._cv.wait(left)
 
