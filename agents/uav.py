@@ -56,18 +56,26 @@ class _Inbox:
         self.camera: Camera | None = None
         self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
+        self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
 
     def _own_tick(self) -> int | None:
         return None if self.state is None else self.state.header.tick
 
-    def check_world(self, key: str, msg: UavState | Camera) -> str | None:
-        """State and camera: from the world, and not far ahead of the last state."""
+    def check_world(self, key: str, msg: UavState | Camera | Tick) -> str | None:
+        """State, camera and tick: from the world, and not far ahead of the last state. A jump
+        further than MAX_TICK_JUMP (a world that ran on while this agent was stopped) is taken
+        once the next message of the same kind continues it; a lone far-future stamp is not."""
         if msg.header.sender != "world":
             return "wrong_sender"
         own = self._own_tick()
-        if own is not None and msg.header.tick > own + MAX_TICK_JUMP:
-            return "future_tick"
-        return None
+        if own is None or msg.header.tick <= own + MAX_TICK_JUMP:
+            return None
+        kind = type(msg)
+        pending = self._jumps.get(kind)
+        self._jumps[kind] = msg.header.tick
+        if pending is not None and msg.header.tick == pending + 1:
+            return None
+        return "future_tick"
 
     def check_neighbour(self, key: str, msg: NeighbourState) -> str | None:
         if msg.header.sender != f"uav-{msg.uav_id}":

@@ -92,9 +92,14 @@ def test_a_frozen_agent_is_detected_within_two_seconds(procs, endpoint, tmp_path
     assert detect_s < 2.0, detect_s
     ps = procs.run("ps", "--run", "frozen", "--json", timeout=30)
     assert {p["name"]: p for p in json.loads(ps.stdout)["processes"]}["uav-2"]["state"] == "stopped"
+    # let the world run far ahead (more than the agents' future-tick limit), then wake it
+    at_loss = _rows_so_far(d)
+    assert wait_until(lambda: _rows_so_far(d) > at_loss + 80, 60)
     os.killpg(table["uav-2"]["pid"], signal.SIGCONT)
     assert up.wait(120) == 0
-    assert 2 in _summary(d)["lost"] or 2 in _summary(d)["arrived"]
+    s = _summary(d)
+    assert s["success"] is True and s["arrived"] == [0, 1, 2], s  # it rejoined and flew on
+    assert [u for _, u in _events(d, "restarted")] == [2]
 
 
 def test_a_killed_world_resumes_from_its_checkpoint_without_gap_or_duplicate(procs, endpoint, tmp_path):
