@@ -22,7 +22,7 @@ from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from swarm.messages import Camera, Header, UavMode, UavState
 from swarm.record import write_json
-from tools.bench_runtime import stats
+from tools.common import stats
 from world.frames import camera_msg, state_msg
 from world.kinematics import Kin
 from world.sim import WorldSim

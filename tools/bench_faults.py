@@ -23,7 +23,7 @@ from rich.table import Table
 from swarm.errors import SwarmError
 from swarm.record import read_ticks, write_json
 from swarm.runs import proc_state
-from tools.bench_runtime import _free_port, _stop, stats
+from tools.common import free_port, stats, stop_group
 
 
 def _rows(run_dir: Path) -> int:
@@ -55,10 +55,10 @@ def _start(work: Path, name: str, *extra: str) -> tuple[subprocess.Popen, Path]:
     run_dir = work / name
     p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", "--n", "3", "--scenario", "open",
                           "--planner", "straight", "--run-dir", str(run_dir), "--listen",
-                          f"tcp/127.0.0.1:{_free_port()}", "--run", name, *extra],
+                          f"tcp/127.0.0.1:{free_port()}", "--run", name, *extra],
                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     if _until(lambda: _rows(run_dir) > 20, 60) is None:
-        _stop(p)
+        stop_group(p)
         raise SwarmError(f"swarm for {name} did not start; see {run_dir / 'logs'}")
     return p, run_dir
 
@@ -77,7 +77,7 @@ def measure(work: Path, trials: int) -> dict:
             os.killpg(_pid(d, "uav-1"), signal.SIGKILL)
             out["agent_sigkill_to_lost_s"].append(_until(lambda d=d: _has_event(d, "lost", 1), 10))
         finally:
-            _stop(p)
+            stop_group(p)
         p, d = _start(work, f"stop{k}", "--until-done")
         try:
             pid = _pid(d, "uav-1")
@@ -85,14 +85,14 @@ def measure(work: Path, trials: int) -> dict:
             out["agent_sigstop_to_lost_s"].append(_until(lambda d=d: _has_event(d, "lost", 1), 10))
             os.killpg(pid, signal.SIGCONT)
         finally:
-            _stop(p)
+            stop_group(p)
         p, d = _start(work, f"world{k}", "--until-done", "--restart", "on-failure")
         try:
             os.killpg(_pid(d, "world"), signal.SIGKILL)
             rows = _rows(d)
             out["world_sigkill_to_resumed_tick_s"].append(_until(lambda d=d, rows=rows: _rows(d) > rows + 1, 60))
         finally:
-            _stop(p)
+            stop_group(p)
         p, d = _start(work, f"sup{k}")
         try:
             children = [_pid(d, n) for n in ("world", "uav-0", "uav-1", "uav-2")]
@@ -100,7 +100,7 @@ def measure(work: Path, trials: int) -> dict:
             out["supervisor_sigkill_to_no_child_s"].append(
                 _until(lambda cs=children: all(proc_state(c) in ("gone", "zombie") for c in cs), 20, 0.02))
         finally:
-            _stop(p)
+            stop_group(p)
     return out
 
 

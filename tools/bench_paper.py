@@ -14,8 +14,6 @@ Rates: the paper's Table 2 prints (T - X) / X in every "Rate" cell (98 / 18 - 1 
 from __future__ import annotations
 
 import os
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,6 +34,7 @@ from swarm.config import WorldParams
 from swarm.errors import SwarmError
 from swarm.evaluator import EvalOptions, max_ticks_for, simulate
 from swarm.record import TickRow, read_ticks, write_json
+from tools.common import free_port, stop_group
 
 SCENARIO = "paper"
 METHODS = ("tapf", "iapf", "oapf")
@@ -76,9 +75,7 @@ def run_in_process(method: str, n: int, on_tick: Tick) -> list[TickRow]:
 
 
 def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
@@ -106,29 +103,11 @@ def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
                         on_tick(sum(1 for _ in f), limit)
                 time.sleep(0.2)
         finally:
-            _kill_group(proc)
+            stop_group(proc)
     if proc.returncode != 0:
         tail = log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
         raise SwarmError(f"swarm up {method} n={n} exited with {proc.returncode}; see {log_path}:\n{tail}")
     return read_ticks(run_dir)
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(5)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    try:  # anything left behind in the group
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    proc.wait()
 
 
 def record(method: str, n: int, rows: list[TickRow], source: str, wall_s: float) -> dict:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -26,30 +25,7 @@ from rich.table import Table
 from swarm.errors import SwarmError
 from swarm.record import write_json
 from tools import pingpong
-
-
-def stats(values) -> dict:
-    v = np.asarray(values, dtype=float)
-    if v.size == 0:
-        return {"p50": None, "p99": None, "n": 0}
-    return {"p50": float(np.median(v)), "p99": float(np.percentile(v, 99)), "n": int(v.size)}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(p: subprocess.Popen) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if p.poll() is not None:
-            return
-        try:
-            os.killpg(p.pid, sig)
-            p.wait(5)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            pass
+from tools.common import free_port, stats, stop_group
 
 
 def _wait_port(port: int, timeout_s: float) -> bool:
@@ -64,7 +40,7 @@ def _wait_port(port: int, timeout_s: float) -> bool:
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
             render_workers: int = 1) -> dict:
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
     run_dir = work_dir / run_id
@@ -93,8 +69,8 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
             raise SwarmError(f"swarm up failed (exit {up.returncode}): {out.decode()[-800:]}")
     finally:
         if pong is not None:
-            _stop(pong)
-        _stop(up)
+            stop_group(pong)
+        stop_group(up)
     timing = json.loads((run_dir / "world_timing.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
     frames = [n] * len(timing["render_ms"])
