@@ -221,9 +221,8 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
     last_print = -1.0
     chaos = ChaosSchedule(list(o.chaos), o.seed)
     while True:
-        for child in sup.poll():
-            console.print(f"{child.spec.name} (pid {child.pid}) exited with {child.exit_codes[-1]}, "
-                          f"restarts {child.restarts}, now {child.state}")
+        for line in sup.poll():
+            console.print(line, highlight=False)
         with progress.lock:
             t_sim = progress.t_sim_s
         running = [n for n, c in sup.children.items() if c.state == "running"]

@@ -129,15 +129,17 @@ class Supervisor:
             return ""
         return lines[-1][:300] if lines else ""
 
-    def poll(self) -> list[Child]:
-        """Reap exited children and apply restart policies; returns children that exited now."""
-        exited = []
+    def poll(self) -> list[str]:
+        """Reap exited children and apply restart policies; returns one line per transition
+        (name, pid, exit code, restarts so far, new state), also logged."""
+        lines = []
         now = self.clock.now_s()
         for child in list(self.children.values()):
             if child.state == "restarting" and child.restart_at is not None and now >= child.restart_at:
                 child.restarts += 1
                 new = self.spawn(child.spec, restarted=True)
-                log.info("restart %s: pid %d, restarts %d", child.spec.name, new.pid, new.restarts)
+                lines.append(f"{child.spec.name}: restarted as pid {new.pid}, restarts so far {new.restarts}")
+                log.info(lines[-1])
                 continue
             if child.state != "running":
                 continue
@@ -145,7 +147,6 @@ class Supervisor:
             if code is None:
                 continue
             child.exit_codes.append(code)
-            exited.append(child)
             policy = child.spec.restart
             wants = policy is Restart.ALWAYS or (policy is Restart.ON_FAILURE and code != 0)
             if wants and child.restarts < child.spec.max_restarts:
@@ -153,10 +154,11 @@ class Supervisor:
                 child.restart_at = now + child.spec.backoff_s * (2 ** child.restarts)
             else:
                 child.state = "exited"
-            log.info("%s pid %d exited with %d (restarts so far %d) -> %s",
-                     child.spec.name, child.pid, code, child.restarts, child.state)
+            lines.append(f"{child.spec.name} (pid {child.pid}) exited with {code}, "
+                         f"restarts so far {child.restarts}, now {child.state}")
+            log.info(lines[-1])
             self._write_table()
-        return exited
+        return lines
 
     def signal(self, name: str, sig: signal.Signals) -> None:
         child = self.children[name]

@@ -72,7 +72,8 @@ def test_killed_agent_with_on_failure_restarts_and_all_arrive(procs, endpoint, t
     assert [u for _, u in _events(d, "restarted")] == [3]
     uav3 = next(p for p in s["processes"] if p["name"] == "uav-3")
     assert uav3["restarts"] == 1
-    assert "uav-3" in out.stdout and "restarts 0, now restarting" in out.stdout
+    assert "exited with -9, restarts so far 0, now restarting" in out.stdout
+    assert "uav-3: restarted as pid" in out.stdout and "restarts so far 1" in out.stdout
 
 
 def test_a_frozen_agent_is_detected_within_two_seconds(procs, endpoint, tmp_path):
