@@ -101,10 +101,10 @@ ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router
 @user_errors
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
-    scenario: Annotated[str, typer.Option(help="built-in name (paper, open) or a .toml path")] = "paper",
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
     planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf")] = "oapf",
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
-    seed: Annotated[int, typer.Option(help="seed for randomised scenarios")] = 0,
+    seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario; also picks chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
     until_done: Annotated[bool, typer.Option(help="end when every live UAV has arrived")] = False,
@@ -145,7 +145,7 @@ def up(
     restarts = {r.value: r for r in Restart}
     if restart not in restarts:
         raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
-    sc = scenarios.load(scenario, n)
+    sc = scenarios.load(scenario, n, seed)
     psets, wsets = split_sets(set_ or [])
     endpoints = tuple(listen or [DEFAULT_ENDPOINT])
     if endpoints[0].startswith("tls/"):
@@ -171,8 +171,9 @@ def up(
 @user_errors
 def world(
     run: RunOpt,
-    scenario: Annotated[str, typer.Option(help="built-in name or .toml path")] = "paper",
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
     n: Annotated[int | None, typer.Option(help="number of UAVs (default: the scenario's)")] = None,
+    seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario")] = 0,
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     connect: ConnectOpt = None,
@@ -194,12 +195,12 @@ def world(
     modes = {m.value: m for m in ClockMode}
     if clock not in modes:
         raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
-    sc = scenarios.load(scenario, n)
+    sc = scenarios.load(scenario, n, seed)
     opts = WorldOptions(
         run=run, scenario=sc, run_dir=run_dir or Path("runs") / run,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume, render_workers=render_workers, scenario_ref=scenario,
+        start_timeout_s=start_timeout, resume=resume, render_workers=render_workers,
     )
     raise typer.Exit(serve(opts))
 

@@ -87,7 +87,7 @@ def local_endpoint(listen: str) -> str:
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     """World first, then one agent per UAV: plain data, no per-process branches."""
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
-    world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--clock", o.clock,
+    world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
                   "--render-workers", str(o.render_workers), *(a for s in o.world_sets for a in ("--set", s)))
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",

@@ -19,7 +19,10 @@ Format (a contract; unknown fields are ignored so other tools may add their own)
 from __future__ import annotations
 
 import math
+import random
+import re
 import tomllib
+from collections import deque
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -89,9 +92,103 @@ def read_text(name_or_path: str) -> tuple[str, str]:
         raise ScenarioError(f"scenario file {str(path)!r} cannot be read ({exc}); check the path") from None
 
 
-def load(name_or_path: str, n: int | None = None) -> Scenario:
+def load(name_or_path: str, n: int | None = None, seed: int = 0) -> Scenario:
+    """A built-in name, a `random-K` layout (K = 4, 6 or 10 cylinders, drawn with `seed`), or a
+    TOML file path."""
+    m = _RANDOM_RE.match(name_or_path)
+    if m:
+        return random_layout(int(m.group(1)), seed, n)
     text, source = read_text(name_or_path)
     return parse(text, source, n)
+
+
+def to_toml(sc: Scenario) -> str:
+    """The scenario as loaded, as a scenario file (explicit starts and targets)."""
+    pts = lambda ps: "[" + ", ".join(f"[{x!r}, {y!r}]" for x, y in ps) + "]"  # noqa: E731
+    lines = [f"name = {sc.name!r}".replace("'", '"'), f"altitude = {sc.altitude_m!r}",
+             f"spacing = {sc.spacing_m!r}", f"starts = {pts(sc.starts_xy)}", f"targets = {pts(sc.targets_xy)}"]
+    for ob in sc.obstacles:
+        lines += ["", "[[obstacles]]", f'shape = "{ob.shape}"', f"x = {ob.x_m!r}", f"y = {ob.y_m!r}"]
+        if ob.shape == "cylinder":
+            lines += [f"radius = {ob.radius_m!r}", f"height = {ob.height_m!r}"]
+        else:
+            lines += [f"size = [{', '.join(repr(v) for v in ob.size_m)}]", f"yaw = {ob.yaw_rad!r}"]
+    return "\n".join(lines) + "\n"
+
+
+# --- ALGORITHM.md's random family for Monte Carlo -------------------------------------------
+
+_RANDOM_RE = re.compile(r"^random-(4|6|10)$")
+RANDOM_RADIUS_M = (0.8, 1.5)
+RANDOM_X_M = (10.0, 33.0)
+RANDOM_Y_M = (-7.0, 7.0)
+RANDOM_GAP_M = 2 * 0.3 + 1.0  # surface gap between cylinders: 2 r_uav + 1 m
+RANDOM_CLEAR_M = 6.0  # surface clearance from every start and slot
+GRID_M = 0.2  # solvability grid
+R_UAV_M = 0.3
+
+
+def random_layout(count: int, seed: int, n: int | None = None) -> Scenario:
+    """`count` cylinders drawn with `seed` among the paper scenario's starts and slots: R in
+    [0.8, 1.5] m, centres in x [10, 33], y [-7, 7] m, surface gaps >= 2 r_uav + 1 m, >= 6 m from
+    every start and slot of the 5-UAV wedge, at least one on the leader's straight line, and a
+    path for every UAV on a grid with the cylinders inflated by r_uav. The layout depends only
+    on (count, seed), never on n, so every method and swarm size flies the same one."""
+    base = load("paper")
+    rng = random.Random(f"random-{count}-{seed}")
+    points = base.starts_xy + base.targets_xy
+    lead_y = base.starts_xy[0][1]
+    for _ in range(1000):
+        cyl: list[tuple[float, float, float]] = []
+        for _ in range(200 * count):  # draws for this layout
+            if len(cyl) == count:
+                break
+            r = rng.uniform(*RANDOM_RADIUS_M)
+            x = rng.uniform(*RANDOM_X_M)
+            # the first one stands on the leader's line (its footprint crosses it)
+            y = lead_y + rng.uniform(-r * 0.9, r * 0.9) if not cyl else rng.uniform(*RANDOM_Y_M)
+            if any(math.dist((x, y), p) - r < RANDOM_CLEAR_M for p in points):
+                continue
+            if any(math.dist((x, y), (cx, cy)) - r - cr < RANDOM_GAP_M for cx, cy, cr in cyl):
+                continue
+            cyl.append((x, y, r))
+        if len(cyl) == count and all(_solvable(s, t, cyl) for s, t in zip(base.starts_xy, base.targets_xy)):
+            break
+    else:
+        raise ScenarioError(f"random-{count} with seed {seed}: no valid layout in 1000 tries; try another seed")
+    # the paper's starts and goal offset, so --n > 5 generates the same wedge as for `paper`
+    text = (read_text("paper")[0].split("[[obstacles]]")[0].replace('name = "paper"', f'name = "random-{count}-s{seed}"')
+            + "".join(f"\n[[obstacles]]\nshape = \"cylinder\"\nx = {x!r}\ny = {y!r}\nradius = {r!r}\nheight = 8.0\n"
+                      for x, y, r in cyl))
+    return parse(text, f"random layout of {count} cylinders, seed {seed}", n)
+
+
+def _solvable(start: tuple[float, float], goal: tuple[float, float], cyl: list[tuple[float, float, float]]) -> bool:
+    """Breadth-first search on a GRID_M grid around start and goal, cells inside a cylinder
+    inflated by r_uav blocked."""
+    x0 = min(start[0], goal[0], RANDOM_X_M[0]) - 5.0
+    y0 = min(start[1], goal[1], RANDOM_Y_M[0]) - 5.0
+    nx = int((max(start[0], goal[0], RANDOM_X_M[1]) + 5.0 - x0) / GRID_M) + 1
+    ny = int((max(start[1], goal[1], RANDOM_Y_M[1]) + 5.0 - y0) / GRID_M) + 1
+
+    def free(i: int, j: int) -> bool:
+        x, y = x0 + i * GRID_M, y0 + j * GRID_M
+        return all(math.hypot(x - cx, y - cy) > cr + R_UAV_M for cx, cy, cr in cyl)
+
+    cell = lambda p: (round((p[0] - x0) / GRID_M), round((p[1] - y0) / GRID_M))  # noqa: E731
+    s, g = cell(start), cell(goal)
+    seen = {s}
+    todo = deque([s])
+    while todo:
+        i, j = todo.popleft()
+        if (i, j) == g:
+            return True
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            q = (i + di, j + dj)
+            if 0 <= q[0] < nx and 0 <= q[1] < ny and q not in seen and free(*q):
+                seen.add(q)
+                todo.append(q)
+    return False
 
 
 def parse(text: str, source: str, n: int | None = None) -> Scenario:

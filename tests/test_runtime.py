@@ -150,3 +150,21 @@ def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs
     # resumed by SIGCONT, the agent's session comes back: it rejoins rather than staying lost
     rejoined = any(e.kind == "restarted" and e.uav_id == 1 for r in read_ticks(d) for e in r.events)
     assert (1 in s["arrived"]) == rejoined
+
+
+def test_a_seeded_random_layout_reaches_the_world_and_its_observers(procs, endpoint, tmp_path):
+    from swarm import scenario
+
+    out = _up(procs, endpoint, tmp_path / "run", "--seed", "5", n=3, planner="oapf", scenario="random-4")
+    assert out.returncode == 0, out.stdout
+    s = _summary(tmp_path / "run")
+    assert s["scenario"] == "random-4-s5" and s["seed"] == 5
+    # the world's own PyBullet clearance agrees with the seeded layout's geometry
+    from swarm.metrics import min_clearance_m, trajectories
+
+    world = json.loads((tmp_path / "run" / "world.json").read_text())
+    seeded = scenario.load("random-4", 3, 5).obstacles
+    other = scenario.load("random-4", 3, 6).obstacles
+    traj = trajectories(read_ticks(tmp_path / "run"))
+    assert world["min_clearance_m"] == pytest.approx(min_clearance_m(traj, seeded), abs=1e-3)
+    assert world["min_clearance_m"] != pytest.approx(min_clearance_m(traj, other), abs=1e-3)

@@ -63,3 +63,42 @@ def test_box_obstacles_have_a_circumscribed_footprint():
                         "x = 10.0\ny = 5.0\nsize = [2.0, 4.0, 6.0]\nyaw = 0.5", "t.toml")
     assert sc.obstacles[0].footprint_radius_m == pytest.approx(math.hypot(1, 2))
     assert sc.obstacles[0].height_m == 6.0
+
+
+def test_to_toml_reads_back_as_the_same_scenario():
+    sc = scenario.load("paper", 12)
+    back = scenario.parse(scenario.to_toml(sc), "back.toml")
+    assert (back.name, back.altitude_m, back.starts_xy, back.targets_xy, back.obstacles) == \
+        (sc.name, sc.altitude_m, sc.starts_xy, sc.targets_xy, sc.obstacles)
+
+
+@pytest.mark.parametrize("count", [4, 6, 10])
+@pytest.mark.parametrize("seed", [0, 1, 7])
+def test_random_layouts_keep_every_rule_of_the_family(count, seed):
+    sc = scenario.load(f"random-{count}", 5, seed)
+    paper = scenario.load("paper")
+    assert sc.starts_xy == paper.starts_xy and sc.targets_xy == paper.targets_xy
+    obs = sc.obstacles
+    assert len(obs) == count and sc.name == f"random-{count}-s{seed}"
+    for o in obs:
+        assert 0.8 <= o.radius_m <= 1.5 and 10.0 <= o.x_m <= 33.0 and -7.0 <= o.y_m <= 7.0
+        for p in paper.starts_xy + paper.targets_xy:
+            assert math.dist(p, (o.x_m, o.y_m)) - o.radius_m >= 6.0
+    for i, a in enumerate(obs):
+        for b in obs[:i]:
+            assert math.dist((a.x_m, a.y_m), (b.x_m, b.y_m)) - a.radius_m - b.radius_m >= 2 * 0.3 + 1.0
+    assert any(abs(o.y_m) < o.radius_m for o in obs)  # one on the leader's straight line
+    for s, t in zip(sc.starts_xy, sc.targets_xy):
+        assert scenario._solvable(s, t, [(o.x_m, o.y_m, o.radius_m) for o in obs])
+
+
+def test_random_layouts_depend_on_seed_and_count_only():
+    a = scenario.load("random-6", 1, 3)
+    assert a.obstacles == scenario.load("random-6", 5, 3).obstacles == scenario.load("random-6", 12, 3).obstacles
+    assert a.obstacles != scenario.load("random-6", 1, 4).obstacles
+
+
+def test_the_solvability_check_sees_a_wall():
+    wall = [(20.0, y, 0.8) for y in range(-40, 41)]
+    assert not scenario._solvable((0.0, 0.0), (45.0, 0.0), [(x, float(y), r) for x, y, r in wall])
+    assert scenario._solvable((0.0, 0.0), (45.0, 0.0), [(20.0, 0.0, 1.5)])

@@ -26,7 +26,7 @@ from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
-from swarm.scenario import Scenario, read_text
+from swarm.scenario import Scenario, to_toml
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.frames import camera_msg, state_msg
 from world.kinematics import Kin
@@ -62,7 +62,6 @@ class WorldOptions:
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
     render_workers: int = 1  # processes drawing the cameras; 0 renders in the main thread
-    scenario_ref: str = ""  # the name or path it was loaded from: served as TOML to observers
 
 
 class WorldServer:
@@ -99,8 +98,7 @@ class WorldServer:
         self._pub_tick = self.bus.publisher(keys.TICK)
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
-        self.bus.serve(keys.scenario_key(opts.run),
-                       (read_text(opts.scenario_ref)[0] if opts.scenario_ref else self.sc.source).encode())
+        self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
         self.bus.subscribe(keys.CMD, self._on_cmd)
         self.bus.watch_alive(self._on_alive, keys.Role.UAV)
         self.bus.declare_alive(keys.Role.WORLD, 0)
@@ -392,6 +390,7 @@ class WorldServer:
             "rejected_by_world": self.bus.rejections.total,
             "rejected_by_agents": {str(k): v for k, v in sorted(self._agent_rejected.items())},
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
+            "min_clearance_m": self.min_clear if math.isfinite(self.min_clear) else None,
         })
 
     def close(self) -> None:
