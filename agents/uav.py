@@ -221,7 +221,8 @@ class Agent:
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
                       rejected=self.bus.rejections.total, nbr_cell=self._cell)
         self._pub_cmd.put(cmd)
-        self._pub_debug.put(self.core.debug(hdr, res))
+        if self._pub_debug.has_subscribers:  # an observer: building the message costs per tick
+            self._pub_debug.put(self.core.debug(hdr, res))
         return cmd
 
     def run(self) -> int:

@@ -162,6 +162,11 @@ class Publisher:
     def put(self, msg: Any) -> None:
         self._pub.put(codec.encode(msg))
 
+    @property
+    def has_subscribers(self) -> bool:
+        """Whether anyone subscribes to this key now (lets optional messages be skipped)."""
+        return self._pub.matching_status.matching
+
     def put_raw(self, payload: bytes) -> None:
         """Send bytes as they are (fault-injection tools only)."""
         self._pub.put(payload)
