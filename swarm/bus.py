@@ -167,10 +167,6 @@ class Publisher:
         """Whether anyone subscribes to this key now (lets optional messages be skipped)."""
         return self._pub.matching_status.matching
 
-    def put_raw(self, payload: bytes) -> None:
-        """Send bytes as they are (fault-injection tools only)."""
-        self._pub.put(payload)
-
     def close(self) -> None:
         self._pub.undeclare()
 

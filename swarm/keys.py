@@ -87,10 +87,6 @@ def pattern(topic: Topic, run: str, **values: object) -> str:
     return f"{ROOT}/{run}/" + topic.template.format(**filled)
 
 
-def run_pattern(run: str) -> str:
-    return f"{ROOT}/{run}/**"
-
-
 def alive_key(run: str, role: Role, ident: object) -> str:
     return f"{ROOT}/{run}/" + ALIVE_TEMPLATE.format(role=role.value, id=ident)
 

@@ -204,11 +204,6 @@ class WorldSim:
         return tuple(range(len(self._kin)))
 
     @property
-    def seg_of_uid(self) -> dict[int, int]:
-        """PyBullet body unique id -> segmentation label."""
-        return dict(self._seg_of_uid)
-
-    @property
     def active_contacts(self) -> frozenset[Collision]:
         """The contacts present after the last `step` (each was reported once, at its onset)."""
         return self._active
