@@ -50,7 +50,9 @@ class _Inbox:
     `version` counts accepted states, so a world resumed at an earlier tick is still heard."""
 
     def __init__(self) -> None:
-        self.cv = threading.Condition()
+        lock = threading.Lock()
+        self.cv = threading.Condition(lock)  # own state and camera arrived
+        self.cv_nbr = threading.Condition(lock)  # a tick or a neighbour state arrived
         self.state: UavState | None = None
         self.version = 0
         self.camera: Camera | None = None
@@ -99,7 +101,7 @@ class _Inbox:
     def on_tick(self, msg: Tick) -> None:
         with self.cv:
             self.tick = msg
-            self.cv.notify_all()
+            self.cv_nbr.notify_all()
 
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
@@ -108,7 +110,7 @@ class _Inbox:
             own = self._own_tick()
             for old in [t for t in per if own is not None and t < own - 2]:
                 del per[old]
-            self.cv.notify_all()
+            self.cv_nbr.notify_all()
 
 
 class Agent:
@@ -194,7 +196,7 @@ class Agent:
                 if left <= 0:
                     log.warning("tick %d: no tick message; planning with the neighbour states at hand", tick)
                     return
-                ib.cv.wait(left)
+                ib.cv_nbr.wait(left)
             if ib.tick.header.tick != tick:
                 return
             expected = {j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and (cx, cy) in settled}
@@ -203,7 +205,7 @@ class Agent:
                 if left <= 0:
                     log.warning("tick %d: no neighbour state from %s within %.1f s", tick, missing, self.o.nbr_wait_s)
                     return
-                ib.cv.wait(left)
+                ib.cv_nbr.wait(left)
 
     def _received(self, tick: int) -> dict[int, NeighbourState]:
         """Neighbour states stamped tick-1, by sender."""
