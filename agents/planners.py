@@ -155,11 +155,6 @@ def interaction_force(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...],
     return total
 
 
-def formation_holds_eq3(dist_m: float, params: PlannerParams) -> bool:
-    """Eq 3, d - phi_tol < dist < d + phi_tol: a predicate for the metrics, not a control law."""
-    return params.d_m - params.phi_tol_m < dist_m < params.d_m + params.phi_tol_m
-
-
 # --- obstacle footprint ----------------------------------------------------------------------
 
 def safe_distance(ob: MemObstacle, params: PlannerParams) -> float:

@@ -24,16 +24,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from agents.params import PlannerParams
 from swarm.record import TickRow
 from swarm.scenario import Obstacle, Scenario
 
 HEADING_CHANGE_DEG = 5.0
 RESAMPLE_STEP_M = 0.5
 MIN_STEP_M = 1e-6  # a step shorter than this has no heading [m]
-# Defaults of the formation metrics: PlannerParams' d_m, phi_tol_m and d_o_m (ALGORITHM.md).
-D_M = 4.0
-PHI_TOL_M = 0.7
-AVOID_RANGE_M = 6.0
+# Defaults of the formation metrics: PlannerParams' d_m, phi_tol_m and d_o_m (ALGORITHM.md);
+# eq 3 is the metrics' predicate, not a control law.
+D_M = PlannerParams.d_m
+PHI_TOL_M = PlannerParams.phi_tol_m
+AVOID_RANGE_M = PlannerParams.d_o_m
 
 
 # --- trajectories --------------------------------------------------------------------------

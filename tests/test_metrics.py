@@ -105,6 +105,9 @@ def test_design_edges_of_the_paper_wedge_are_its_4_m_edges():
 def test_eq3_is_strict_on_both_sides():
     d = np.array([3.3, 3.31, 4.0, 4.69, 4.7])
     assert metrics.holds_eq3(d, 4.0, 0.7).tolist() == [False, True, True, True, False]
+    # the defaults are Table 1's d = 4 m and phi = 0.7 m
+    assert metrics.holds_eq3(4.0) and metrics.holds_eq3(4.69)
+    assert not metrics.holds_eq3(4.7) and not metrics.holds_eq3(3.3)
 
 
 TRIANGLE_TOML = """

@@ -60,11 +60,6 @@ def test_interaction_force_sums_neighbours():
     np.testing.assert_allclose(f, [-0.625, 0.1 * 0.98661429815143], rtol=1e-12)
 
 
-def test_eq3_predicate():
-    assert pl.formation_holds_eq3(4.0, P) and pl.formation_holds_eq3(4.69, P)
-    assert not pl.formation_holds_eq3(4.7, P) and not pl.formation_holds_eq3(3.3, P)
-
-
 # --- eq 11 -----------------------------------------------------------------------------------
 # Obstacle at (5, 0), R = 1, seen from the origin: theta = asin(1.3 / 5), theta_b = asin(2.8 / 5).
 THETA = math.asin(1.3 / 5)  # 0.26302
