@@ -15,7 +15,6 @@ It never reads another UAV's ground truth from the world. `python -m agents.uav 
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 from dataclasses import dataclass, field
 
@@ -24,6 +23,7 @@ from agents.params import PlannerParams
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, Stopwatch, WallClock
+from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavMode, UavState
 
 log = logging.getLogger("agent")
@@ -247,19 +247,11 @@ class Agent:
 
 
 def serve(opts: AgentOptions, clock: Clock | None = None) -> int:
-    agent = Agent(opts, clock or WallClock())
-    try:
-        return agent.run()
-    except KeyboardInterrupt:  # the supervisor's SIGINT: a normal stop
-        return 0
-    finally:
-        agent.close()
+    return run_until_stopped(Agent(opts, clock or WallClock()))
 
 
 def main(argv: list[str] | None = None) -> None:
-    from swarm.cli import app  # one definition of the options: `swarm agent`
-
-    app(["agent", *(sys.argv[1:] if argv is None else argv)])
+    run_command("agent", argv)
 
 
 if __name__ == "__main__":

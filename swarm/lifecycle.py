@@ -5,8 +5,10 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import threading
 import time
+from typing import Protocol
 
 log = logging.getLogger(__name__)
 
@@ -25,3 +27,25 @@ def exit_when_orphaned(poll_s: float = 0.5, grace_s: float = 3.0) -> None:
         os._exit(3)
 
     threading.Thread(target=watch, name="orphan-watch", daemon=True).start()
+
+
+class Component(Protocol):
+    def run(self) -> int: ...
+    def close(self) -> None: ...
+
+
+def run_until_stopped(component: Component) -> int:
+    """Run a process's component to its end; the supervisor's SIGINT is a normal stop (0)."""
+    try:
+        return component.run()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        component.close()
+
+
+def run_command(name: str, argv: list[str] | None) -> None:
+    """`python -m MODULE args` is `swarm NAME args`: one definition of the options."""
+    from swarm.cli import app
+
+    app([name, *(sys.argv[1:] if argv is None else argv)])

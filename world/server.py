@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
+from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
 from swarm.scenario import Scenario, to_toml
@@ -401,19 +401,11 @@ class WorldServer:
 
 
 def serve(opts: WorldOptions, clock: Clock | None = None) -> int:
-    server = WorldServer(opts, clock or WallClock())
-    try:
-        return server.run()
-    except KeyboardInterrupt:  # the supervisor's SIGINT: a normal stop
-        return 0
-    finally:
-        server.close()
+    return run_until_stopped(WorldServer(opts, clock or WallClock()))
 
 
 def main(argv: list[str] | None = None) -> None:
-    from swarm.cli import app  # one definition of the options: `swarm world`
-
-    app(["world", *(sys.argv[1:] if argv is None else argv)])
+    run_command("world", argv)
 
 
 if __name__ == "__main__":
