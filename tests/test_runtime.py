@@ -65,11 +65,41 @@ def test_two_lockstep_runs_with_the_same_seed_give_identical_trajectories(procs,
         assert [(u.pos, u.vel, u.cmd) for u in ra.uav] == [(u.pos, u.vel, u.cmd) for u in rb.uav], ra.tick
 
 
-def test_runs_sharing_a_router_id_space_do_not_cross(procs, endpoint, tmp_path):
-    """The run id is in every key: a second world on another run id never sees these agents."""
-    out = _up(procs, endpoint, tmp_path / "run", "--run", "alpha", n=1)
-    assert out.returncode == 0, out.stdout
-    assert _summary(tmp_path / "run")["run_id"] == "alpha"
+def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
+    """The run id is in every key: a second run, started by hand on the first run's router,
+    changes nothing in the first, and each run's record is what the evaluator computes alone."""
+    import sys
+
+    from conftest import wait_until
+
+    from swarm import scenario
+    from swarm.config import WorldParams
+    from swarm.evaluator import EvalOptions, simulate
+
+    alpha, beta = tmp_path / "alpha", tmp_path / "beta"
+    up = procs.swarm("up", "--n", "2", "--planner", "straight", "--scenario", "open", "--run", "alpha",
+                     "--run-dir", str(alpha), "--listen", endpoint, "--set", "time_limit_factor=6",
+                     log=tmp_path / "alpha.log")
+    assert wait_until(lambda: (alpha / "ticks.jsonl").exists(), 60), (tmp_path / "alpha.log").read_text()
+    cli = [sys.executable, "-m", "swarm.cli"]
+    world = procs.start([*cli, "world", "--run", "beta", "--connect", endpoint, "--scenario", "open", "--n", "1",
+                         "--run-dir", str(beta)], log=tmp_path / "beta-world.log")
+    agent = procs.start([*cli, "agent", "--run", "beta", "--id", "0", "--connect", endpoint, "--planner", "straight"],
+                        log=tmp_path / "beta-agent.log")
+    assert world.wait(120) == 0, (tmp_path / "beta-world.log").read_text()
+    assert up.poll() is None, "alpha ended before beta: the runs did not overlap"
+    assert up.wait(120) == 0, (tmp_path / "alpha.log").read_text()
+    agent.kill()
+
+    def positions(rows):
+        return [[u.pos for u in r.uav] for r in rows]
+
+    solo_alpha = simulate(scenario.load("open", 2), EvalOptions(
+        planner="straight", world_params=WorldParams(time_limit_factor=6.0), until_done=False))
+    solo_beta = simulate(scenario.load("open", 1), EvalOptions(planner="straight"))
+    assert positions(read_ticks(alpha)) == positions(solo_alpha)
+    assert positions(read_ticks(beta)) == positions(solo_beta)
+    assert _summary(alpha)["rejected_messages"] == 0  # beta's samples never reached alpha's subscribers
 
 
 @pytest.mark.parametrize("args,needle", [
