@@ -649,14 +649,15 @@ def start_viewer(url: str, memory_limit: str, settle_s: float = 3.0) -> subproce
 
 # --- entry -----------------------------------------------------------------------------------
 
-def find_run(opts: ObserveOptions, clock: Clock | None = None) -> str:
+def find_run(opts: ObserveOptions, clock: Clock | None = None, stop: threading.Event | None = None) -> str | None:
     """The run to observe: the one given (once the router answers), or the only run with a live
-    world, waiting up to `wait_s` for the router and for that world."""
+    world, waiting up to `wait_s` for the router and for that world. None if `stop` is set first."""
     clock = clock or WallClock()
+    stop = stop or threading.Event()
     cfg = SessionConfig("client", connect=opts.connect, extra_json5=opts.extra_json5,
                         user=opts.user, password=opts.password)
     deadline = clock.now_s() + opts.wait_s
-    while True:
+    while not stop.is_set():
         try:
             runs = sorted(live_runs(cfg, timeout_s=0.5))
         except BusError:
@@ -674,17 +675,37 @@ def find_run(opts: ObserveOptions, clock: Clock | None = None) -> str:
             raise ConfigError(f"no run has a live world at {', '.join(opts.connect)} after {opts.wait_s:.0f} s; "
                               "start `swarm up` or pass --run")
         clock.sleep_s(0.5)
+    return None
 
 
 def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -> int:
-    """Observe one run until SIGINT/SIGTERM (or its end with `until_done`); returns the exit code."""
+    """Observe one run until SIGINT/SIGTERM (or its end with `until_done`); returns the exit code.
+
+    A stop request, at any moment from here on, only sets a flag: the observer logs what it
+    holds, closes the file and compacts it, then returns 0. On return SIGINT and SIGTERM stay
+    ignored, as this is the process's last act: a late signal (the supervisor stops the
+    observer as the run ends) would otherwise kill it during its exit, since Python's
+    finalisation resets the handlers it set to the default (but leaves SIG_IGN)."""
     clock = clock or WallClock()
-    run = find_run(opts, clock)
     stop = threading.Event()
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    try:
+        return _observe(opts, on_started, clock, stop)
+    finally:
+        if main:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, signal.SIG_IGN)
+
+
+def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Event) -> int:
+    run = find_run(opts, clock, stop)
+    if run is None:
+        log.warning("asked to stop before a run was found: nothing recorded")
+        return 0
     obs = Observer(opts, run, clock)
-    previous = {}
-    if threading.current_thread() is threading.main_thread():  # a stop request finishes the file
-        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if opts.nice:
             os.nice(opts.nice)
@@ -707,10 +728,9 @@ def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -
                         "had no state of their tick", obs.inbox.dropped, obs.debug_unanchored)
     finally:
         obs.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     if opts.save is not None:
         compact_rrd(opts.save)
+        print(f"saved run {run}: rerun {opts.save}", file=sys.stderr, flush=True)
     return 0
 
 

@@ -47,6 +47,12 @@ def read_rrd(path: Path) -> tuple[Counter, Counter, dict[str, set[str]], dict[st
     return rows, static, timelines, ticks
 
 
+def verify_rrd(path: Path) -> subprocess.CompletedProcess:
+    """`rerun rrd verify` (footer included) on `path`."""
+    return subprocess.run([observer.rerun_executable(), "rrd", "verify", str(path)], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, **observer.RERUN_PRIVACY_ENV})
+
+
 def picks(times: list[float], hz: float) -> int:
     """How many of `times` the observer's rate rule keeps (the first at or after each grid step)."""
     n, nxt = 0, -math.inf
@@ -205,6 +211,12 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
     # simulated time only: no wall-clock timeline anywhere
     assert set().union(*timelines.values()) == {"tick", "sim_time"}
     assert rr_chunk.RrdReader(rrd).blueprints(), "the default blueprint is in the file"
+    # stopped by the supervisor at the end, the observer still finished its file and exited 0
+    res = verify_rrd(rrd)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert not rrd.with_name(rrd.name + ".compacting").exists()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"] if p["name"] == "observer"] == [0]
     # the observer changed nothing: same trajectories as without it
     traj = trajectories(tmp_path / "run")
     assert traj.keys() == reference.keys()
@@ -232,6 +244,45 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
     traj = trajectories(tmp_path / "run")
     for i in reference:
         np.testing.assert_array_equal(traj[i], reference[i])
+
+
+@pytest.mark.slow
+def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
+    """SIGTERM as soon as the file exists; SIGINT mid-run, then SIGINT and SIGTERM every few ms
+    until it exits (through its compaction): each file passes `rerun rrd verify`, no
+    `.compacting` file stays, and both observers exit 0."""
+    run = "stop-anytime"
+    swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
+                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
+    ticks_file = tmp_path / "run" / "ticks.jsonl"
+    assert wait_until(ticks_file.exists, 120), (tmp_path / "up.log").read_text()[-2000:]
+    early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
+    obs = {rrd: procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--run", run,
+                             "--save", str(rrd)], log=rrd.with_suffix(".log")) for rrd in (early, storm)}
+    assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()
+    obs[early].send_signal(signal.SIGTERM)
+    assert wait_until(lambda: storm.exists() and storm.stat().st_size > 100_000, 60), \
+        storm.with_suffix(".log").read_text()
+    p = obs[storm]
+    p.send_signal(signal.SIGINT)
+    during_compaction = 0
+    while p.poll() is None:
+        during_compaction += storm.with_name(storm.name + ".compacting").exists()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                break
+            wait_until(lambda: p.poll() is not None, 0.003, step_s=0.001)
+    for rrd, proc in obs.items():
+        assert proc.wait(30) == 0, rrd.with_suffix(".log").read_text()
+        res = verify_rrd(rrd)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert not rrd.with_name(rrd.name + ".compacting").exists()
+    assert during_compaction > 0, "no signal reached the observer while it compacted: the test missed its moment"
+    rows = read_rrd(storm)[0]
+    assert all(rows[f"/world/uav/{i}"] > 0 for i in range(N)), rows
+    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
 
 
 @pytest.mark.slow
