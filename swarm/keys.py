@@ -56,6 +56,7 @@ TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENT
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"
+META_TEMPLATE = "run/meta"
 
 
 class Role(str, Enum):
@@ -112,6 +113,11 @@ def bench_key(run: str, leg: str) -> str:
 
 def scenario_key(run: str) -> str:
     return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
+
+
+def meta_key(run: str) -> str:
+    """The run's meta.json (planner, n, --set, ...), served by `swarm up` for observers."""
+    return f"{ROOT}/{run}/{META_TEMPLATE}"
 
 
 def topic_of(key_expr: str) -> Topic | None:

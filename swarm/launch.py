@@ -145,12 +145,13 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     clock = clock or WallClock()
     run_dir = o.run_dir or Path("runs") / o.run_id
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / META_FILE, {
+    meta = {
         "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
         "planner": o.planner, "clock": o.clock, "n": o.n, "seed": o.seed,
         "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
         "world_params": dataclasses.asdict(o.world_params),
-    })
+    }
+    write_json(run_dir / META_FILE, meta)
     t_wall0 = time.monotonic()
     files = auth_files(o, run_dir)
     router_json5 = o.router_json5
@@ -168,6 +169,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     except BaseException:
         _restore_env(saved_env)
         raise
+    sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
     progress = _Progress()
     sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
     sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))

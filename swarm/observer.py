@@ -40,6 +40,7 @@ behind, the oldest waiting messages are dropped and counted.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -51,7 +52,7 @@ import sys
 import tempfile
 import threading
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +73,7 @@ import rerun.blueprint as rrb  # noqa: E402
 from swarm import keys, metrics, scenario  # noqa: E402
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, live_runs  # noqa: E402
 from swarm.clock import Clock, WallClock  # noqa: E402
+from swarm.config import WorldParams  # noqa: E402
 from swarm.errors import BusError, ConfigError, ScenarioError  # noqa: E402
 from swarm.messages import (  # noqa: E402
     SEG_OBSTACLE_BASE,
@@ -132,8 +134,19 @@ class ObserveOptions:
 _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
                      [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]],
                     dtype=np.uint8)
-_LOST_COLOUR = (90, 90, 90)
-_OBSTACLE_COLOUR = (150, 110, 80)
+_PALETTE_NAMES = ("blue", "orange", "green", "red", "purple", "brown", "pink", "grey", "olive", "cyan")
+_OBSTACLE_COLOUR = (150, 110, 80)  # segmentation, 3-D and the legend alike
+_GROUND_COLOUR = (40, 40, 40)
+_LIMIT_COLOUR = (230, 40, 40)  # threshold lines
+_SEPARATION_COLOUR = (240, 240, 240)
+_CLEARANCE_COLOUR = (0, 200, 220)
+_FORMATION_COLOUR = (250, 200, 40)
+_DEPTH_COLORMAP = "viridis"  # fixed range 0 .. far [mm]: near is dark, far is yellow, 0 (nothing hit) dark
+NEAR_MISS_MARGIN_M = 0.5  # a near miss: within this of a collision (separation or clearance)
+# Per-UAV series taken from Debug: (series name under metrics/, Debug field, view title). A field
+# this branch's Debug lacks (a safety filter's interventions, say) is skipped until it exists.
+DEBUG_SERIES = (("risk", "risk_max", "risk of the riskiest obstacle"),)
+_STEP_EVENTS = {EventKind.COLLISION.value, EventKind.ARRIVAL.value}  # outcomes of a physics step
 _EVENT_LEVEL = {EventKind.COLLISION.value: "ERROR", EventKind.LOST.value: "WARN",
                 EventKind.REJECTED.value: "WARN", EventKind.RESTARTED.value: "INFO",
                 EventKind.ARRIVAL.value: "INFO", EventKind.STARTED.value: "INFO",
@@ -142,6 +155,70 @@ _EVENT_LEVEL = {EventKind.COLLISION.value: "ERROR", EventKind.LOST.value: "WARN"
 
 def uav_colour(uav_id: int) -> tuple[int, int, int]:
     return tuple(int(c) for c in _PALETTE[uav_id % len(_PALETTE)])
+
+
+def colour_name(uav_id: int) -> str:
+    return _PALETTE_NAMES[uav_id % len(_PALETTE_NAMES)]
+
+
+def scene_bounds(points_xy: list[tuple[float, float]],
+                 obstacles: tuple[scenario.Obstacle, ...] = ()) -> tuple[float, float, float, float]:
+    """(x_min, y_min, x_max, y_max) [m] around the points (starts, targets) and obstacle footprints."""
+    xs = [p[0] for p in points_xy]
+    ys = [p[1] for p in points_xy]
+    for ob in obstacles:
+        r = ob.footprint_radius_m
+        xs += [ob.x_m - r, ob.x_m + r]
+        ys += [ob.y_m - r, ob.y_m + r]
+    return min(xs), min(ys), max(xs), max(ys)
+
+
+def eye_for(bounds: tuple[float, float, float, float], altitude_m: float) -> tuple[tuple, tuple]:
+    """(eye position, look target) [m] that frame `bounds` from the south, above and behind the
+    start (the swarm flies along +x in the built-in scenarios; any layout stays in view)."""
+    x0, y0, x1, y1 = bounds
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    span = max(x1 - x0, y1 - y0, 10.0)
+    return (cx - 0.05 * span, y0 - 0.45 * span, altitude_m + 0.32 * span), (cx, cy, 0.0)
+
+
+@dataclass
+class RunInfo:
+    """What the summary panel says; `meta` is the run's meta.json as `swarm up` serves it."""
+
+    run: str
+    scenario: str = "?"
+    n_obstacles: int = 0
+    planner: str = "?"
+    ids: tuple[int, ...] = ()
+    meta: dict = field(default_factory=dict)
+    result: dict | None = None  # the world's final status, once the run is over
+
+
+def summary_markdown(info: RunInfo) -> str:
+    """The summary panel: the result (once over), the run's setup and the colour key."""
+    m = info.meta
+    r = info.result
+    if r is None:
+        result = "running"
+    else:
+        n = max(len(info.ids), 1)
+        ok = len(r["arrived"]) == n and not r["lost"] and not r["collisions"]
+        result = (f"{'success' if ok else 'failure'} at tick {r['tick']} ({r['t_sim']:.1f} s): arrived "
+                  f"{len(r['arrived'])}/{n}, lost {len(r['lost'])}, collisions {r['collisions']}, min separation "
+                  f"{r['min_separation_m']:.2f} m, min clearance {r['min_clearance_m']:.2f} m")
+    sets = ", ".join(f"`{a}`" for a in dict.fromkeys([*m.get("planner_sets", []), *m.get("world_sets", [])]))
+    key = ", ".join(f"uav {i} {colour_name(i)}" for i in info.ids)
+    safety = f" · **safety** {m['safety']}" if "safety" in m else ""  # a run's meta without it: not shown
+    return "\n\n".join([
+        f"**run** `{info.run}`",
+        f"**result:** {result}",
+        f"**scenario** {m.get('scenario', info.scenario)} ({info.n_obstacles} obstacles) · **planner** "
+        f"{m.get('planner', info.planner)}{safety} · **UAVs** "
+        f"{m.get('n', len(info.ids))} · **clock** {m.get('clock', '?')} · **seed** {m.get('seed', '?')}",
+        f"**--set** {sets or 'none'}",
+        f"**colours** (3-D, plots, segmentation): {key}; obstacles brown; ground and sky dark grey",
+    ])
 
 
 def next_sample_t(t_sim: float, hz: float) -> float:
@@ -155,6 +232,12 @@ def clamp_arrow(v: tuple[float, float], max_m: float = _ARROW_MAX_M) -> tuple[fl
     return (v[0] * s, v[1] * s, 0.0)
 
 
+def ring(x_m: float, y_m: float, z_m: float, r_m: float, segments: int = 32) -> np.ndarray:
+    """A closed horizontal circle of radius `r_m` around (x, y) at height `z_m` [m]: (segments + 1, 3)."""
+    a = np.linspace(0.0, 2 * math.pi, segments + 1)
+    return np.stack([x_m + r_m * np.cos(a), y_m + r_m * np.sin(a), np.full_like(a, z_m)], axis=1)
+
+
 def camera_rotation(yaw_rad: float) -> np.ndarray:
     """Columns: the camera's right, down and forward axes in the world (Rerun's RDF frame)."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
@@ -162,9 +245,12 @@ def camera_rotation(yaw_rad: float) -> np.ndarray:
 
 
 class TickMetrics:
-    """Per-tick metrics from the states of one tick, via `swarm.metrics` (no Rerun)."""
+    """Per-tick metrics from the states of one tick, via `swarm.metrics` (no Rerun).
+    `obstacles` (set once the scenario is known) adds the clearance."""
 
-    def __init__(self) -> None:
+    def __init__(self, obstacles: tuple[scenario.Obstacle, ...] = ()) -> None:
+        self.obstacles = obstacles
+        self.speed_mps: dict[int, float] = {}
         self.prev_xy: dict[int, np.ndarray] = {}
         self.path_m: dict[int, float] = {}
         self.last_heading: dict[int, float] = {}
@@ -177,6 +263,7 @@ class TickMetrics:
         ids = sorted(states)
         xy = {i: np.array(states[i].pos_world[:2]) for i in ids}
         for i in ids:
+            self.speed_mps[i] = math.hypot(*states[i].vel_world[:2])
             prev = self.prev_xy.get(i)
             if prev is not None:
                 step = np.stack([prev, xy[i]])
@@ -194,6 +281,9 @@ class TickMetrics:
         out: dict[str, float] = {}
         if len(ids) >= 2:
             out["min_separation_m"] = metrics.min_separation_m({i: xy[i][None] for i in ids})
+        if self.obstacles and ids:
+            pos = np.stack([xy[i] for i in ids])[None]
+            out["min_clearance_m"] = float(metrics.clearance_per_tick_m(pos, self.obstacles)[0])
         if self._edges is None or any(i not in states for i in self._edge_ids):
             self._edge_ids = ids
             self._edges = metrics.design_edges([states[i].start_xy for i in ids])
@@ -295,6 +385,13 @@ class Observer:
         self.pending_debug: deque = deque(maxlen=_FIFO_LEN)
         self.obstacles: tuple[scenario.Obstacle, ...] | None = None
         self.blueprint_ids: tuple[int, ...] = ()
+        self.bounds: tuple[float, float, float, float] | None = None
+        self.altitude_m = 3.0
+        self.info = RunInfo(run)
+        self.dt_s = WorldParams().dt_s  # from the ticks; step events are stamped a tick later
+        self.r_uav_m = WorldParams().r_uav_m  # collision limits: separation 2 r, clearance r
+        self.near_miss: dict[str, bool] = {}
+        self.started = False
         self.finished = False
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms,
                                      extra_json5=opts.extra_json5, user=opts.user,
@@ -349,6 +446,10 @@ class Observer:
             log.warning("the world's scenario is not a TOML scenario (%s): obstacles are not shown", exc)
             return
         self.obstacles = sc.obstacles
+        self.metrics.obstacles = sc.obstacles
+        self.info.scenario, self.info.n_obstacles = sc.name, len(sc.obstacles)
+        self.altitude_m = sc.altitude_m
+        self.bounds = scene_bounds([*sc.starts_xy, *sc.targets_xy], sc.obstacles)
         cyl = [ob for ob in sc.obstacles if ob.shape == "cylinder"]
         box = [ob for ob in sc.obstacles if ob.shape == "box"]
         idx = {id(ob): j for j, ob in enumerate(sc.obstacles)}
@@ -365,10 +466,32 @@ class Observer:
                 colors=[_OBSTACLE_COLOUR], labels=[f"obstacle {idx[id(ob)]}" for ob in box], show_labels=False,
                 fill_mode="solid"), static=True)
         self._log_annotations()
+        self._send_blueprint()
+
+    def _log_meta(self) -> None:
+        """The run's setup as `swarm up` serves it (absent for a world started by hand)."""
+        payload = self.bus.fetch(keys.meta_key(self.run_id), timeout_s=1.0)
+        if payload is None:
+            log.info("no run meta on %s: the summary shows what the messages say", keys.meta_key(self.run_id))
+            return
+        try:
+            self.info.meta = json.loads(payload)
+        except ValueError as exc:
+            log.warning("the run's meta is not JSON (%s): the summary shows what the messages say", exc)
+            return
+        self.r_uav_m = float(self.info.meta.get("world_params", {}).get("r_uav_m", self.r_uav_m))
+
+    def _log_summary(self) -> None:
+        self.info.ids = tuple(sorted(self.ids))
+        self.rec.log("summary", rr.TextDocument(summary_markdown(self.info), media_type=rr.MediaType.MARKDOWN))
+
+    def _send_blueprint(self) -> None:
+        eye = eye_for(self.bounds, self.altitude_m) if self.bounds is not None else None
+        self.rec.send_blueprint(default_blueprint(self.blueprint_ids, eye), make_active=True, make_default=True)
 
     def _log_annotations(self) -> None:
         """Segmentation labels: 0 ground/sky, 1 + uav id, SEG_OBSTACLE_BASE + obstacle index."""
-        infos = [rr.AnnotationInfo(id=0, label="ground / sky", color=(40, 40, 40))]
+        infos = [rr.AnnotationInfo(id=0, label="ground / sky", color=_GROUND_COLOUR)]
         infos += [rr.AnnotationInfo(id=1 + i, label=f"uav {i}", color=uav_colour(i)) for i in sorted(self.ids)]
         infos += [rr.AnnotationInfo(id=SEG_OBSTACLE_BASE + j, label=f"obstacle {j}", color=_OBSTACLE_COLOUR)
                   for j in range(len(self.obstacles or ()))]
@@ -381,7 +504,11 @@ class Observer:
         self.ids |= new
         self._log_annotations()
         self.blueprint_ids = tuple(sorted(self.ids))
-        self.rec.send_blueprint(default_blueprint(self.blueprint_ids), make_active=True, make_default=True)
+        self._send_blueprint()
+        for i in sorted(new):  # each UAV's series in its colour, named
+            for name, _, _ in DEBUG_SERIES:
+                self.rec.log(f"metrics/{name}/{i}", rr.SeriesLines(names=[f"uav {i}"], colors=[uav_colour(i)]),
+                             static=True)
 
     # --- the loop --------------------------------------------------------------------------
     def _time(self, tick: int, t_sim: float) -> None:
@@ -397,9 +524,17 @@ class Observer:
             elif isinstance(m, Debug):
                 self.pending_debug.append(m)
             elif isinstance(m, Tick):
+                self.dt_s = m.dt_s
                 self._new_uavs(set(m.live) | set(self.ticks.get(m.header.tick, {})))
                 if not self.scenario_tried:
+                    self._log_meta()
                     self._log_scenario()
+                if not self.started:
+                    self.started = True
+                    self._time(m.header.tick, m.header.t_sim)
+                    self._log_summary()
+                    self.rec.log("events", rr.TextLog(f"start: {len(m.live)} UAVs live, observed from tick "
+                                                      f"{m.header.tick}", level="INFO"))
             elif isinstance(m, Event):
                 self._on_event(m)
             elif isinstance(m, Status):
@@ -430,15 +565,20 @@ class Observer:
         changes (a Rerun row costs about 20 us per component in Python)."""
         c = uav_colour(i)
         static = [
-            (f"world/uav/{i}", rr.Points3D.from_fields(radii=[0.35], colors=[c], class_ids=[1 + i])),
+            (f"world/uav/{i}", rr.Points3D.from_fields(radii=[0.2], colors=[c], class_ids=[1 + i])),
+            # the body in its own frame (x forward): a flat box and a heading arrow, turned by yaw_rad
+            (f"world/uav/{i}/body", rr.Boxes3D.from_fields(half_sizes=[(0.45, 0.3, 0.08)], colors=[c],
+                                                          fill_mode="solid")),
+            (f"world/uav/{i}/body", rr.Arrows3D.from_fields(origins=[(0.0, 0.0, 0.0)], vectors=[(1.6, 0.0, 0.0)],
+                                                           colors=[c], radii=[0.08])),
             (f"world/uav/{i}/trail", rr.LineStrips3D.from_fields(radii=[0.05], colors=[c])),
             (f"world/uav/{i}/forces", rr.Arrows3D.from_fields(
                 colors=[(40, 160, 40), (220, 50, 50), (60, 120, 230), (240, 240, 240)], radii=[0.04],
                 labels=["f_att", "f_rep", "f_int", "v_cmd"], show_labels=False)),
             (f"world/uav/{i}/links", rr.LineStrips3D.from_fields(radii=[0.03], colors=[c])),
             (f"world/uav/{i}/sub_goal", rr.Points3D.from_fields(radii=[0.2], colors=[(255, 200, 0)],
-                                                                labels=[f"sub-goal {i}"])),
-            (f"world/uav/{i}/riskiest", rr.Points3D.from_fields(colors=[(255, 120, 0)])),
+                                                                labels=[f"sub-goal {i}"], show_labels=False)),
+            (f"world/uav/{i}/riskiest", rr.LineStrips3D.from_fields(colors=[c], radii=[0.04], show_labels=False)),
         ]
         for path, arch in static:
             self.rec.log(path, arch, static=True)
@@ -456,10 +596,15 @@ class Observer:
             self.styled.add(i)
             self._style(i)
             self.rec.log(f"world/uav/{i}/target", rr.Points3D([(*s.target_xy, s.pos_world[2])], radii=[0.25],
-                                                               colors=[uav_colour(i)], labels=[f"t{i}"]), static=True)
+                                                               colors=[uav_colour(i)], labels=[f"t{i}"],
+                                                               show_labels=False), static=True)
         self._time(h.tick, h.t_sim)
         pos = np.array([s.pos_world])
+        self.rec.log(f"world/uav/{i}/body", rr.Transform3D(
+            translation=s.pos_world, rotation_axis_angle=rr.RotationAxisAngle(axis=(0, 0, 1), radians=s.yaw_rad)))
         if self.modes.get(i) != s.mode:  # the label says the mode; it is sent when it changes
+            if i in self.modes:
+                self.rec.log("events", rr.TextLog(f"uav {i}: mode {self.modes[i]} -> {s.mode}", level="DEBUG"))
             self.modes[i] = s.mode
             label = f"uav {i}" + ("" if s.mode == UavMode.FLYING.value else f" ({s.mode})")
             self.rec.log(f"world/uav/{i}", rr.Points3D.from_fields(positions=pos, labels=[label]))
@@ -483,17 +628,50 @@ class Observer:
         any_state = next(iter(states.values()))
         self._time(any_state.header.tick, any_state.header.t_sim)
         m = self.metrics.update(states)
+        if not self.series_ids:
+            self._style_series()
         for name, value in m.items():
             self.rec.log(f"metrics/{name}", rr.Scalars(value))
+        limits = {"separation_m": 2 * self.r_uav_m, "clearance_m": self.r_uav_m,
+                  "formation_tolerance_m": metrics.PHI_TOL_M}
+        for name, value in limits.items():  # drawn as lines beside the series they bound
+            self.rec.log(f"metrics/limits/{name}", rr.Scalars(value))
+        self._near_misses(m, limits)
         ids = sorted(self.metrics.path_m)
         if tuple(ids) != self.series_ids:  # one series per UAV, named once
             self.series_ids = tuple(ids)
             names = [f"uav {i}" for i in ids]
             colours = [uav_colour(i) for i in ids]
-            for path in ("metrics/path_length_m", "metrics/heading_changes"):
+            for path in ("metrics/path_length_m", "metrics/heading_changes", "metrics/speed_mps"):
                 self.rec.log(path, rr.SeriesLines(names=names, colors=colours), static=True)
         self.rec.log("metrics/path_length_m", rr.Scalars([self.metrics.path_m[i] for i in ids]))
         self.rec.log("metrics/heading_changes", rr.Scalars([float(self.metrics.heading_changes[i]) for i in ids]))
+        self.rec.log("metrics/speed_mps", rr.Scalars([self.metrics.speed_mps[i] for i in ids]))
+
+    def _style_series(self) -> None:
+        """Names and colours of the swarm-wide series and their limit lines, logged once."""
+        styles = {"min_separation_m": ("min separation", _SEPARATION_COLOUR),
+                  "min_clearance_m": ("min clearance", _CLEARANCE_COLOUR),
+                  "formation_error_m": ("formation error", _FORMATION_COLOUR),
+                  "limits/separation_m": ("collision: separation 2 r_uav", _LIMIT_COLOUR),
+                  "limits/clearance_m": ("collision: clearance r_uav", _LIMIT_COLOUR),
+                  "limits/formation_tolerance_m": ("eq 3 tolerance phi", _LIMIT_COLOUR)}
+        for path, (name, colour) in styles.items():
+            width = 1.0 if path.startswith("limits/") else 2.0
+            self.rec.log(f"metrics/{path}", rr.SeriesLines(names=[name], colors=[colour], widths=[width]),
+                         static=True)
+
+    def _near_misses(self, m: dict[str, float], limits: dict[str, float]) -> None:
+        """An event when separation or clearance comes within NEAR_MISS_MARGIN_M of a collision
+        (once, until it is clear again)."""
+        for name, key in (("separation", "min_separation_m"), ("clearance", "min_clearance_m")):
+            if key not in m:
+                continue
+            near = m[key] < limits[f"{name}_m"] + NEAR_MISS_MARGIN_M
+            if near and not self.near_miss.get(name):
+                self.rec.log("events", rr.TextLog(f"near miss: {name} {m[key]:.2f} m "
+                                                  f"(collision below {limits[f'{name}_m']:.2f} m)", level="WARN"))
+            self.near_miss[name] = near
 
     def _on_debug(self, d: Debug) -> None:
         i = d.uav_id
@@ -521,13 +699,17 @@ class Observer:
         if len(d.obstacles):
             k = int(np.argmax(d.obstacles[:, 3]))
             x, y, r, risk = d.obstacles[k]
-            self.rec.log(f"world/uav/{i}/riskiest", rr.Points3D.from_fields(
-                positions=np.array([(x, y, p[2])]), radii=[max(0.1, float(r))], labels=[f"risk {risk:.2f}"]))
+            self.rec.log(f"world/uav/{i}/riskiest", rr.LineStrips3D.from_fields(
+                strips=[ring(x, y, p[2], max(0.1, float(r)))], labels=[f"risk {risk:.2f}"]))
             self.had_risky[i] = True
         elif self.had_risky.get(i):
             self.had_risky[i] = False
-            self.rec.log(f"world/uav/{i}/riskiest", rr.Points3D.cleared())
-        self.rec.log(f"metrics/risk/{i}", rr.Scalars(d.risk_max))
+            self.rec.log(f"world/uav/{i}/riskiest", rr.LineStrips3D.cleared())
+        for name, attr, _ in DEBUG_SERIES:
+            if hasattr(d, attr):
+                self.rec.log(f"metrics/{name}/{i}", rr.Scalars(float(getattr(d, attr))))
+        if self.info.planner == "?":
+            self.info.planner = d.planner
 
     def _on_camera(self, c: Camera) -> None:
         i = c.uav_id
@@ -539,9 +721,8 @@ class Observer:
                 focal_length=[c.fx_px, c.fy_px], principal_point=[c.cx_px, c.cy_px], width=w, height=h,
                 camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=1.0), static=True)
             self.rec.log(f"world/uav/{i}/camera/depth", rr.DepthImage.from_fields(
-                meter=1000.0, depth_range=(0.0, c.far_m * 1000.0)), static=True)
-            self.rec.log(f"world/uav/{i}/camera/seg", rr.SegmentationImage.from_fields(
-                opacity=0.5, draw_order=1.0), static=True)
+                meter=1000.0, depth_range=(0.0, c.far_m * 1000.0), colormap=_DEPTH_COLORMAP), static=True)
+            self.rec.log(f"world/uav/{i}/camera/seg", rr.SegmentationImage.from_fields(opacity=1.0), static=True)
         self.rec.log(f"world/uav/{i}/camera", rr.Transform3D(translation=c.cam_pos_world,
                                                              mat3x3=camera_rotation(c.cam_yaw_rad)))
         self.rec.log(f"world/uav/{i}/camera/depth", rr.DepthImage(c.depth_mm))
@@ -550,7 +731,10 @@ class Observer:
     def _on_event(self, e: Event) -> None:
         if e.kind == EventKind.FINISHED.value:
             self.finished = True
-        self._time(e.header.tick, e.header.t_sim)
+        if e.kind in _STEP_EVENTS:  # the world's step from tick k to k + 1 caused it: seen at k + 1
+            self._time(e.header.tick + 1, e.header.t_sim + self.dt_s)
+        else:
+            self._time(e.header.tick, e.header.t_sim)
         who = f"uav {e.uav_id}: " if e.uav_id >= 0 else ""
         self.rec.log("events", rr.TextLog(f"{who}{e.kind}" + (f" ({e.detail})" if e.detail else ""),
                                           level=_EVENT_LEVEL.get(e.kind, "INFO")))
@@ -558,6 +742,13 @@ class Observer:
     def _on_status(self, st: Status) -> None:
         if st.done:
             self._finish_tick()
+            if self.info.result is None:
+                h = st.header
+                self.info.result = {"tick": h.tick, "t_sim": h.t_sim, "arrived": st.arrived, "lost": st.lost,
+                                    "collisions": st.collisions_obstacle + st.collisions_uav,
+                                    "min_separation_m": st.min_separation_m, "min_clearance_m": st.min_clearance_m}
+                self._time(h.tick, h.t_sim)
+                self._log_summary()
 
     # --- lifetime ----------------------------------------------------------------------------
     def over(self) -> bool:
@@ -581,22 +772,48 @@ class Observer:
         self.rec.disconnect()
 
 
-def default_blueprint(ids: tuple[int, ...]) -> rrb.Blueprint:
-    """3-D view of the swarm, a camera panel per UAV, metric time series and the event log."""
-    hide = [f"- /world/uav/{i}/camera/seg" for i in ids]
-    world = rrb.Spatial3DView(origin="/world", name="swarm", contents=["+ /world/**", *hide])
-    cams = [rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", name=f"uav {i} camera") for i in ids]
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(origin="/metrics", name="separation and formation error [m]",
-                           contents=["/metrics/min_separation_m", "/metrics/formation_error_m"]),
-        rrb.TimeSeriesView(origin="/metrics/path_length_m", name="path length [m]"),
-        rrb.TimeSeriesView(origin="/metrics/heading_changes", name="heading changes"),
-        rrb.TimeSeriesView(origin="/metrics/risk", name="risk of the riskiest obstacle"),
-    )
-    left = rrb.Vertical(world, rrb.TextLogView(origin="/events", name="events"), row_shares=[4, 1])
-    right = rrb.Vertical(rrb.Grid(*cams, name="cameras"), series, row_shares=[1, 2]) if cams else series
+def _plot(name: str, contents: list[str], y_range: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
+    """A plot without legend: its title names the colours, or each UAV has its colour."""
+    return rrb.TimeSeriesView(name=name, origin="/metrics", contents=contents,
+                              axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=False) if y_range else None,
+                              plot_legend=rrb.PlotLegend(visible=False))
+
+
+def default_blueprint(ids: tuple[int, ...], eye: tuple[tuple, tuple] | None = None) -> rrb.Blueprint:
+    """The 3-D scene (no camera images in it, the eye on the scenario), summary and events under
+    it; on the right each UAV's depth and segmentation side by side (a tab per UAV) and the plots
+    that say whether the swarm is safe, in formation and moving. No plot has a legend (they
+    covered the data): titles name the colours, each UAV has its colour everywhere, and the
+    summary lists them; a series' name shows on hover."""
+    hide = [f"- /world/uav/{i}/camera/**" for i in ids]  # images, as point clouds, would swamp it
+    eye_controls = rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0.0, 0.0, 1.0)) if eye else None
+    world = rrb.Spatial3DView(origin="/world", name="swarm", contents=["+ /world/**", *hide],
+                              eye_controls=eye_controls)
+    cams = [rrb.Horizontal(
+        rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", contents=["$origin/depth"], name=f"uav {i} depth"),
+        rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", contents=["$origin/seg"], name=f"uav {i} classes"),
+        name=f"uav {i} camera") for i in ids]
+    d = metrics.D_M
+    plots = [
+        _plot("safety [m]: min separation (white), min clearance (cyan), collision below red",
+              ["/metrics/min_separation_m", "/metrics/min_clearance_m", "/metrics/limits/separation_m",
+               "/metrics/limits/clearance_m"]),
+        _plot("formation error [m] (yellow), eq 3 tolerance (red)",
+              ["/metrics/formation_error_m", "/metrics/limits/formation_tolerance_m"], (0.0, d)),
+        _plot("speed [m/s]", ["/metrics/speed_mps"]),
+    ]
+    more = [_plot(title, [f"/metrics/{name}/**"]) for name, _, title in DEBUG_SERIES]
+    more += [_plot("path length [m]", ["/metrics/path_length_m"]),
+             _plot("heading changes", ["/metrics/heading_changes"])]
+    series = rrb.Vertical(*plots, rrb.Tabs(*more, name="more plots"))
+    under = rrb.Horizontal(rrb.TextDocumentView(origin="/summary", name="summary"),
+                           rrb.TextLogView(origin="/events", name="events"), column_shares=[1, 1])
+    left = rrb.Vertical(world, under, row_shares=[3, 1])
+    right = rrb.Vertical(rrb.Tabs(*cams, name="cameras"), series, row_shares=[1, 3]) if cams else series
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
-                         rrb.TimePanel(timeline="sim_time"), collapse_panels=False)
+                         rrb.TimePanel(timeline="sim_time", state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"), collapse_panels=False)
 
 
 # --- the local viewer -----------------------------------------------------------------------

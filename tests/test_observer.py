@@ -47,6 +47,16 @@ def read_rrd(path: Path) -> tuple[Counter, Counter, dict[str, set[str]], dict[st
     return rows, static, timelines, ticks
 
 
+def event_rows(path: Path) -> list[tuple[int, str]]:
+    """(tick, text) of every row of /events, in tick order."""
+    out = []
+    for ch in rr_chunk.RrdReader(path).stream():
+        if ch.entity_path == "/events" and not ch.is_static:
+            b = ch.to_record_batch()
+            out += zip(b.column("tick").to_pylist(), (t[0] for t in b.column("TextLog:text").to_pylist()))
+    return sorted(out, key=lambda row: row[0])
+
+
 def verify_rrd(path: Path) -> subprocess.CompletedProcess:
     """`rerun rrd verify` (footer included) on `path`."""
     return subprocess.run([observer.rerun_executable(), "rrd", "verify", str(path)], capture_output=True,
@@ -106,14 +116,50 @@ def test_tick_metrics_match_the_batch_metrics():
     assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
 
 
+def test_clearance_and_speed_per_tick():
+    from swarm.scenario import Obstacle
+
+    ob = Obstacle("cylinder", 10.0, 0.0, 8.0, radius_m=1.5)
+    tm = observer.TickMetrics((ob,))
+    a = UavState(Header("r", "world", 0, 0, 0.0), 0, (6.0, 0.0, 3.0), (1.2, 1.6, 0.0), 0.0, (0.0, 0.0), (45.0, 0.0))
+    b = UavState(Header("r", "world", 0, 0, 0.0), 1, (10.0, 4.0, 3.0), (0.0, 0.0, 0.0), 0.0, (0.0, 4.0), (45.0, 4.0))
+    out = tm.update({0: a, 1: b})
+    assert out["min_clearance_m"] == pytest.approx(2.5)  # uav 1: 4 m from the axis, radius 1.5
+    assert tm.speed_mps == {0: pytest.approx(2.0), 1: 0.0}
+    assert "min_clearance_m" not in observer.TickMetrics().update({0: a})  # no obstacles known
+
+
+def test_summary_says_setup_result_and_colours():
+    info = observer.RunInfo("r1", scenario="paper", n_obstacles=5, planner="oapf", ids=(0, 1),
+                            meta={"planner": "tapf", "n": 2, "clock": "lockstep", "seed": 3,
+                                  "planner_sets": ["k_rep=300"], "world_sets": ["v_max_mps=1.5"]})
+    text = observer.summary_markdown(info)
+    assert "running" in text and "tapf" in text and "`k_rep=300`, `v_max_mps=1.5`" in text
+    assert "uav 0 blue, uav 1 orange" in text and "paper (5 obstacles)" in text and "safety" not in text
+    info.result = {"tick": 240, "t_sim": 24.0, "arrived": (0, 1), "lost": (), "collisions": 0,
+                   "min_separation_m": 2.5, "min_clearance_m": 1.25}
+    assert "success at tick 240" in observer.summary_markdown(info)
+    info.result = {**info.result, "lost": (1,)}
+    assert "failure" in observer.summary_markdown(info)
+
+
+def test_eye_frames_the_scene_from_above_and_south():
+    bounds = observer.scene_bounds([(0.0, 0.0), (45.0, 4.0)])
+    assert bounds == (0.0, 0.0, 45.0, 4.0)
+    eye, target = observer.eye_for(bounds, 3.0)
+    assert target == (22.5, 2.0, 0.0) and eye[1] < 0.0 and eye[2] > 3.0
+    r = observer.ring(1.0, 2.0, 3.0, 0.5)
+    assert np.allclose(np.hypot(r[:, 0] - 1.0, r[:, 1] - 2.0), 0.5) and np.allclose(r[0], r[-1])
+
+
 def test_options_need_a_sink():
     with pytest.raises(ConfigError, match="sink"):
         observer.ObserveOptions(run="r")
 
 
 def test_default_blueprint_builds():
-    bp = observer.default_blueprint((0, 1, 2))
-    assert bp is not None
+    assert observer.default_blueprint((0, 1, 2)) is not None
+    assert observer.default_blueprint((0, 1, 2), ((0.0, -20.0, 15.0), (20.0, 0.0, 0.0))) is not None
 
 
 # --- security (plain data) ------------------------------------------------------------------
@@ -192,7 +238,7 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
 
     for i in range(N):
         base = f"/world/uav/{i}"
-        assert rows[base] == len(published), base  # one position per published tick
+        assert rows[base] == rows[f"{base}/body"] == len(published), base  # one pose per published tick
         assert sorted(tick_values[base]) == [r.tick for r in published]  # stamped with the message's tick
         # debug travels on the info lane, which Zenoh may thin under load: at most one per tick
         assert 0 < rows[f"{base}/forces"] <= len(published)
@@ -200,14 +246,23 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
         assert rows[f"{base}/trail"] == picks(times, 1.0) - 1  # a line needs two samples
         assert static[f"{base}/target"] == 1 and static[f"{base}/camera"] == 1  # slot, pinhole
         assert rows[f"/metrics/risk/{i}"] == rows[f"{base}/forces"]
-    for series in ("/metrics/min_separation_m", "/metrics/formation_error_m", "/metrics/path_length_m",
-                   "/metrics/heading_changes"):
+    for series in ("/metrics/min_separation_m", "/metrics/min_clearance_m", "/metrics/formation_error_m",
+                   "/metrics/path_length_m", "/metrics/heading_changes", "/metrics/speed_mps",
+                   "/metrics/limits/separation_m"):
         assert rows[series] == len(published), series
     assert static["/world/obstacles/cylinders"] == 1
     assert static["/world"] >= 2  # view coordinates, annotation context
     events = [e for r in ticks for e in r.events]
     assert any(e.kind == "collision" for e in events)  # straight through the paper's obstacles
-    assert 0 < rows["/events"] <= len(events) + 1  # the world's events and "finished" (info lane)
+    logged = event_rows(rrd)
+    assert logged[0][1].startswith("start: ")
+    collisions = [(t, text) for t, text in logged if ": collision" in text]
+    assert 0 < len(collisions) <= len([e for e in events if e.kind == "collision"])
+    # a step's outcome is stamped with the tick it leads to: the record's row holding it, + 1
+    in_record = {f"uav {e.uav_id}: collision ({e.detail}) @ {r.tick + 1}" for r in ticks for e in r.events
+                 if e.kind == "collision"}
+    for t, text in collisions:
+        assert f"{text} @ {t}" in in_record
     # simulated time only: no wall-clock timeline anywhere
     assert set().union(*timelines.values()) == {"tick", "sim_time"}
     assert rr_chunk.RrdReader(rrd).blueprints(), "the default blueprint is in the file"
