@@ -353,18 +353,13 @@ class Observer:
     """Streams one run to Rerun: `step()` logs what arrived, `finish()` the rest; `observe()`
     is the loop around it."""
 
-    def __init__(self, opts: ObserveOptions, run: str, clock: Clock | None = None):
+    def __init__(self, opts: ObserveOptions, run: str, clock: Clock | None = None, sinks: Sinks | None = None):
         self.o = opts
         self.run_id = run
         self.clock = clock or WallClock()
-        self.rec = rr.RecordingStream(APP_ID, recording_id=run)
-        self.rec.set_log_time_enabled(False)
-        self.rec.set_log_tick_enabled(False)
-        self.viewer: subprocess.Popen | None = None
-        self.served_url: str | None = None
-        self.rec.set_sinks(*self._sinks())
-        if opts.spawn:
-            self.viewer = start_viewer(self._local_url(), opts.memory_limit)
+        self.sinks = sinks or Sinks(opts, run)
+        self.rec = self.sinks.rec
+        self.served_url = self.sinks.served_url
         self.rec.send_recording_name(f"swarm run {run}")
         self.inbox = _Inbox(opts.image_hz, self.clock)
         self.metrics = TickMetrics()
@@ -408,29 +403,6 @@ class Observer:
         except BaseException:
             self.close()
             raise
-
-    # --- sinks ---------------------------------------------------------------------------
-    def _sinks(self) -> list:
-        o = self.o
-        sinks: list = []
-        if o.save is not None:
-            o.save.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(o.save), write_footer=False))  # compact_rrd adds it at the end
-        if o.serve or o.spawn:
-            # A local viewer too is a client of this server: whatever happens to the viewer, what
-            # waits for it is bounded by memory_limit (a push sink to a closed viewer would buffer
-            # without limit).
-            bind = o.serve_bind if o.serve else "127.0.0.1"
-            _check_port_free(bind, o.serve_port)  # Rerun's server thread would fail later, quietly
-            sinks.append(rr.GrpcServerSink(bind_ip=bind, port=o.serve_port, server_memory_limit=o.memory_limit))
-            host = socket.gethostname() if bind in ("0.0.0.0", "::") else bind
-            self.served_url = f"rerun+http://{host if ':' not in host else f'[{host}]'}:{o.serve_port}/proxy"
-        return sinks
-
-    def _local_url(self) -> str:
-        bind = self.o.serve_bind if self.o.serve else "127.0.0.1"
-        host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
-        return f"rerun+http://{host if ':' not in host else f'[{host}]'}:{self.o.serve_port}/proxy"
 
     # --- static things -------------------------------------------------------------------
     def _log_scenario(self) -> None:
@@ -768,6 +740,47 @@ class Observer:
     def close(self) -> None:
         if getattr(self, "bus", None) is not None:
             self.bus.close()
+        self.sinks.close()
+
+
+class Sinks:
+    """The recording stream and where it goes: the file, the served endpoint, a spawned viewer.
+    Opened before the run is found, so a viewer that connects early waits for the run."""
+
+    def __init__(self, opts: ObserveOptions, run: str | None):
+        self.o = opts
+        self.rec = rr.RecordingStream(APP_ID, recording_id=run)  # None: a fresh id
+        self.rec.set_log_time_enabled(False)
+        self.rec.set_log_tick_enabled(False)
+        self.viewer: subprocess.Popen | None = None
+        self.served_url: str | None = None
+        self.rec.set_sinks(*self._sinks())
+        if opts.spawn:
+            self.viewer = start_viewer(self._local_url(), opts.memory_limit)
+
+    def _sinks(self) -> list:
+        o = self.o
+        sinks: list = []
+        if o.save is not None:
+            o.save.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(o.save), write_footer=False))  # compact_rrd adds it at the end
+        if o.serve or o.spawn:
+            # A local viewer too is a client of this server: whatever happens to the viewer, what
+            # waits for it is bounded by memory_limit (a push sink to a closed viewer would buffer
+            # without limit).
+            bind = o.serve_bind if o.serve else "127.0.0.1"
+            _check_port_free(bind, o.serve_port)  # Rerun's server thread would fail later, quietly
+            sinks.append(rr.GrpcServerSink(bind_ip=bind, port=o.serve_port, server_memory_limit=o.memory_limit))
+            host = socket.gethostname() if bind in ("0.0.0.0", "::") else bind
+            self.served_url = f"rerun+http://{host if ':' not in host else f'[{host}]'}:{o.serve_port}/proxy"
+        return sinks
+
+    def _local_url(self) -> str:
+        bind = self.o.serve_bind if self.o.serve else "127.0.0.1"
+        host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+        return f"rerun+http://{host if ':' not in host else f'[{host}]'}:{self.o.serve_port}/proxy"
+
+    def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
 
@@ -861,7 +874,8 @@ def start_viewer(url: str, memory_limit: str, settle_s: float = 3.0) -> subproce
     lines = [ln.split(" at /")[0].strip() for ln in errors.read().decode(errors="replace").splitlines()
              if "Error" in ln or "error" in ln]
     raise ConfigError(f"the Rerun viewer exited with {code} ({lines[-1][:160] if lines else 'no output'}); "
-                      "a viewer needs a display: use --serve here and run `rerun URL` where there is one")
+                      "a viewer needs a display: serve instead (swarm observe --serve, swarm up --observe-serve) "
+                      "and run `rerun URL` where there is one")
 
 
 # --- entry -----------------------------------------------------------------------------------
@@ -918,16 +932,24 @@ def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -
 
 
 def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Event) -> int:
-    run = find_run(opts, clock, stop)
+    sinks = Sinks(opts, opts.run)
+    if sinks.served_url:
+        print(f"serving run {opts.run or '(the one found)'}: rerun {sinks.served_url}", file=sys.stderr, flush=True)
+    try:
+        run = find_run(opts, clock, stop)
+    except BaseException:
+        sinks.close()
+        raise
     if run is None:
         log.warning("asked to stop before a run was found: nothing recorded")
+        sinks.close()
+        if opts.save is not None:
+            compact_rrd(opts.save)
         return 0
-    obs = Observer(opts, run, clock)
+    obs = Observer(opts, run, clock, sinks)
     try:
         if opts.nice:
             os.nice(opts.nice)
-        if obs.served_url:
-            print(f"serving run {run}: rerun {obs.served_url}", file=sys.stderr, flush=True)
         if on_started is not None:
             on_started(obs)
         stop_by: float | None = None

@@ -10,6 +10,7 @@ libvulkan1); where no viewer can start the test is skipped with the viewer's rea
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 import cv2
@@ -148,3 +149,26 @@ def test_the_default_view_is_readable(procs, endpoint, tmp_path, viewer):
         "the segmentation tile does not show the obstacle class colour"
     depth = decode(shots["observer_camera_depth.png"])
     assert colour_mask(depth, observer._OBSTACLE_COLOUR, tol=12).mean() < 0.01  # depth has its own colormap
+
+
+@pytest.mark.slow
+def test_a_viewer_that_connects_before_the_run_waits_for_it(procs, endpoint, tmp_path, viewer):
+    """`swarm observe --serve` started before the swarm serves at once: a viewer connected then
+    holds the run's recording once the run has flown."""
+    port = free_port()
+    log = tmp_path / "observer.log"
+    obs = procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--run", "early",
+                       "--serve", "--port", str(port), "--until-done", "--wait", "120"], log=log)
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    assert wait_until(lambda: f"rerun {url}" in log.read_text() or obs.poll() is not None, 60), log.read_text()
+    viewer.open(url)  # no router, no world yet
+    out = procs.run("up", "--n", "1", "--until-done", "--run", "early", "--run-dir", str(tmp_path / "run"),
+                    "--listen", endpoint)
+    assert out.returncode == 0, out.stdout[-3000:]
+    assert obs.wait(60) == 0, log.read_text()
+
+    def holds_the_run() -> bool:
+        recs = [r for r in viewer.get_state().recordings if r.store_id.endswith(":early")]
+        return any(t.name == "tick" and t.end and t.end > 100 for r in recs for t in r.timelines)
+
+    assert wait_until(holds_the_run, 30), viewer.get_state().recordings
