@@ -143,9 +143,13 @@ _CLEARANCE_COLOUR = (0, 200, 220)
 _FORMATION_COLOUR = (250, 200, 40)
 _DEPTH_COLORMAP = "viridis"  # fixed range 0 .. far [mm]: near is dark, far is yellow, 0 (nothing hit) dark
 NEAR_MISS_MARGIN_M = 0.5  # a near miss: within this of a collision (separation or clearance)
-# Per-UAV series taken from Debug: (series name under metrics/, Debug field, view title). A field
-# this branch's Debug lacks (a safety filter's interventions, say) is skipped until it exists.
-DEBUG_SERIES = (("risk", "risk_max", "risk of the riskiest obstacle"),)
+# Per-UAV series taken from Debug: (series name under metrics/, Debug field, view title), the
+# first one shown. A field the Debug message lacks (the safety filter's, before it is merged)
+# has neither series nor view.
+DEBUG_SERIES = tuple(row for row in (
+    ("filter_interventions", "filter_interventions", "safety filter interventions (ticks so far)"),
+    ("risk", "risk_max", "risk of the riskiest obstacle"),
+) if row[1] in Debug.__dataclass_fields__)
 _STEP_EVENTS = {EventKind.COLLISION.value, EventKind.ARRIVAL.value}  # outcomes of a physics step
 _EVENT_LEVEL = {EventKind.COLLISION.value: "ERROR", EventKind.LOST.value: "WARN",
                 EventKind.REJECTED.value: "WARN", EventKind.RESTARTED.value: "INFO",
@@ -678,8 +682,7 @@ class Observer:
             self.had_risky[i] = False
             self.rec.log(f"world/uav/{i}/riskiest", rr.LineStrips3D.cleared())
         for name, attr, _ in DEBUG_SERIES:
-            if hasattr(d, attr):
-                self.rec.log(f"metrics/{name}/{i}", rr.Scalars(float(getattr(d, attr))))
+            self.rec.log(f"metrics/{name}/{i}", rr.Scalars(float(getattr(d, attr))))
         if self.info.planner == "?":
             self.info.planner = d.planner
 

@@ -47,14 +47,18 @@ def read_rrd(path: Path) -> tuple[Counter, Counter, dict[str, set[str]], dict[st
     return rows, static, timelines, ticks
 
 
-def event_rows(path: Path) -> list[tuple[int, str]]:
-    """(tick, text) of every row of /events, in tick order."""
+def text_rows(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
+    """(tick, text) of every temporal row of `entity`, in tick order."""
     out = []
     for ch in rr_chunk.RrdReader(path).stream():
-        if ch.entity_path == "/events" and not ch.is_static:
+        if ch.entity_path == entity and not ch.is_static:
             b = ch.to_record_batch()
-            out += zip(b.column("tick").to_pylist(), (t[0] for t in b.column("TextLog:text").to_pylist()))
+            out += zip(b.column("tick").to_pylist(), (t[0] for t in b.column(column).to_pylist()))
     return sorted(out, key=lambda row: row[0])
+
+
+def event_rows(path: Path) -> list[tuple[int, str]]:
+    return text_rows(path, "/events", "TextLog:text")
 
 
 def verify_rrd(path: Path) -> subprocess.CompletedProcess:
@@ -254,6 +258,10 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
     assert static["/world"] >= 2  # view coordinates, annotation context
     events = [e for r in ticks for e in r.events]
     assert any(e.kind == "collision" for e in events)  # straight through the paper's obstacles
+    summaries = text_rows(rrd, "/summary", "TextDocument:text")
+    assert len(summaries) == 2 and "**result:** running" in summaries[0][1]
+    last = summaries[-1][1]  # from the run meta swarm up serves, and the world's final status
+    assert "**result:** failure" in last and "**planner** straight" in last and f"**UAVs** {N}" in last, last
     logged = event_rows(rrd)
     assert logged[0][1].startswith("start: ")
     collisions = [(t, text) for t, text in logged if ": collision" in text]
@@ -303,21 +311,23 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
 
 @pytest.mark.slow
 def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
-    """SIGTERM as soon as the file exists; SIGINT mid-run, then SIGINT and SIGTERM every few ms
-    until it exits (through its compaction): each file passes `rerun rrd verify`, no
-    `.compacting` file stays, and both observers exit 0."""
+    """Two observers started before the swarm: one gets SIGTERM while it still waits for the
+    router; the other SIGINT once it holds part of the run, then SIGINT and SIGTERM every few
+    ms until it exits (through its compaction). Each file passes `rerun rrd verify`, no
+    `.compacting` file stays, and both exit 0. (Without --until-done an observer outlives the
+    run, so the signals never race with the run's end.)"""
     run = "stop-anytime"
-    swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
-                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
-    ticks_file = tmp_path / "run" / "ticks.jsonl"
-    assert wait_until(ticks_file.exists, 120), (tmp_path / "up.log").read_text()[-2000:]
     early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
     obs = {rrd: procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--run", run,
-                             "--save", str(rrd)], log=rrd.with_suffix(".log")) for rrd in (early, storm)}
-    assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()
+                             "--save", str(rrd), "--wait", "120"], log=rrd.with_suffix(".log"))
+           for rrd in (early, storm)}
+    assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()  # the sinks open first
     obs[early].send_signal(signal.SIGTERM)
-    assert wait_until(lambda: storm.exists() and storm.stat().st_size > 100_000, 60), \
-        storm.with_suffix(".log").read_text()
+    assert obs[early].wait(60) == 0, early.with_suffix(".log").read_text()
+    swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
+                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
+    assert wait_until(lambda: storm.exists() and storm.stat().st_size > 100_000, 180), \
+        storm.with_suffix(".log").read_text() + (tmp_path / "up.log").read_text()[-2000:]
     p = obs[storm]
     p.send_signal(signal.SIGINT)
     during_compaction = 0
