@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
 from agents.params import PlannerParams
 from swarm import keys
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.clock import Clock, Stopwatch, WallClock
 from swarm.lifecycle import run_command, run_until_stopped
-from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavMode, UavState
+from swarm.messages import Camera, Command, Header, NeighbourState, Status, Tick, UavMode, UavState
 
 log = logging.getLogger("agent")
 
@@ -58,6 +58,7 @@ class _Inbox:
         self.camera: Camera | None = None
         self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
+        self.over = False  # the world said the run has ended
         self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
 
     def _own_tick(self) -> int | None:
@@ -98,6 +99,12 @@ class _Inbox:
             self.camera = msg
             self.cv.notify_all()
 
+    def on_status(self, msg: Status) -> None:
+        if msg.done:
+            with self.cv:
+                self.over = True
+                self.cv.notify_all()
+
     def on_tick(self, msg: Tick) -> None:
         with self.cv:
             self.tick = msg
@@ -126,6 +133,7 @@ class Agent:
         self.bus.subscribe(keys.STATE, self.inbox.on_state, self.inbox.check_world, id=i)
         self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, self.inbox.check_world, id=i)
         self.bus.subscribe(keys.TICK, self.inbox.on_tick, self.inbox.check_world)
+        self.bus.subscribe(keys.STATUS, self.inbox.on_status, sent_by("world"))
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
         step_m = self.p.v_max_mps * self.p.dt_s
@@ -164,6 +172,8 @@ class Agent:
         t0 = self.clock.now_s()
         with ib.cv:
             while ib.version <= seen_version:
+                if ib.over:
+                    return None
                 if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
                     return None
                 ib.cv.wait(0.2)
@@ -232,7 +242,10 @@ class Agent:
         while True:
             got = self._wait_inputs(seen)
             if got is None:
-                log.info("no state for %.0f s; exiting", self.o.idle_exit_s)
+                if self.inbox.over:
+                    log.info("the run has ended; exiting")
+                else:
+                    log.info("no state for %.0f s; exiting", self.o.idle_exit_s)
                 return 0
             state, cam, seen = got
             if state.mode == UavMode.LOST.value:

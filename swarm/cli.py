@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -13,11 +14,21 @@ from rich.console import Console
 
 from swarm.bus import DEFAULT_ENDPOINT
 from swarm.config import WorldParams, apply_overrides
-from swarm.errors import ConfigError, SwarmError
+from swarm.errors import ConfigError, ExitCode, SwarmError
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="A Zenoh-distributed, multi-process UAV swarm runtime.")
 err = Console(stderr=True)
+
+
+def _help_without_command(ctx: typer.Context) -> None:
+    """`swarm` or `swarm bench` alone: the help, exit 0."""
+    if ctx.invoked_subcommand is None:
+        typer.echo(ctx.get_help())
+        raise typer.Exit(0)
+
+
+app.callback(invoke_without_command=True)(_help_without_command)
 
 
 def user_errors(fn):
@@ -97,7 +108,20 @@ RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of 
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
 
 
-@app.command()
+EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
+              "2 the run ended without success (lost, collided, not arrived, timed out, failed); "
+              "130 interrupted (Ctrl-C, SIGTERM). summary.json repeats it as outcome and exit_code.")
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM stops `swarm up` like Ctrl-C: every child stopped, the summary written."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+@app.command(epilog=EXIT_CODES)
 @user_errors
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
@@ -107,8 +131,11 @@ def up(
     seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario; also picks chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
-    until_done: Annotated[bool, typer.Option(help="end when every live UAV has arrived")] = False,
-    timeout: Annotated[float, typer.Option(help="wall-clock limit of the run [s]")] = 600.0,
+    until_done: Annotated[bool, typer.Option(
+        help="end when every live UAV has arrived; --no-until-done flies on to the time limit, "
+        "time_limit_factor (3) x the nominal flight time")] = True,
+    overwrite: Annotated[bool, typer.Option(help="replace a run record already in the run folder")] = False,
+    timeout: Annotated[float, typer.Option(help="wall-clock limit of the whole run [s]")] = 600.0,
     listen: Annotated[list[str] | None, typer.Option(help=f"router endpoint (default {DEFAULT_ENDPOINT})")] = None,
     set_: SetOpt = None,
     restart: Annotated[str, typer.Option(help="restart policy: never, on-failure, always")] = "never",
@@ -128,7 +155,10 @@ def up(
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
 ) -> None:
-    """Run a world server and one agent process per UAV over Zenoh; print and write a summary."""
+    """Fly a swarm: a world server and one agent process per UAV.
+
+    Prints progress and a summary table, and writes the run folder (ticks.jsonl, summary.json,
+    logs)."""
     from agents.planners import PLANNERS
     from swarm import chaos as chaos_rules
     from swarm import scenario as scenarios
@@ -153,7 +183,7 @@ def up(
                           "endpoint; pass --listen tcp/127.0.0.1:PORT first, then the tls/ one")
     opts = UpOptions(
         scenario_ref=scenario, scenario=sc, n=n, planner=planner, clock=clock, seed=seed,
-        run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done,
+        run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
         timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
         world_sets=wsets, world_params=apply_overrides(WorldParams(), wsets),
         restart=restarts[restart], max_restarts=max_restarts,
@@ -164,7 +194,8 @@ def up(
     from swarm import keys
 
     keys.check_run_id(opts.run_id)
-    run_swarm(opts, Console())
+    _stop_on_sigterm()
+    raise typer.Exit(run_swarm(opts, Console())["exit_code"])
 
 
 @app.command()
@@ -185,8 +216,11 @@ def world(
     render_workers: Annotated[int, typer.Option(help="processes drawing the cameras (0: in the main thread)")] = 1,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
-    """The world server: PyBullet world, cameras, clock and run record (python -m world.server)."""
+    """The world server alone (python -m world.server).
+
+    PyBullet world, cameras, clock and run record; writes summary.json at the end."""
     from swarm import scenario as scenarios
+    from swarm.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
     from world.server import ClockMode, WorldOptions, serve
 
     _logging()
@@ -196,8 +230,12 @@ def world(
     if clock not in modes:
         raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
     sc = scenarios.load(scenario, n, seed)
+    folder = run_dir or Path("runs") / run
+    if not resume:  # a world started by `swarm up` finds only the supervisor's meta.json and logs
+        prepare_run_dir(folder, flag="--run-dir" if run_dir else "--run",
+                        record_files=(TICKS_FILE, SUMMARY_FILE), only_runs=False)
     opts = WorldOptions(
-        run=run, scenario=sc, run_dir=run_dir or Path("runs") / run,
+        run=run, scenario=sc, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
         start_timeout_s=start_timeout, resume=resume, render_workers=render_workers,
@@ -215,7 +253,9 @@ def agent(
     set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
-    """One UAV agent: perception, neighbours, planner (python -m agents.uav)."""
+    """One UAV agent alone (python -m agents.uav).
+
+    Perception, neighbours and planner; exits when its run ends."""
     from agents.params import PlannerParams
     from agents.uav import AgentOptions, serve
 
@@ -232,7 +272,7 @@ def ps(
     run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
     json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
 ) -> None:
-    """List the processes of a running swarm: name, pid, state, restarts."""
+    """List a running swarm's processes: name, pid, state, restarts."""
     import json
 
     from rich.table import Table
@@ -266,7 +306,7 @@ def kill(
     signal_: Annotated[str, typer.Option("--signal", help="KILL, TERM, INT, STOP or CONT")] = "KILL",
     run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
 ) -> None:
-    """Send a signal to one process of a running swarm (fault injection)."""
+    """Signal one process of a running swarm (fault injection)."""
     import os
     import signal as signals
 
@@ -311,7 +351,9 @@ def observe(
     ident: Annotated[str, typer.Option(hidden=True, help="liveliness id (default: the pid)")] = "",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
-    """Stream a run to Rerun: a local viewer, an .rrd file and/or a served gRPC endpoint (read-only)."""
+    """Stream a run to Rerun, read-only.
+
+    A local viewer, an .rrd file and/or a served gRPC endpoint."""
     from swarm.observer import ObserveOptions
     from swarm.observer import observe as run_observer
     from swarm.security import client_tls_json5, read_credentials
@@ -331,7 +373,8 @@ def observe(
     raise typer.Exit(run_observer(opts))
 
 
-bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that print figures (median, p99, ratios).")
+bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
+bench_app.callback(invoke_without_command=True)(_help_without_command)
 app.add_typer(bench_app, name="bench")
 
 JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to this JSON file")]
@@ -346,7 +389,7 @@ def bench_runtime(
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes")] = 1,
 ) -> None:
-    """World tick split, command round trip and real-time factor of a real lockstep run."""
+    """Tick split, round trip and real-time factor of a real run."""
     from tools.bench_runtime import run
 
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
@@ -359,7 +402,7 @@ def bench_agent(
     planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
 ) -> None:
-    """Per-step cost of one agent at 128 x 128: decode, perception, planning."""
+    """Per-step cost of one agent: decode, perception, planning."""
     from tools.bench_agent import run
 
     run(json_path=json_, planner=planner, frames=frames)
@@ -371,7 +414,7 @@ def bench_faults(
     json_: JsonOpt = None,
     trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
 ) -> None:
-    """How fast killed or frozen agents, a killed world and a killed supervisor are handled."""
+    """Detection and recovery time of each fault."""
     from tools.bench_faults import run
 
     run(json_path=json_, trials=trials)
@@ -384,14 +427,25 @@ def bench_paper(
     plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
     distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
 ) -> None:
-    """T-APF, I-APF and O-APF for n = 1, 3, 5 beside the paper's Table 2."""
+    """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
     from tools.bench_paper import run
 
     run(json_path=json_, plots_dir=plots, distributed=distributed)
 
 
-def main() -> None:
-    app()
+def main(argv: list[str] | None = None) -> None:
+    """The console script: a usage error (unknown flag, bad value) is one line and exit 1, like
+    every other user error (click's own exit 2 would read as "ran without success")."""
+    try:
+        code = app(args=argv, prog_name="swarm", standalone_mode=False)
+    except typer.Abort:  # end of input at a prompt
+        sys.exit(ExitCode.INTERRUPTED)
+    except typer.TyperException as exc:  # typer's click errors: usage, bad parameter
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+        err.print(f"[bold red]error:[/] {exc.format_message()}{hint}", highlight=False, soft_wrap=True)
+        sys.exit(ExitCode.USER_ERROR)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,7 @@
 """The project's exception tree. Every user-facing error names the bad value and the fix."""
 
+from enum import IntEnum
+
 
 class SwarmError(Exception):
     """Base of every error this project raises on purpose."""
@@ -24,3 +26,12 @@ class DecodeError(SwarmError):
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
         self.detail = detail
+
+
+class ExitCode(IntEnum):
+    """What `swarm up` (and the other commands) exit with; summary.json repeats it."""
+
+    SUCCESS = 0  # the run ended and met its success criterion
+    USER_ERROR = 1  # a bad flag, scenario, folder or endpoint: nothing ran
+    NO_SUCCESS = 2  # the run ended without success: lost, collided, not arrived, timed out, failed
+    INTERRUPTED = 130  # stopped by Ctrl-C (SIGINT) or SIGTERM

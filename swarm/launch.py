@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import os
+import shutil
 import socket
 import threading
 import time
@@ -16,20 +16,21 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from swarm import keys, metrics, runs, security
+from agents.params import PlannerParams
+from swarm import keys, runs, security, summary
 from swarm.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.chaos import ChaosRule, ChaosSchedule
 from swarm.clock import Clock, WallClock
-from swarm.config import WorldParams
-from swarm.errors import SwarmError
+from swarm.config import WorldParams, apply_overrides
 from swarm.messages import Status, Tick
-from swarm.record import META_FILE, SUMMARY_FILE, read_ticks, write_json
+from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
 from swarm.supervisor import ProcSpec, Restart, Supervisor
 
 log = logging.getLogger("swarm")
 
 OBSERVER_GRACE_S = 60.0  # an observer stopped at the end still writes and compacts its .rrd
+CHILD_EXIT_S = 10.0  # after the world's end, how long agents get to exit by themselves
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,8 @@ class UpOptions:
     seed: int = 0
     run_id: str = ""
     run_dir: Path | None = None
-    until_done: bool = False
+    until_done: bool = True  # False: fly to the time limit (time_limit_factor x nominal time)
+    overwrite: bool = False  # replace a run record already in run_dir
     timeout_s: float = 600.0  # wall-clock limit of the whole run
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     planner_sets: tuple[str, ...] = ()
@@ -141,33 +143,36 @@ class _Progress:
 
 def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
               on_started=None) -> dict:
-    """Run the swarm to its end; returns the summary (also written to summary.json)."""
+    """Run the swarm to its end; returns the summary (also written to summary.json), whose
+    `exit_code` is what `swarm up` exits with. A start that fails leaves no run folder behind
+    (only the logs of the processes that were started, which the error names)."""
     clock = clock or WallClock()
     run_dir = o.run_dir or Path("runs") / o.run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
+    created = prepare_run_dir(run_dir, o.overwrite, "--run-dir" if o.run_dir else "--run")
+    t_wall0 = time.monotonic()
+    files = auth_files(o, run_dir)
+    router_json5 = o.router_json5
+    saved_env = os.environ.get(security.AUTH_FILE_ENV)
+    try:
+        if files is not None:
+            security.ensure_credentials(files.folder)
+            router_json5 = (*security.router_json5(files, o.tls), *router_json5)
+        elif security.reachable_from_elsewhere(o.listen):
+            console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
+                          "anyone who reaches it can send commands (drop --no-auth)")
+        if files is not None:  # the children (world, agents) authenticate as the swarm user
+            os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
+        sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)
+    except BaseException:
+        _restore_env(saved_env)
+        _discard(run_dir, created, keep_logs=False)
+        raise
     write_json(run_dir / META_FILE, {
         "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
         "planner": o.planner, "clock": o.clock, "n": o.n, "seed": o.seed,
         "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
         "world_params": dataclasses.asdict(o.world_params),
     })
-    t_wall0 = time.monotonic()
-    files = auth_files(o, run_dir)
-    router_json5 = o.router_json5
-    if files is not None:
-        security.ensure_credentials(files.folder)
-        router_json5 = (*security.router_json5(files, o.tls), *router_json5)
-    elif security.reachable_from_elsewhere(o.listen):
-        console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
-                      "anyone who reaches it can send commands (drop --no-auth)")
-    saved_env = os.environ.get(security.AUTH_FILE_ENV)
-    if files is not None:  # the children (world, agents) authenticate as the swarm user
-        os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
-    try:
-        sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)
-    except BaseException:
-        _restore_env(saved_env)
-        raise
     progress = _Progress()
     sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
     sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
@@ -175,7 +180,8 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     table = process_table(o, run_dir, local_endpoint(o.listen[0]))
     # an observer subscribes before the world starts, so a recording holds every tick
     first = [s for s in table if s.role is keys.Role.OBSERVER]
-    interrupted = False
+    interrupted, started = False, False
+    end = _End()
     try:
         for spec in first:
             sup.spawn(spec)
@@ -184,29 +190,86 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             if spec not in first:
                 sup.spawn(spec)
         sup.wait_alive(table, timeout_s=60.0)
+        started = True
         console.print(f"[bold]run {o.run_id}[/]: world + {o.n} agents alive ({o.planner}, {o.clock}); "
                       f"record in {run_dir}")
+        if o.observe_serve:
+            console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{OBSERVE_PORT}/proxy`",
+                          highlight=False, soft_wrap=True)
         if security.reachable_from_elsewhere(o.listen):
             for line in security.attach_instructions(o.listen, o.run_id, files, socket.gethostname()):
                 console.print(line, highlight=False, soft_wrap=True)
         if on_started is not None:
             on_started(sup)
-        _watch(sup, o, progress, console, clock, t_wall0)
+        end = _watch(sup, o, progress, console, clock, t_wall0)
     except KeyboardInterrupt:
         interrupted = True
         console.print("interrupted: stopping every process")
     finally:
-        sup.stop([n for n in sup.children if n not in {s.name for s in first}])
-        if first:  # last, with time to finish and compact its recording
-            sup.stop([s.name for s in first], grace_s=OBSERVER_GRACE_S)
+        others = [n for n in sup.children if n not in {s.name for s in first}]
+        if started and not interrupted and end == _End():  # agents end by themselves after the world
+            sup.wait_exited(others, CHILD_EXIT_S)
+        sup.stop(others)
+        observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
         sup.close()
         runs.unregister(o.run_id)
         _restore_env(saved_env)
-    summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0)
-    summary["interrupted"] = interrupted
+        if not started and not interrupted:
+            _discard(run_dir, created, keep_logs=True)
+    if end.failure is not None:
+        console.print(f"[bold red]error:[/] {end.failure}", highlight=False, soft_wrap=True)
+    summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
+                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=end.failure)
     write_json(run_dir / SUMMARY_FILE, summary)
     print_summary(console, summary, run_dir)
+    _report_recording(console, o, observer_codes, run_dir)
     return summary
+
+
+OBSERVE_PORT = 9876  # the gRPC port of `swarm up --observe-serve` (the observer's default)
+
+
+def _discard(run_dir: Path, created: bool, keep_logs: bool) -> None:
+    """Undo a failed start: nothing of it stays but, with `keep_logs`, the logs it names."""
+    if not run_dir.is_dir():
+        return
+    for entry in run_dir.iterdir():
+        if keep_logs and entry.name == "logs":
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)
+    if created and not any(run_dir.iterdir()):
+        run_dir.rmdir()
+
+
+def _stop_observers(sup: Supervisor, names: list[str], wait: bool) -> dict[str, int | None]:
+    """An observer with --until-done ends by itself once it has seen the end and finished its
+    recording: wait for that (bounded) before asking it to stop; returns each exit code."""
+    if not names:
+        return {}
+    if wait:
+        sup.wait_exited(names, OBSERVER_GRACE_S)
+    sup.stop(names, grace_s=OBSERVER_GRACE_S)
+    return {n: (sup.children[n].exit_codes or [None])[-1] for n in names}
+
+
+def _report_recording(console: Console, o: UpOptions, codes: dict[str, int | None], run_dir: Path) -> None:
+    if not codes:
+        return
+    code = next(iter(codes.values()))
+    log_path = run_dir / "logs" / "observer.log"
+    if code != 0:
+        console.print(f"[bold yellow]warning:[/] the observer exited with {code}; see {log_path}",
+                      highlight=False, soft_wrap=True)
+    if o.record is not None:
+        path = o.record.resolve()
+        if code == 0 and path.exists():
+            console.print(f"recording: {path} (open it with `rerun {path}`)", highlight=False, soft_wrap=True)
+        else:
+            console.print(f"[bold yellow]warning:[/] the recording {path} may be incomplete; see {log_path}",
+                          highlight=False, soft_wrap=True)
 
 
 def _restore_env(saved: str | None) -> None:
@@ -216,15 +279,25 @@ def _restore_env(saved: str | None) -> None:
         os.environ[security.AUTH_FILE_ENV] = saved
 
 
+@dataclass(frozen=True)
+class _End:
+    """How the watch ended when it was not the world's normal end."""
+
+    timed_out_s: float | None = None  # the wall-clock limit that ran out [s]
+    failure: str | None = None  # the world server failed for good
+
+
 def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console, clock: Clock,
-           t0: float) -> None:
+           t0: float) -> _End:
     last_print = -1.0
     chaos = ChaosSchedule(list(o.chaos), o.seed)
     while True:
         for line in sup.poll():
             console.print(line, highlight=False)
         with progress.lock:
-            t_sim = progress.t_sim_s
+            t_sim, st = progress.t_sim_s, progress.status
+        if st is not None and st.done:
+            sup.restarts_enabled = False  # the run is over: children that end now stay ended
         running = [n for n, c in sup.children.items() if c.state == "running"]
         for name, rule in chaos.due(t_sim, running):
             console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
@@ -232,17 +305,15 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         world = sup.children["world"]
         if world.state == "exited":
             if world.exit_codes[-1] != 0:
-                raise SwarmError(f"the world server failed (exit {world.exit_codes[-1]}); "
-                                 f"see {world.log_path}: {sup.log_tail('world')}")
-            return
+                return _End(failure=f"the world server failed (exit {world.exit_codes[-1]}); "
+                                    f"see {world.log_path}: {sup.log_tail('world')}")
+            return _End()
         elapsed = clock.now_s() - t0
         if elapsed > o.timeout_s:
             console.print(f"timeout: {o.timeout_s:.0f} s of wall time passed; stopping")
-            return
+            return _End(timed_out_s=o.timeout_s)
         if elapsed - last_print >= 1.0:
             last_print = elapsed
-            with progress.lock:
-                st = progress.status
             if st is not None:
                 console.print(f"tick {st.header.tick:5d}  t_sim {st.header.t_sim:6.1f} s  "
                               f"arrived {len(st.arrived)}/{o.n}  lost {len(st.lost)}  "
@@ -251,37 +322,25 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         clock.sleep_s(0.05)
 
 
-def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: float) -> dict:
-    try:
-        rows = read_ticks(run_dir)
-    except FileNotFoundError:
-        rows = []
-    m = metrics.summarise(rows, o.scenario, o.world_params.dt_s)
-    world_info = _read_json(run_dir / "world.json")
-    sim_time = m["sim_time_s"]
-    summary = {
-        "run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "clock": o.clock,
-        "n": o.n, "seed": o.seed, **m,
-        "wall_time_s": wall_s,
-        "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
-        "rejected_messages": world_info.get("rejected_messages", 0),
-        "rejected_by_reason": world_info.get("rejected_by_reason", {}),
-        "processes": [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],
-                       "restarts": p["restarts"]} for p in processes],
-    }
-    return summary
-
-
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
+def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: float, *,
+                  interrupted: bool = False, timed_out_s: float | None = None,
+                  failure: str | None = None) -> dict:
+    """summary.json of a `swarm up` run: formation figures use the run's own --set values."""
+    pp = apply_overrides(PlannerParams(), o.planner_sets)
+    head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "clock": o.clock,
+            "n": o.n, "seed": o.seed}
+    s = summary.build(run_dir, o.scenario, o.world_params.dt_s, head, d_m=pp.d_m,
+                      phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m, wall_s=wall_s,
+                      interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
+    s["processes"] = [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],
+                       "restarts": p["restarts"]} for p in processes]
+    return s
 
 
 def print_summary(console: Console, s: dict, run_dir: Path) -> None:
     t = Table(title=f"run {s['run_id']}", show_header=False)
     t.add_row("success", "[green]yes[/]" if s["success"] else "[red]no[/]")
+    t.add_row("outcome (exit code)", f"{s['outcome']} ({s['exit_code']}): {s['reason']}")
     t.add_row("scenario / planner / clock", f"{s['scenario']} / {s['planner']} / {s['clock']}")
     t.add_row("arrived", f"{len(s['arrived'])}/{s['n']} {s['arrived']}")
     t.add_row("lost", str(s["lost"]))

@@ -35,17 +35,19 @@ class Component(Protocol):
 
 
 def run_until_stopped(component: Component) -> int:
-    """Run a process's component to its end; the supervisor's SIGINT is a normal stop (0)."""
+    """Run a process's component to its end; the supervisor's SIGINT is a normal stop (0). Once
+    closing, a further SIGINT is ignored: the process is stopping already."""
     try:
         return component.run()
     except KeyboardInterrupt:
         return 0
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         component.close()
 
 
 def run_command(name: str, argv: list[str] | None) -> None:
     """`python -m MODULE args` is `swarm NAME args`: one definition of the options."""
-    from swarm.cli import app
+    from swarm.cli import main
 
-    app([name, *(sys.argv[1:] if argv is None else argv)])
+    main([name, *(sys.argv[1:] if argv is None else argv)])

@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+
+from swarm.errors import ConfigError
 
 TICKS_FILE = "ticks.jsonl"
 META_FILE = "meta.json"
@@ -111,3 +114,53 @@ def write_json(path: Path, data: object) -> None:
     tmp = Path(str(path) + ".tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, path)
+
+
+RECORD_FILES = (TICKS_FILE, SUMMARY_FILE, META_FILE)  # any of them: the folder holds a run
+
+
+def holds_run(run_dir: Path, record_files: tuple[str, ...] = RECORD_FILES) -> bool:
+    return any((Path(run_dir) / name).exists() for name in record_files)
+
+
+def prepare_run_dir(run_dir: Path, overwrite: bool = False, flag: str = "--run-dir", *,
+                    record_files: tuple[str, ...] = RECORD_FILES, only_runs: bool = True) -> bool:
+    """Make `run_dir` ready for a new run's record; returns whether it was created.
+
+    A folder that already holds a run (any of `record_files`) is refused unless `overwrite`,
+    which empties it. With `only_runs`, a non-empty folder that holds no run is refused too (it
+    is never emptied), except for the logs a failed start kept; a world started by `swarm up`
+    finds the supervisor's meta.json and logs there."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"{flag} {run_dir}: is a file, not a folder; choose a folder for the run record")
+    if run_dir.is_dir():
+        if holds_run(run_dir, record_files):
+            if not overwrite:
+                raise ConfigError(f"{flag} {run_dir} already holds a run record; pass --overwrite to "
+                                  f"replace it, or choose another {flag} (or --run)")
+            _empty(run_dir)
+        elif only_runs:
+            if any(e.name != "logs" for e in run_dir.iterdir()):
+                raise ConfigError(f"{flag} {run_dir} is not empty and holds no run record; choose a "
+                                  "new or empty folder")
+            _empty(run_dir)  # at most the logs of a start that failed
+        created = False
+    else:
+        try:
+            run_dir.mkdir(parents=True)
+        except OSError as exc:
+            raise ConfigError(f"{flag} {run_dir}: cannot create it ({exc.strerror}); choose a folder "
+                              "you can write") from None
+        created = True
+    if not os.access(run_dir, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {run_dir}: not writable; choose a folder you can write")
+    return created
+
+
+def _empty(run_dir: Path) -> None:
+    for entry in run_dir.iterdir():
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()

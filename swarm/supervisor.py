@@ -72,6 +72,7 @@ class Supervisor:
         self.bus = Bus(SessionConfig("router", listen=listen, extra_json5=router_json5), run, "supervisor")
         self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.children: dict[str, Child] = {}
+        self.restarts_enabled = True  # False once the run is over: nothing is restarted then
         self._alive: set[tuple[keys.Role, str]] = set()
         self._cv = threading.Condition()
         self.bus.watch_alive(self._on_alive)
@@ -149,7 +150,7 @@ class Supervisor:
             child.exit_codes.append(code)
             policy = child.spec.restart
             wants = policy is Restart.ALWAYS or (policy is Restart.ON_FAILURE and code != 0)
-            if wants and child.restarts < child.spec.max_restarts:
+            if wants and self.restarts_enabled and child.restarts < child.spec.max_restarts:
                 child.state = "restarting"
                 child.restart_at = now + child.spec.backoff_s * (2 ** child.restarts)
             else:
@@ -164,6 +165,15 @@ class Supervisor:
         child = self.children[name]
         if child.proc.poll() is None:
             os.killpg(child.pid, sig)
+
+    def wait_exited(self, names: list[str], timeout_s: float) -> None:
+        """Wait, at most `timeout_s` in all, for these children to end by themselves."""
+        deadline = self.clock.now_s() + timeout_s
+        for name in names:
+            try:
+                self.children[name].proc.wait(max(0.0, deadline - self.clock.now_s()))
+            except subprocess.TimeoutExpired:
+                return
 
     def stop(self, names: list[str] | None = None, grace_s: float = 3.0) -> None:
         """SIGINT, then SIGTERM, then SIGKILL to each child's process group; reaps all."""

@@ -18,14 +18,22 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
-from swarm import keys
+from swarm import keys, summary
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
-from swarm.record import EventRow, RecordWriter, TickRow, UavRow, truncate_after, write_json
+from swarm.record import (
+    SUMMARY_FILE,
+    EventRow,
+    RecordWriter,
+    TickRow,
+    UavRow,
+    truncate_after,
+    write_json,
+)
 from swarm.scenario import Scenario, to_toml
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.frames import camera_msg, state_msg
@@ -36,7 +44,6 @@ from world.sim import Frame, WorldSim
 log = logging.getLogger("world")
 
 TIMING_FILE = "world_timing.json"
-WORLD_FILE = "world.json"
 
 
 class ClockMode(str, Enum):
@@ -212,7 +219,8 @@ class WorldServer:
         limit_s = self.p.time_limit_factor * self.sc.nominal_time_s(self.p.v_max_mps)
         max_ticks = self.o.max_ticks if self.o.max_ticks is not None else math.ceil(limit_s / self.p.dt_s)
         tick = start_tick
-        t_next = self.clock.now_s()
+        t_next = t_start = self.clock.now_s()
+        finished = False
         try:
             while True:
                 t0 = self.clock.now_s()
@@ -255,9 +263,10 @@ class WorldServer:
             writer.append(self._row(tick, self._snapshot(), {}, []))
             self._publish_event(tick, EventRow(EventKind.FINISHED.value, -1, f"{tick} ticks"))
             self._pub_status.put(self._status(tick, True))
+            finished = True
         finally:
             writer.close()
-            self._write_files(tick)
+            self._write_files(tick, finished, self.clock.now_s() - t_start)
         return 0
 
     def _snapshot(self) -> dict[int, tuple[Kin, UavMode]]:
@@ -383,15 +392,20 @@ class WorldServer:
         self.collisions = dict(ckpt.collisions)
         return ckpt.next_tick
 
-    def _write_files(self, ticks: int) -> None:
+    def _write_files(self, ticks: int, finished: bool, wall_s: float) -> None:
+        """Timing, counters and summary.json (which `swarm up` rewrites with its processes)."""
         write_json(self.o.run_dir / TIMING_FILE, {**self.timing, "cmd_rtt_ms": self.rtt_ms})
-        write_json(self.o.run_dir / WORLD_FILE, {
+        write_json(self.o.run_dir / summary.WORLD_FILE, {
             "ticks": ticks, "rejected_messages": self.bus.rejections.total + sum(self._agent_rejected.values()),
             "rejected_by_world": self.bus.rejections.total,
             "rejected_by_agents": {str(k): v for k, v in sorted(self._agent_rejected.items())},
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
             "min_clearance_m": self.min_clear if math.isfinite(self.min_clear) else None,
         })
+        head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None,
+                "clock": self.o.clock.value, "n": self.sc.n}
+        write_json(self.o.run_dir / SUMMARY_FILE, summary.build(
+            self.o.run_dir, self.sc, self.p.dt_s, head, wall_s=wall_s, interrupted=not finished))
 
     def close(self) -> None:
         self.bus.close()

@@ -26,17 +26,39 @@ same picture (tests compare it with the rasterised ground) for about 1.4 ms less
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 from dataclasses import dataclass
 from types import TracebackType
 
 import numpy as np
-import pybullet as p
 
 from swarm.config import WorldParams
 from swarm.messages import SEG_OBSTACLE_BASE
 from swarm.scenario import Scenario
 from world.kinematics import Kin, step_kinematics
+
+
+def _import_pybullet():
+    """PyBullet's C module prints its build time on stderr when imported, a stray line in every
+    command's output and log: stderr goes to /dev/null (C buffers flushed) meanwhile."""
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    try:
+        import pybullet
+
+        ctypes.CDLL(None).fflush(None)
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+    return pybullet
+
+
+p = _import_pybullet()
 
 SEG_GROUND = 0  # also "nothing hit" (sky, or beyond far_m)
 CAM_FORWARD_OFFSET_M = 0.05  # eye this far in front of the UAV's sphere surface [m]
