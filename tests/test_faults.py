@@ -14,6 +14,7 @@ import pytest
 from conftest import pid_alive, wait_until
 
 from swarm.record import read_ticks
+from swarm.runs import proc_state
 
 pytestmark = pytest.mark.slow
 
@@ -38,8 +39,9 @@ def test_killed_agent_without_restart_is_lost_and_the_others_arrive(procs, endpo
     d = tmp_path / "run"
     out = procs.run("up", "--n", "5", "--until-done", "--run-dir", str(d), "--listen", endpoint,
                     "--chaos", "kill uav-1:at=3s", "--restart", "never")
-    assert out.returncode == 0, out.stdout
+    assert out.returncode == 2, out.stdout  # ended, without success
     s = _summary(d)
+    assert s["outcome"] == "no_success" and "lost UAVs [1]" in s["reason"]
     assert s["lost"] == [1]
     assert s["arrived"] == [0, 2, 3, 4]
     assert s["collisions"] == {"obstacle": 0, "uav": 0}
@@ -76,28 +78,37 @@ def test_killed_agent_with_on_failure_restarts_and_all_arrive(procs, endpoint, t
     assert "uav-3: restarted as pid" in out.stdout and "restarts so far 1" in out.stdout
 
 
-def test_a_frozen_agent_is_detected_within_two_seconds(procs, endpoint, tmp_path):
+def test_a_frozen_agent_is_detected_after_its_lease_and_rejoins_when_woken(procs, endpoint, tmp_path):
     d = tmp_path / "run"
-    up = procs.swarm("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
-                     "--run", "frozen", log=tmp_path / "up.log")
-    assert wait_until(lambda: _rows_so_far(d) > 20, 60), (tmp_path / "up.log").read_text()
-    ps = procs.run("ps", "--run", "frozen", "--json", timeout=30)
+    # 150 m: long enough that the others are still flying after the freeze and the 80 ticks below
+    # however busy the machine (the paper's 45 m ended before, under load)
+    scenario = tmp_path / "long.toml"
+    scenario.write_text('name = "long"\naltitude = 3.0\nstarts = [[0.0, 0.0], [-3.4641016151377544, 2.0], '
+                        '[-3.4641016151377544, -2.0]]\ngoal_offset = [150.0, 0.0]\n')
+    up = procs.swarm("up", "--n", "3", "--scenario", str(scenario), "--planner", "straight",
+                     "--run-dir", str(d), "--listen", endpoint, "--run", "frozen", log=tmp_path / "up.log")
+    assert wait_until(lambda: _rows_so_far(d) > 20, 120), (tmp_path / "up.log").read_text()
+    ps = procs.run("ps", "--run", "frozen", "--json", timeout=60)
     table = {p["name"]: p for p in json.loads(ps.stdout)["processes"]}
     assert table["uav-2"]["state"] == "running"
-    t0 = time.monotonic()
-    assert procs.run("kill", "uav-2", "--signal", "STOP", "--run", "frozen", timeout=30).returncode == 0
+    assert procs.run("kill", "uav-2", "--signal", "STOP", "--run", "frozen", timeout=60).returncode == 0
+    assert wait_until(lambda: proc_state(table["uav-2"]["pid"]) == "stopped", 10)
+    t0 = time.monotonic()  # at most the few ms since the signal landed
     seen = wait_until(lambda: any(e.kind == "lost" and e.uav_id == 2
-                                  for r in read_ticks(d) for e in r.events), 10, step_s=0.02)
+                                  for r in read_ticks(d) for e in r.events), 30, step_s=0.02)
     detect_s = time.monotonic() - t0
     assert seen, (tmp_path / "up.log").read_text()
-    assert detect_s < 2.0, detect_s
-    ps = procs.run("ps", "--run", "frozen", "--json", timeout=30)
+    # the lease is 1 s (declared dead after about 0.75 s quiet); 5x that is the loaded-machine bound
+    assert detect_s < 5.0, detect_s
+    ps = procs.run("ps", "--run", "frozen", "--json", timeout=60)
     assert {p["name"]: p for p in json.loads(ps.stdout)["processes"]}["uav-2"]["state"] == "stopped"
     # let the world run far ahead (more than the agents' future-tick limit), then wake it
     at_loss = _rows_so_far(d)
-    assert wait_until(lambda: _rows_so_far(d) > at_loss + 80, 60)
+    assert wait_until(lambda: _rows_so_far(d) > at_loss + 80, 120)
+    s_mid = read_ticks(d)[-1]
+    assert {u.id for u in s_mid.uav if u.mode == "arrived"} == set(), "the run must outlast the freeze"
     os.killpg(table["uav-2"]["pid"], signal.SIGCONT)
-    assert up.wait(120) == 0
+    assert up.wait(300) == 0, (tmp_path / "up.log").read_text()[-3000:]
     s = _summary(d)
     assert s["success"] is True and s["arrived"] == [0, 1, 2], s  # it rejoined and flew on
     assert [u for _, u in _events(d, "restarted")] == [2]

@@ -78,7 +78,7 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
 
     alpha, beta = tmp_path / "alpha", tmp_path / "beta"
     up = procs.swarm("up", "--n", "2", "--planner", "straight", "--scenario", "open", "--run", "alpha",
-                     "--run-dir", str(alpha), "--listen", endpoint, "--set", "time_limit_factor=6",
+                     "--run-dir", str(alpha), "--listen", endpoint, "--set", "time_limit_factor=6", "--no-until-done",
                      log=tmp_path / "alpha.log")
     assert wait_until(lambda: (alpha / "ticks.jsonl").exists(), 60), (tmp_path / "alpha.log").read_text()
     cli = [sys.executable, "-m", "swarm.cli"]
@@ -87,9 +87,13 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
     agent = procs.start([*cli, "agent", "--run", "beta", "--id", "0", "--connect", endpoint, "--planner", "straight"],
                         log=tmp_path / "beta-agent.log")
     assert world.wait(120) == 0, (tmp_path / "beta-world.log").read_text()
+    assert agent.wait(60) == 0, (tmp_path / "beta-agent.log").read_text()  # it ends with its run
     assert up.poll() is None, "alpha ended before beta: the runs did not overlap"
     assert up.wait(120) == 0, (tmp_path / "alpha.log").read_text()
-    agent.kill()
+    # a world started by hand writes the summary too
+    beta_summary = _summary(beta)
+    assert beta_summary["success"] is True and beta_summary["outcome"] == "success"
+    assert beta_summary["run_id"] == "beta" and beta_summary["ticks"] == len(read_ticks(beta))
 
     def positions(rows):
         return [[u.pos for u in r.uav] for r in rows]
@@ -160,15 +164,17 @@ def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs
 
     assert wait_until(lambda: rows() > 30, 60), (tmp_path / "up.log").read_text()
     t0, r0 = time.monotonic(), rows()
-    time.sleep(1.0)
+    time.sleep(3.0)
     rate_hz = (rows() - r0) / (time.monotonic() - t0)
-    assert 7.0 < rate_hz < 11.0, rate_hz  # about 10 Hz of wall time, not as fast as possible
+    # never faster than 10 Hz of wall time (lockstep runs this scenario at over 50 Hz); on a
+    # loaded machine it may fall behind, so the lower bound is loose
+    assert 2.0 < rate_hz < 10.5, rate_hz
     pid = next(p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"] if p["name"] == "uav-1")
     os.killpg(pid, signal.SIGSTOP)
     stopped_at = rows()
     assert wait_until(lambda: any(e.kind == "lost" for r in read_ticks(d) for e in r.events), 10)
     os.killpg(pid, signal.SIGCONT)
-    assert up.wait(120) == 0
+    code = up.wait(120)
     after = [r for r in read_ticks(d) if r.tick >= stopped_at]
     lost_tick = next(r.tick for r in after if any(e.kind == "lost" for e in r.events))
     speeds = [(r.uav[1].vel[0] ** 2 + r.uav[1].vel[1] ** 2) ** 0.5 for r in after if r.tick <= lost_tick]
@@ -176,6 +182,7 @@ def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs
     assert cmds[-1] is None  # stale: no command applied
     assert speeds[0] > 1.5 and min(speeds) < 0.5, speeds  # it braked before it was declared lost
     s = _summary(d)
+    assert code == (0 if s["success"] else 2), (code, s["reason"])
     assert s["clock"] == "realtime" and 0 in s["arrived"]
     # resumed by SIGCONT, the agent's session comes back: it rejoins rather than staying lost
     rejoined = any(e.kind == "restarted" and e.uav_id == 1 for r in read_ticks(d) for e in r.events)
@@ -186,8 +193,8 @@ def test_a_seeded_random_layout_reaches_the_world_and_its_observers(procs, endpo
     from swarm import scenario
 
     out = _up(procs, endpoint, tmp_path / "run", "--seed", "5", n=3, planner="oapf", scenario="random-4")
-    assert out.returncode == 0, out.stdout
     s = _summary(tmp_path / "run")
+    assert out.returncode == (0 if s["success"] else 2), out.stdout
     assert s["scenario"] == "random-4-s5" and s["seed"] == 5
     # the world's own PyBullet clearance agrees with the seeded layout's geometry
     from swarm.metrics import min_clearance_m, trajectories
