@@ -111,7 +111,7 @@ def run(json_path: Path | None, trials: int = 3) -> dict:
     r = {k: {**stats([x * 1e3 for x in v if x is not None]), "missed": sum(x is None for x in v)}
          for k, v in raw.items()}
     t = Table(title=f"swarm bench faults: 3 UAVs, lockstep, {trials} trials each [ms]")
-    for col in ("fault -> what the user sees", "p50", "max", "missed"):
+    for col in ("fault -> what the user sees", "p50 [ms]", "max [ms]", "missed [trials]"):
         t.add_column(col)
     labels = {"agent_sigkill_to_lost_s": "agent SIGKILL -> lost event",
               "agent_sigstop_to_lost_s": "agent SIGSTOP -> lost event (lease 1 s)",

@@ -218,8 +218,8 @@ def print_details(console: Console, records: list[dict]) -> None:
                            "minima [m]; edge error [m]; re-form [s] after the last avoidance)"),
               title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 1),
               collapse_padding=True)
-    for name in ("method", "n", "suc-\ncess", "coll.\no/u", "sep", "clear", "turn\n[rad]",
-                 "form\nholds", "edge err\nmean/max", "re-\nform", "sim\n[s]"):
+    for name in ("method", "n", "suc-\ncess", "coll.\no/u", "sep\n[m]", "clear\n[m]", "turn\n[rad]",
+                 "form\nholds", "edge err\nmean/max [m]", "re-form\n[s]", "sim\n[s]"):
         t.add_column(escape(name), justify="left" if name == "method" else "right")
     fmt = lambda v, f=".2f": "-" if v is None else format(v, f)  # noqa: E731
     for r in records:
