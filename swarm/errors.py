@@ -35,3 +35,11 @@ class ExitCode(IntEnum):
     USER_ERROR = 1  # a bad flag, scenario, folder or endpoint: nothing ran
     NO_SUCCESS = 2  # the run ended without success: lost, collided, not arrived, timed out, failed
     INTERRUPTED = 130  # stopped by Ctrl-C (SIGINT) or SIGTERM
+
+
+class RunError(SwarmError):
+    """A run under test (swarm.testing) ended, or failed to start, when it was expected to go on."""
+
+
+class WaitTimeout(RunError):
+    """A wait of swarm.testing ran out before what it waited for happened."""

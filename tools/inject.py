@@ -4,6 +4,8 @@ swarm's keys at a given rate, for a given time, then exits.
     python -m tools.inject --connect tcp/127.0.0.1:7447 --run RUN --key cmd --id 0 \
         --kind garbage --rate 10000 --duration 2
 
+    python -m tools.inject --run RUN --key cmd --id 0 --payload-file sample.bin --count 1
+
 Kinds: garbage (random bytes), wrong_shape (valid msgpack, not the message), nan, inf, huge
 (an oversized array), future_tick (a valid message stamped far ahead), other_id (a valid
 command for another UAV's id on this key), wrong_run (a valid message of another run),
@@ -71,7 +73,10 @@ def payloads(kind: str, topic: keys.Topic, run: str, uav_id: int, rng: random.Ra
 
 
 def inject(run: str, connect: tuple[str, ...], key: str, uav_id: int, kinds: list[str],
-           rate_hz: float, duration_s: float, seed: int = 0) -> int:
+           rate_hz: float, duration_s: float, seed: int = 0, payload: bytes | None = None,
+           count: int | None = None) -> int:
+    """Publish `kinds` of bad samples (or the given `payload`) at `rate_hz` for `duration_s`, or
+    until `count` samples are sent; returns how many were."""
     topic = TOPICS[key]
     rng = random.Random(seed)
     values = {"id": uav_id, "cx": 0, "cy": 0}
@@ -82,8 +87,8 @@ def inject(run: str, connect: tuple[str, ...], key: str, uav_id: int, kinds: lis
         period = 1.0 / rate_hz
         t_end = time.monotonic() + duration_s
         t_next = time.monotonic()
-        while time.monotonic() < t_end:
-            pub.put(payloads(kinds[sent % len(kinds)], topic, run, uav_id, rng))
+        while time.monotonic() < t_end and (count is None or sent < count):
+            pub.put(payload if payload is not None else payloads(kinds[sent % len(kinds)], topic, run, uav_id, rng))
             sent += 1
             t_next += period
             delay = t_next - time.monotonic()
@@ -101,8 +106,15 @@ def main() -> None:
     ap.add_argument("--kind", action="append", choices=KINDS, default=None, help="repeatable; default all")
     ap.add_argument("--rate", type=float, default=1000.0, help="samples per second")
     ap.add_argument("--duration", type=float, default=2.0, help="seconds")
+    ap.add_argument("--payload-file", default=None, help="send these bytes instead of --kind samples")
+    ap.add_argument("--count", type=int, default=None, help="stop after this many samples")
     a = ap.parse_args()
-    n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate, a.duration)
+    payload = None
+    if a.payload_file is not None:
+        with open(a.payload_file, "rb") as f:
+            payload = f.read()
+    n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate,
+               a.duration, payload=payload, count=a.count)
     print(f"sent {n} samples on {a.key}")
 
 
