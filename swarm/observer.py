@@ -15,21 +15,29 @@ Entity paths (mirroring the key expressions):
 
     world/obstacles                    static: cylinders and boxes of the scenario as loaded
     world/uav/{id}                     position and label, every state
+    world/uav/{id}/body                transform (position, yaw_rad) of a small box and heading arrow
     world/uav/{id}/target              static: the UAV's formation slot
     world/uav/{id}/trail               the last `trail_points` positions sampled at `trail_hz`
     world/uav/{id}/forces              arrows f_att, f_rep, f_int, v_cmd (length clamped), every debug
     world/uav/{id}/sub_goal            the planner's sub-goal (cleared when it has none)
     world/uav/{id}/links               lines to the neighbours the planner used
-    world/uav/{id}/riskiest            the remembered obstacle of highest risk
+    world/uav/{id}/riskiest            ring around the remembered obstacle of highest risk
     world/uav/{id}/camera              pinhole (static) and pose, at `image_hz`
     world/uav/{id}/camera/depth        depth image [mm], at `image_hz`
     world/uav/{id}/camera/seg          segmentation image (annotation context on `world`)
     metrics/min_separation_m           smallest UAV-UAV distance of the tick
+    metrics/min_clearance_m            smallest UAV-to-obstacle-surface distance of the tick
     metrics/formation_error_m          largest design-edge error ||p_i - p_j| - d| of the tick
+    metrics/limits/...                 collision limits 2 r_uav, r_uav and eq 3's tolerance phi
+    metrics/speed_mps                  speed, one series per UAV
     metrics/path_length_m              path flown so far, one series per UAV
     metrics/heading_changes            heading changes (> 5 degrees) so far, one series per UAV
-    metrics/risk/{id}                  risk of the riskiest remembered obstacle
-    events                             collision, arrival, lost, restarted, ... as text log rows
+    metrics/risk/{id}                  risk of the riskiest remembered obstacle (DEBUG_SERIES)
+    summary                            Markdown: setup (the run meta swarm up serves), result, colours
+    events                             start, collision, arrival, near miss, lost, mode, ... text rows
+
+Each UAV has one colour (`uav_colour`) in the 3-D view, the plots and the segmentation.
+`default_blueprint` lays the views out; docs/observer.md shows it and says what each is for.
 
 Rates are in simulated time, so a recording does not depend on the machine's speed. Memory is
 bounded: the FIFO, the frame buffer, the recent ticks and the trails have fixed sizes, rows
