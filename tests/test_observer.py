@@ -19,7 +19,7 @@ import pytest
 from conftest import ROOT, free_port, wait_until
 
 from swarm import metrics, security
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, ExitCode
 from swarm.messages import Header, UavState
 from swarm.record import read_ticks
 
@@ -28,6 +28,7 @@ observer = pytest.importorskip("swarm.observer")
 
 N = 3
 RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm up` says so
 
 
 # --- reading recordings -------------------------------------------------------------------
@@ -213,7 +214,7 @@ def up(procs, run_dir: Path, endpoint: str, *extra: str, n: int = N, run: str | 
     if run:
         args += ["--run", run]
     out = procs.run(*args)
-    assert out.returncode == 0, out.stdout[-3000:]
+    assert out.returncode == COLLIDED, out.stdout[-3000:]
     return out
 
 
@@ -301,7 +302,7 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
                       60), (tmp_path / "observer.log").read_text()
     os.killpg(obs.pid, signal.SIGKILL)
     obs.wait(10)
-    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["arrived"] == list(range(N))
     traj = trajectories(tmp_path / "run")
@@ -347,7 +348,7 @@ def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
     assert during_compaction > 0, "no signal reached the observer while it compacted: the test missed its moment"
     rows = read_rrd(storm)[0]
     assert all(rows[f"/world/uav/{i}"] > 0 for i in range(N)), rows
-    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
 
 
 @pytest.mark.slow

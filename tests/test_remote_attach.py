@@ -18,12 +18,14 @@ import pytest
 from conftest import Procs, free_port, wait_until
 
 from swarm import metrics, security
+from swarm.errors import ExitCode
 from swarm.record import read_ticks
 
 pytestmark = pytest.mark.slow
 
 N = 2
 RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm up` says so
 
 # Publishes, for every state of UAV 0 it sees, a command for that tick heading north, stamped
 # like the agent's own. Counts what it sent into OUT; stops on SIGINT.
@@ -68,7 +70,7 @@ finally:
 
 def swarm_up(procs: Procs, run_dir: Path, endpoint: str, *extra: str) -> None:
     out = procs.run("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(run_dir), "--listen", endpoint, *extra)
-    assert out.returncode == 0, out.stdout[-3000:]
+    assert out.returncode == COLLIDED, out.stdout[-3000:]
 
 
 @pytest.fixture(scope="module")
@@ -204,7 +206,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
                                "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
                                str(free_port())), log=tmp_path / "viewer.log", env={**env, "CI": "1"})
 
-    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
     up_log = (tmp_path / "up.log").read_text()
     assert "attach from another machine" in up_log and "--auth-file observer.cred" in up_log
     assert obs.wait(60) == 0, (tmp_path / "observer.log").read_text()
