@@ -235,7 +235,8 @@ def reference(tmp_path_factory):
 @pytest.mark.slow
 def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
     rrd = tmp_path / "run.rrd"
-    up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    out = up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    assert f"rerun {rrd.resolve()}" in out.stdout.replace("\n", ""), out.stdout[-2000:]  # how to open it
     ticks = read_ticks(tmp_path / "run")
     published = ticks[:-1]  # the last row is the final state, recorded but not published
     times = [r.t_sim for r in published]
