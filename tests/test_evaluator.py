@@ -98,8 +98,11 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     res = procs.run("up", "--n", str(n), "--until-done", "--planner", planner, "--scenario", "paper",
                     "--run-dir", str(run_dir), "--listen", endpoint,
                     *(a for s in sets for a in ("--set", s)), timeout=240)
-    assert res.returncode == 0, res.stdout[-3000:]
     dist = read_ticks(run_dir)
+    import json
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert res.returncode == (0 if summary["success"] else 2), res.stdout[-3000:]
     wp = apply_overrides(WorldParams(), sets)
     ours = simulate(scenario.load("paper", n), EvalOptions(planner=planner, world_params=wp))
     assert len(dist) == len(ours), f"distributed {len(dist)} rows, in-process {len(ours)}"

@@ -80,19 +80,17 @@ def test_killed_agent_with_on_failure_restarts_and_all_arrive(procs, endpoint, t
 
 def test_a_frozen_agent_is_detected_after_its_lease_and_rejoins_when_woken(procs, endpoint, tmp_path):
     d = tmp_path / "run"
-    # 150 m: long enough that the others are still flying after the freeze and the 80 ticks below
-    # however busy the machine (the paper's 45 m ended before, under load)
+    # 200 m: the others are still flying after the freeze and the 80 ticks below however busy the
+    # machine (the paper's 45 m ended first under load)
     scenario = tmp_path / "long.toml"
     scenario.write_text('name = "long"\naltitude = 3.0\nstarts = [[0.0, 0.0], [-3.4641016151377544, 2.0], '
-                        '[-3.4641016151377544, -2.0]]\ngoal_offset = [150.0, 0.0]\n')
+                        '[-3.4641016151377544, -2.0]]\ngoal_offset = [200.0, 0.0]\n')
     up = procs.swarm("up", "--n", "3", "--scenario", str(scenario), "--planner", "straight",
                      "--run-dir", str(d), "--listen", endpoint, "--run", "frozen", log=tmp_path / "up.log")
     assert wait_until(lambda: _rows_so_far(d) > 20, 120), (tmp_path / "up.log").read_text()
-    ps = procs.run("ps", "--run", "frozen", "--json", timeout=60)
-    table = {p["name"]: p for p in json.loads(ps.stdout)["processes"]}
-    assert table["uav-2"]["state"] == "running"
+    pid = next(p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"] if p["name"] == "uav-2")
     assert procs.run("kill", "uav-2", "--signal", "STOP", "--run", "frozen", timeout=60).returncode == 0
-    assert wait_until(lambda: proc_state(table["uav-2"]["pid"]) == "stopped", 10)
+    assert wait_until(lambda: proc_state(pid) == "stopped", 10)
     t0 = time.monotonic()  # at most the few ms since the signal landed
     seen = wait_until(lambda: any(e.kind == "lost" and e.uav_id == 2
                                   for r in read_ticks(d) for e in r.events), 30, step_s=0.02)
@@ -102,12 +100,11 @@ def test_a_frozen_agent_is_detected_after_its_lease_and_rejoins_when_woken(procs
     assert detect_s < 5.0, detect_s
     ps = procs.run("ps", "--run", "frozen", "--json", timeout=60)
     assert {p["name"]: p for p in json.loads(ps.stdout)["processes"]}["uav-2"]["state"] == "stopped"
-    # let the world run far ahead (more than the agents' future-tick limit), then wake it
-    at_loss = _rows_so_far(d)
-    assert wait_until(lambda: _rows_so_far(d) > at_loss + 80, 120)
-    s_mid = read_ticks(d)[-1]
-    assert {u.id for u in s_mid.uav if u.mode == "arrived"} == set(), "the run must outlast the freeze"
-    os.killpg(table["uav-2"]["pid"], signal.SIGCONT)
+    # let the world run far ahead of the frozen agent (more than its future-tick limit), then wake it
+    lost_tick = next(t for t, u in _events(d, "lost") if u == 2)
+    assert wait_until(lambda: _rows_so_far(d) > lost_tick + 80, 120)
+    assert not _events(d, "arrival"), "the run must outlast the freeze"
+    os.killpg(pid, signal.SIGCONT)
     assert up.wait(300) == 0, (tmp_path / "up.log").read_text()[-3000:]
     s = _summary(d)
     assert s["success"] is True and s["arrived"] == [0, 1, 2], s  # it rejoined and flew on

@@ -25,8 +25,10 @@ def test_keywords_become_swarm_up_flags_and_unknown_ones_are_named():
 
 
 def _port_free(endpoint: str) -> bool:
+    """Whether a new router could listen there (as servers do, past closed connections' TIME_WAIT)."""
     host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, int(port)))
         except OSError:
