@@ -2,16 +2,18 @@
 
 A `Bus` is one Zenoh session bound to one run. It publishes registry topics as encoded
 messages, decodes and validates what it receives (a malformed sample is counted by reason,
-logged once per key and reason, and never reaches the application), and holds liveliness
-tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
+logged once per key and reason with a rate limit, and never reaches the application), and
+holds liveliness tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -124,22 +126,42 @@ def live_runs(cfg: SessionConfig, role: Role = Role.WORLD, timeout_s: float = 1.
 
 
 class Rejections:
-    """Counts malformed or refused input by reason; logs each (key, reason) once."""
+    """Counts malformed or refused input by reason. Logs the first of each (key, reason), at
+    most LOG_BURST lines per LOG_WINDOW_S (a flood of hostile keys cannot flood the log); the
+    next line that is logged says how many were left out."""
 
-    def __init__(self) -> None:
+    LOG_BURST = 5
+    LOG_WINDOW_S = 10.0
+    MAX_KEYS = 1024  # (key, reason) pairs remembered; beyond, refusals are only counted
+
+    def __init__(self, now_s: Callable[[], float] = time.monotonic) -> None:
         self._lock = threading.Lock()
+        self._now_s = now_s
         self.by_reason: Counter[str] = Counter()
         self._logged: set[tuple[str, str]] = set()
+        self._window_start = -math.inf
+        self._window_lines = 0
+        self.unlogged = 0  # first refusals of a (key, reason) held back by the limit, not yet reported
 
     def add(self, key_expr: str, reason: str, detail: str) -> None:
         with self._lock:
             self.by_reason[reason] += 1
-            first = (key_expr, reason) not in self._logged
-            if first:
+            if (key_expr, reason) in self._logged:
+                return
+            now = self._now_s()
+            if now - self._window_start >= self.LOG_WINDOW_S:
+                self._window_start, self._window_lines = now, 0
+            emit = self._window_lines < self.LOG_BURST and len(self._logged) < self.MAX_KEYS
+            if emit:
                 self._logged.add((key_expr, reason))
-        if first:
-            log.warning("rejected message on %s: %s (%s); further ones from there are only counted",
-                        key_expr, reason, detail)
+                self._window_lines += 1
+                left_out, self.unlogged = self.unlogged, 0
+            else:
+                self.unlogged += 1
+        if emit:
+            log.warning("rejected message on %s: %s (%s); further ones from there are only counted%s",
+                        key_expr, reason, detail[:200],
+                        f"; {left_out} refusals on keys not yet logged were held back (rate limit)" if left_out else "")
 
     @property
     def total(self) -> int:

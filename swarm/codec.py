@@ -56,9 +56,8 @@ def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
         wire = msgpack.unpackb(
             bytes(data), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES
         )
-    except (msgpack.exceptions.ExtraData, msgpack.exceptions.FormatError,
-            msgpack.exceptions.StackError, ValueError, TypeError) as exc:
-        raise DecodeError("not_msgpack", f"{cls.__name__}: {exc}") from None
+    except Exception as exc:  # msgpack raises many types (ValueError, TypeError, its own) for bad bytes
+        raise DecodeError("not_msgpack", f"{cls.__name__}: {type(exc).__name__}: {str(exc)[:80]}") from None
     return _from_wire(wire, cls, cls.__name__)
 
 
@@ -149,19 +148,28 @@ def _float(raw: Any, meta: dict, path: str) -> float:
     return value
 
 
+@cache
+def _dtypes(name: str) -> dict[str, np.dtype]:
+    """The spellings of dtype `name` a sender may use: its little-endian form (what `to_wire`
+    writes, e.g. "<u2") and its name ("uint16")."""
+    dt = np.dtype(name).newbyteorder("<")
+    return {dt.str: dt, dt.name: dt}
+
+
 def _array(raw: Any, meta: dict, path: str) -> np.ndarray:
     if not isinstance(raw, dict) or set(raw) != _ARRAY_KEYS:
         raise DecodeError("bad_array", f"{path}: expected a map with keys {sorted(_ARRAY_KEYS)}")
     dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]
-    try:
-        dt = np.dtype(dtype) if isinstance(dtype, str) else None
-    except TypeError:
-        dt = None
-    if dt is None or dt != np.dtype(meta["dtype"]):
-        raise DecodeError("bad_array", f"{path}: dtype {dtype!r}, expected {meta['dtype']}")
+    # the dtype string is compared, never parsed: numpy's parser raises ValueError, TypeError
+    # (and more) for hostile strings such as "(99999999999,)u2"
+    dt = _dtypes(meta["dtype"]).get(dtype) if isinstance(dtype, str) else None
+    if dt is None:
+        raise DecodeError("bad_array", f"{path}: dtype {str(dtype)[:40]!r}, expected {meta['dtype']}")
     if (not isinstance(shape, list) or len(shape) != meta["ndim"]
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)):
-        raise DecodeError("bad_shape", f"{path}: shape {shape!r}, expected {meta['ndim']} dims")
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= meta["max_elems"]
+                       for s in shape)):
+        raise DecodeError("bad_shape", f"{path}: shape {str(shape)[:60]}, expected {meta['ndim']} dims "
+                          f"of at most {meta['max_elems']}")
     n = math.prod(shape)
     if n > meta["max_elems"]:
         raise DecodeError("too_large", f"{path}: {n} elements > {meta['max_elems']}")
