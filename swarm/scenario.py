@@ -8,6 +8,9 @@ Format (a contract; unknown fields are ignored so other tools may add their own)
     goal_offset = [45.0, 0.0]                       # targets = starts + offset
     # or: targets = [[x, y], ...]
     spacing = 4.0                                   # [m] wedge spacing when --n > len(starts)
+    # more UAVs than listed starts: the listed ones, then a filled wedge behind the first; the
+    # block starts further back / the goal lies further on until every start and slot is 6 m
+    # clear of every obstacle (see `generate`)
     [[obstacles]]
     shape = "cylinder"                              # or "box": size = [sx, sy, sz], yaw [rad]
     x = 14.0
@@ -24,6 +27,7 @@ import re
 import tomllib
 from collections import deque
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -134,6 +138,17 @@ def random_layout(count: int, seed: int, n: int | None = None) -> Scenario:
     every start and slot of the 5-UAV wedge, at least one on the leader's straight line, and a
     path for every UAV on a grid with the cylinders inflated by r_uav. The layout depends only
     on (count, seed), never on n, so every method and swarm size flies the same one."""
+    cyl = _random_cylinders(count, seed)
+    # the paper's starts and goal offset, so --n > 5 generates the wedge as for `paper`
+    text = (read_text("paper")[0].split("[[obstacles]]")[0].replace('name = "paper"', f'name = "random-{count}-s{seed}"')
+            + "".join(f"\n[[obstacles]]\nshape = \"cylinder\"\nx = {x!r}\ny = {y!r}\nradius = {r!r}\nheight = 8.0\n"
+                      for x, y, r in cyl))
+    return parse(text, f"random layout of {count} cylinders, seed {seed}", n)
+
+
+@cache
+def _random_cylinders(count: int, seed: int) -> tuple[tuple[float, float, float], ...]:
+    """(x, y, radius) of the layout's cylinders [m] (see random_layout)."""
     base = load("paper")
     rng = random.Random(f"random-{count}-{seed}")
     points = base.starts_xy + base.targets_xy
@@ -153,14 +168,8 @@ def random_layout(count: int, seed: int, n: int | None = None) -> Scenario:
                 continue
             cyl.append((x, y, r))
         if len(cyl) == count and all(_solvable(s, t, cyl) for s, t in zip(base.starts_xy, base.targets_xy)):
-            break
-    else:
-        raise ScenarioError(f"random-{count} with seed {seed}: no valid layout in 1000 tries; try another seed")
-    # the paper's starts and goal offset, so --n > 5 generates the same wedge as for `paper`
-    text = (read_text("paper")[0].split("[[obstacles]]")[0].replace('name = "paper"', f'name = "random-{count}-s{seed}"')
-            + "".join(f"\n[[obstacles]]\nshape = \"cylinder\"\nx = {x!r}\ny = {y!r}\nradius = {r!r}\nheight = 8.0\n"
-                      for x, y, r in cyl))
-    return parse(text, f"random layout of {count} cylinders, seed {seed}", n)
+            return tuple(cyl)
+    raise ScenarioError(f"random-{count} with seed {seed}: no valid layout in 1000 tries; try another seed")
 
 
 def _solvable(start: tuple[float, float], goal: tuple[float, float], cyl: list[tuple[float, float, float]]) -> bool:
@@ -218,6 +227,7 @@ def parse(text: str, source: str, n: int | None = None) -> Scenario:
             raise ScenarioError(f"--n {n} is out of range; choose 1 to {MAX_UAVS}")
     count = len(starts) if n is None else n
 
+    obstacles = tuple(_obstacle(o, i, fail) for i, o in enumerate(_list(doc.get("obstacles", []), "obstacles", fail)))
     if "targets" in doc and "goal_offset" in doc:
         raise fail("give either 'targets' or 'goal_offset', not both")
     if "targets" in doc:
@@ -234,11 +244,11 @@ def parse(text: str, source: str, n: int | None = None) -> Scenario:
         if offset is None:
             raise fail("give 'targets' or 'goal_offset'")
         if count > len(starts):
-            starts = wedge(count, spacing, starts[0])
-        starts = starts[:count]
-        targets = [(x + offset[0], y + offset[1]) for x, y in starts]
+            starts, targets = generate(count, spacing, starts, offset, obstacles, fail)
+        else:
+            starts = starts[:count]
+            targets = [(x + offset[0], y + offset[1]) for x, y in starts]
 
-    obstacles = tuple(_obstacle(o, i, fail) for i, o in enumerate(_list(doc.get("obstacles", []), "obstacles", fail)))
     for i, (s, t) in enumerate(zip(starts, targets)):
         for j, ob in enumerate(obstacles):
             for what, p in (("start", s), ("target", t)):
@@ -249,6 +259,46 @@ def parse(text: str, source: str, n: int | None = None) -> Scenario:
             if math.dist(starts[i], starts[j]) < 1e-6:
                 raise fail(f"UAVs {j} and {i} share the start {starts[i]}; give distinct starts")
     return Scenario(name, altitude, tuple(starts), tuple(targets), obstacles, spacing, source)
+
+
+GEN_CLEARANCE_M = 6.0  # generated starts and slots: surface clearance from every obstacle
+GEN_STEP_M = 1.0  # how far a generated wedge or its goal is moved per try
+
+
+def generate(n: int, spacing_m: float, listed: list[tuple[float, float]], offset: tuple[float, float],
+             obstacles: tuple[Obstacle, ...], fail) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """Starts and slots for more UAVs than a scenario lists: the listed starts, then the points
+    of a filled wedge behind the first one (`wedge`) at least `spacing_m` from every start taken,
+    all flying `offset`. The scenario's rule holds for every start and slot (GEN_CLEARANCE_M from
+    every obstacle surface): where a start would break it the whole block starts further back,
+    where a slot would, the goal lies further on, both along the offset's direction in
+    GEN_STEP_M steps, so the formation and its heading are kept."""
+    block = list(listed)
+    for p in wedge(4 * n + len(listed), spacing_m, listed[0]):
+        if len(block) == n:
+            break
+        if all(math.dist(p, q) >= spacing_m - 1e-6 for q in block):
+            block.append(p)
+    norm = math.hypot(*offset)
+    ux, uy = (offset[0] / norm, offset[1] / norm) if norm > 0 else (1.0, 0.0)
+
+    def clear(points: list[tuple[float, float]]) -> bool:
+        return all(math.dist(p, (ob.x_m, ob.y_m)) - ob.footprint_radius_m >= GEN_CLEARANCE_M
+                   for p in points for ob in obstacles)
+
+    for back in range(500):
+        bx, by = back * GEN_STEP_M * ux, back * GEN_STEP_M * uy
+        starts = [(x - bx, y - by) for x, y in block]
+        if clear(starts):
+            break
+    else:
+        raise fail(f"no clear start wedge for --n {n} within {500 * GEN_STEP_M:.0f} m; lower --n or move obstacles")
+    for on in range(500):
+        dx, dy = offset[0] + on * GEN_STEP_M * ux, offset[1] + on * GEN_STEP_M * uy
+        targets = [(x + dx, y + dy) for x, y in starts]
+        if clear(targets):
+            return starts, targets
+    raise fail(f"no clear slots for --n {n} within {500 * GEN_STEP_M:.0f} m beyond the goal; lower --n or move obstacles")
 
 
 def wedge(n: int, spacing_m: float, apex: tuple[float, float] = (0.0, 0.0)) -> list[tuple[float, float]]:

@@ -3,6 +3,8 @@
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarm import scenario
 from swarm.errors import ScenarioError
@@ -102,3 +104,32 @@ def test_the_solvability_check_sees_a_wall():
     wall = [(20.0, y, 0.8) for y in range(-40, 41)]
     assert not scenario._solvable((0.0, 0.0), (45.0, 0.0), [(x, float(y), r) for x, y, r in wall])
     assert scenario._solvable((0.0, 0.0), (45.0, 0.0), [(20.0, 0.0, 1.5)])
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.sampled_from(scenario.builtin_names() + ["random-4", "random-6", "random-10"]),
+       st.integers(1, scenario.MAX_UAVS), st.integers(0, 5))
+def test_every_n_up_to_50_keeps_the_scenarios_rules(name, n, seed):
+    """Every built-in and random-K layout loads for every n; generated starts and slots keep
+    6 m surface clearance from every obstacle, the wedge's spacing and one shared goal offset."""
+    sc = scenario.load(name, n, seed)
+    listed = scenario.load(name, None, seed)
+    assert sc.n == n and len(sc.targets_xy) == n
+    assert sc.obstacles == listed.obstacles  # the layout never depends on n
+    k = min(n, listed.n)
+    assert sc.starts_xy[:k] == listed.starts_xy[:k]
+    offsets = {(round(t[0] - s[0], 9), round(t[1] - s[1], 9)) for s, t in zip(sc.starts_xy, sc.targets_xy)}
+    assert len(offsets) == 1  # the formation flies as one: every slot is its start plus the same offset
+    (dx, dy), = offsets
+    assert dx >= 45.0 and dy == 0.0  # the scenario's heading; the goal lies at least as far
+    for p in sc.starts_xy + sc.targets_xy:
+        for o in sc.obstacles:
+            assert math.dist(p, (o.x_m, o.y_m)) - o.footprint_radius_m >= 6.0
+    gaps = [math.dist(a, b) for i, a in enumerate(sc.starts_xy) for b in sc.starts_xy[:i]]
+    assert min(gaps, default=sc.spacing_m) >= sc.spacing_m - 1e-9
+
+
+def test_fifty_in_the_paper_scenario_fly_further_not_into_a_cylinder():
+    sc = scenario.load("paper", 50)
+    assert sc.targets_xy[0][0] - sc.starts_xy[0][0] > 45.0  # the goal moved on, past the field
+    assert set(scenario.load("paper", 16).starts_xy) <= set(scenario.wedge(21, 4.0))  # a filled wedge
