@@ -14,6 +14,7 @@ It never reads another UAV's ground truth from the world. `python -m agents.uav 
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ class AgentOptions:
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
 
 
+STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the end of a run
 MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
 
 
@@ -58,6 +60,7 @@ class _Inbox:
         self.camera: Camera | None = None
         self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
+        self.nbr_samples = 0  # neighbour states received (fan-in, for `swarm bench scale`)
         self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
 
     def _own_tick(self) -> int | None:
@@ -105,6 +108,7 @@ class _Inbox:
 
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
+            self.nbr_samples += 1
             per = self.nbr.setdefault(msg.uav_id, {})
             per[msg.header.tick] = msg
             own = self._own_tick()
@@ -147,7 +151,8 @@ class Agent:
             return
         wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
-            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour, cx=c[0], cy=c[1])
+            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
+                                                    remote_only=True, cx=c[0], cy=c[1])
             self._cell_since[c] = self._steps
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
@@ -241,6 +246,7 @@ class Agent:
             self.step(state, cam)
 
     def close(self) -> None:
+        log.info("%s %s", STATS_PREFIX, json.dumps({"steps": self._steps, "nbr_samples": self.inbox.nbr_samples}))
         if self.bus.rejections.total:
             log.info("refused %d messages: %s", self.bus.rejections.total, self.bus.rejections.snapshot())
         self.bus.close()

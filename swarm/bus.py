@@ -233,32 +233,37 @@ class Bus:
 
     # --- subscribe -----------------------------------------------------------------------
     def subscribe(self, topic: Topic, on_msg: Callable[[Any], None], check: Callable[[str, Any], str | None] | None = None,
-                  **fields: object) -> Any:
+                  remote_only: bool = False, **fields: object) -> Any:
         """Decode every sample on `topic` (placeholders not given are `*`) and pass the message
         to `on_msg`. `check(key, msg)` may return a rejection reason. Malformed samples and
-        samples of another run are counted in `rejections` and dropped."""
+        samples of another run are counted in `rejections` and dropped. `remote_only`: not the
+        samples this session publishes itself (an agent does not hear its own neighbour state)."""
         key_expr = keys.pattern(topic, self.run, **fields)
-        run = self.run
+        run, cls, put = self.run, topic.msg, zenoh.SampleKind.PUT
+        id_at = _id_position(topic)
+        decode, reject = codec.decode, self.rejections.add
 
         def callback(sample: zenoh.Sample) -> None:
-            k = str(sample.key_expr)
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != put:
                 return
             try:
-                msg = codec.decode(sample.payload.to_bytes(), topic.msg)
+                msg = decode(sample.payload.to_bytes(), cls)
             except DecodeError as exc:
-                self.rejections.add(k, exc.reason, exc.detail)
+                reject(str(sample.key_expr), exc.reason, exc.detail)
                 return
             if msg.header.run != run:
-                self.rejections.add(k, "wrong_run", f"header run {msg.header.run!r}")
+                reject(str(sample.key_expr), "wrong_run", f"header run {msg.header.run!r}")
                 return
-            reason = _key_mismatch(topic, k, msg) or (check(k, msg) if check else None)
-            if reason:
-                self.rejections.add(k, reason, f"from {msg.header.sender!r}")
-                return
+            if id_at is not None or check is not None:
+                k = str(sample.key_expr)
+                reason = _key_mismatch(id_at, k, msg) or (check(k, msg) if check else None)
+                if reason:
+                    reject(k, reason, f"from {msg.header.sender!r}")
+                    return
             on_msg(msg)
 
-        sub = self.session.declare_subscriber(key_expr, _direct(callback))
+        sub = self.session.declare_subscriber(key_expr, _direct(callback),
+                                              allowed_origin=zenoh.Locality.REMOTE if remote_only else None)
         self._closables.append(sub)
         return sub
 
@@ -354,12 +359,18 @@ def sent_by(sender: str) -> Callable[[str, Any], str | None]:
     return lambda _key, msg: None if msg.header.sender == sender else "wrong_sender"
 
 
-def _key_mismatch(topic: Topic, key_expr: str, msg: Any) -> str | None:
-    """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
+def _id_position(topic: Topic) -> int | None:
+    """Which chunk of a concrete key of `topic` holds the UAV id (None: not keyed by id)."""
     if "id" not in topic.fields:
         return None
-    index = topic.template.split("/").index("{id}")
-    parts = key_expr.split("/")[2:]
-    if index >= len(parts) or parts[index] != str(msg.uav_id):
+    return 2 + topic.template.split("/").index("{id}")  # after swarm/{run}/
+
+
+def _key_mismatch(id_at: int | None, key_expr: str, msg: Any) -> str | None:
+    """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
+    if id_at is None:
+        return None
+    parts = key_expr.split("/")
+    if id_at >= len(parts) or parts[id_at] != str(msg.uav_id):
         return "id_mismatch"
     return None

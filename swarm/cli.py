@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -46,9 +47,20 @@ def _watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
-def _workers(count: int) -> int:
-    if not 0 <= count <= 8:
-        raise ConfigError(f"--render-workers {count}; choose 0 (render in the world's main thread) to 8")
+MAX_RENDER_WORKERS = 8
+
+
+def _workers(value: str | int) -> int:
+    """`--render-workers`: auto (one per core this process may use, at most 8) or 0 to 8."""
+    if value == "auto":
+        return max(1, min(MAX_RENDER_WORKERS, len(os.sched_getaffinity(0))))
+    try:
+        count = int(value)
+    except ValueError:
+        count = -1
+    if not 0 <= count <= MAX_RENDER_WORKERS:
+        raise ConfigError(f"--render-workers {value}; choose auto (one per core), 0 (render in the "
+                          f"world's main thread) or up to {MAX_RENDER_WORKERS}")
     return count
 
 
@@ -115,7 +127,7 @@ def up(
     max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
-    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes (0: its main thread)")] = 1,
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
     observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
     observe_serve: Annotated[bool, typer.Option(
         help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
@@ -182,7 +194,7 @@ def world(
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
     start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
-    render_workers: Annotated[int, typer.Option(help="processes drawing the cameras (0: in the main thread)")] = 1,
+    render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
     """The world server: PyBullet world, cameras, clock and run record (python -m world.server)."""
@@ -190,7 +202,7 @@ def world(
     from world.server import ClockMode, WorldOptions, serve
 
     _logging()
-    _workers(render_workers)
+    workers = _workers(render_workers)
     _watch_parent(exit_with_parent)
     modes = {m.value: m for m in ClockMode}
     if clock not in modes:
@@ -200,7 +212,7 @@ def world(
         run=run, scenario=sc, run_dir=run_dir or Path("runs") / run,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume, render_workers=render_workers,
+        start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
     raise typer.Exit(serve(opts))
 
@@ -344,12 +356,30 @@ def bench_runtime(
     n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
-    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes")] = 1,
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
 ) -> None:
     """World tick split, command round trip and real-time factor of a real lockstep run."""
     from tools.bench_runtime import run
 
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
+
+
+@bench_app.command("scale")
+@user_errors
+def bench_scale(
+    json_: JsonOpt = None,
+    n: Annotated[str, typer.Option(help="swarm sizes, comma-separated")] = "5,10,20,50",
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "open",
+    planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
+    plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
+) -> None:
+    """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
+    from tools.bench_scale import parse_ns, run
+
+    _workers(render_workers)
+    run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
+        plots_dir=plots)
 
 
 @bench_app.command("agent")

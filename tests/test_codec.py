@@ -54,6 +54,24 @@ def test_round_trip(msg):
             assert a == b, name
 
 
+@pytest.mark.parametrize("msg", samples() + [Tick(H, 0.1, (0, 1), ((0, -1, 2), (1, 3, 4))),
+                                       Command(H, 3, (1.5, -0.25), 0.42, 7, (-2, 5))],
+                         ids=lambda m: type(m).__name__)
+def test_the_compiled_encoder_writes_the_wire_format_byte_for_byte(msg):
+    """The wire format is the map of field name -> value, nested maps, arrays as maps: the
+    per-class encoder writes exactly the bytes of that structure."""
+    assert codec.encode(msg) == msgpack.packb(codec.to_wire(msg), use_bin_type=True)
+
+
+def test_a_refusal_names_the_field_that_failed():
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(_mutated(CMD, ["vel_cmd_xy"], [0.0, math.inf]), Command)
+    assert exc.value.detail.startswith("Command.vel_cmd_xy[1]: ")
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(_mutated(CMD, ["header", "run"], KeyError), Command)
+    assert exc.value.reason == "missing_field" and exc.value.detail.startswith("Command.header.run")
+
+
 def test_defaults_fill_fields_an_older_sender_did_not_send():
     wire = msgpack.unpackb(codec.encode(Command(H, 1, (0.0, 0.0), 2.0)))
     del wire["compute_ms"]

@@ -88,3 +88,27 @@ def plot_headings(rows: Sequence[TickRow], title: str, path: Path,
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_scale(records: Sequence[dict], path: Path) -> Path:
+    """`swarm bench scale`: each figure against the swarm size n, one panel per figure."""
+    panels = [("tick p50 [ms]", lambda r: r["tick_ms"]["p50"]),
+              ("loop real-time factor", lambda r: r["loop_rtf"]),
+              ("agent CPU per tick, mean [ms]", lambda r: r["agent_cpu_ms_per_tick"]["mean"]),
+              ("router CPU per tick [ms]", lambda r: r["router_cpu_ms_per_tick"]),
+              ("world + render CPU per tick [ms]", lambda r: r["world_cpu_ms_per_tick"] + r["render_cpu_ms_per_tick"]),
+              ("neighbour samples per agent per tick", lambda r: r["nbr_msgs_per_agent_per_tick"]["mean"]),
+              ("agent RSS max [MB]", lambda r: r["agent_rss_mb"]["max"])]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 2.8), dpi=DPI)
+    ns = [r["n"] for r in records]
+    for ax, (label, get) in zip(axes, panels):
+        ys = [get(r) for r in records]
+        ax.plot(ns, [np.nan if y is None else y for y in ys], "o-", color="tab:blue")
+        ax.set_xlabel("n (UAVs)")
+        ax.set_title(label, fontsize=9)
+        ax.grid(True, linewidth=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
