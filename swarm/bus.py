@@ -66,6 +66,10 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
         conf.insert_json5("transport/auth/usrpwd/password", json.dumps(cred.password))
+    # Zenoh puts messages over 3 KB (camera frames) into a 16 MB shared-memory pool by default;
+    # every agent maps the world's pool: +16-38 MB RSS per agent and no CPU gained at 64 KB
+    # frames (docs/scale.md), so frames travel as ordinary messages.
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     for k, v in cfg.extra_json5:
         conf.insert_json5(k, v)
     return conf

@@ -25,3 +25,28 @@ def test_bench_runtime_measures_a_real_run(procs, tmp_path):
         assert r[key]["n"] > 0 and r[key]["p50"] <= r[key]["p99"]
     assert r["round_trip_ms"]["n"] == 2 * r["ticks"]  # one command per UAV per tick
     assert r["real_time_factor"] > 0
+
+
+@pytest.mark.slow
+def test_bench_scale_writes_one_record_per_n_in_the_issue_schema(procs, tmp_path):
+    out = procs.run("bench", "scale", "--n", "1,3", "--planner", "straight", "--json", str(tmp_path / "s.json"),
+                    "--plots", str(tmp_path), timeout=300)
+    assert out.returncode == 0, out.stdout
+    r = json.loads((tmp_path / "s.json").read_text())
+    assert [rec["n"] for rec in r["records"]] == [1, 3]
+    for rec in r["records"]:
+        assert rec["success"] is True and rec["ticks_counted"] > 0
+        assert 0 < rec["tick_ms"]["p50"] <= rec["tick_ms"]["p99"] and rec["loop_rtf"] > 0
+        assert 0 < rec["agent_cpu_ms_per_tick"]["mean"] <= rec["agent_cpu_ms_per_tick"]["max"]
+        for key in ("router_cpu_ms_per_tick", "world_cpu_ms_per_tick", "render_cpu_ms_per_tick"):
+            assert rec[key] > 0, key
+        assert 0 < rec["agent_rss_mb"]["max"] < 1000
+    # fan-in: an agent hears every other UAV in reach, never itself
+    assert r["records"][0]["nbr_msgs_per_agent_per_tick"] == {"mean": 0.0, "max": 0.0}
+    assert 0 < r["records"][1]["nbr_msgs_per_agent_per_tick"]["max"] <= 2.0
+    assert (tmp_path / "scale.png").stat().st_size > 1000
+
+
+def test_bench_scale_refuses_a_bad_size_list(procs):
+    out = procs.run("bench", "scale", "--n", "5,x", timeout=60)
+    assert out.returncode == 1 and "error: --n '5,x'" in out.stdout and "Traceback" not in out.stdout

@@ -29,3 +29,15 @@ def test_world_params_reject_non_positive_values():
     with pytest.raises(ConfigError, match="dt_s"):
         WorldParams(dt_s=0.0)
     assert apply_overrides(WorldParams(), ["cam_width_px=64"]).cam_width_px == 64
+
+
+def test_render_workers_auto_is_one_per_usable_core_and_bad_values_name_the_fix():
+    import os
+
+    from swarm.cli import _workers
+
+    assert _workers("auto") == max(1, min(8, len(os.sched_getaffinity(0))))
+    assert _workers("0") == 0 and _workers("3") == 3
+    for bad in ("9", "-1", "many"):
+        with pytest.raises(ConfigError, match="choose auto"):
+            _workers(bad)
