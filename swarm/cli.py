@@ -139,6 +139,9 @@ def up(
         help="credentials folder, reused if present (default <run dir>/auth)")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    agents: Annotated[str | None, typer.Option(
+        help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
 ) -> None:
     """Run a world server and one agent process per UAV over Zenoh; print and write a summary."""
     from agents.planners import PLANNERS
@@ -172,11 +175,55 @@ def up(
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=_tls_files(endpoints, tls_cert, tls_key),
+        local_agents=_local_agents(agents, n), join_timeout_s=join_timeout,
     )
     from swarm import keys
 
     keys.check_run_id(opts.run_id)
     run_swarm(opts, Console())
+
+
+def _local_agents(agents: str | None, n: int) -> tuple[int, ...] | None:
+    if agents is None:
+        return None
+    from swarm.join import parse_ids
+
+    ids = parse_ids(agents)
+    if ids[-1] >= n:
+        raise ConfigError(f"--agents {agents}: UAV {ids[-1]} does not exist with --n {n}; use ids 0 to {n - 1}")
+    return ids
+
+
+@app.command()
+@user_errors
+def join(
+    run: RunOpt,
+    agents: Annotated[str, typer.Option(help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9")],
+    connect: Annotated[list[str], typer.Option(help="the world host's router, e.g. tcp/HOST:7447")],
+    auth_file: Annotated[Path | None, typer.Option(help="the agent.cred that `swarm up` wrote there")] = None,
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf (as on the world's host)")] = "oapf",
+    set_: SetOpt = None,
+    listen: Annotated[str | None, typer.Option(
+        help="this host's router endpoint for its agents (default: a free loopback port)")] = None,
+    tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) of a tls/ router")] = None,
+    run_dir: Annotated[Path | None, typer.Option(help="logs folder (default runs/<run>/join-<host>)")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long to try to reach the router and the world [s]")] = 60.0,
+) -> None:
+    """Run some agents of a swarm whose world runs on another host (one router per host)."""
+    from agents.planners import PLANNERS
+    from swarm.join import JoinOptions, parse_ids
+    from swarm.join import join as run_join
+
+    _logging("WARNING")
+    if planner not in PLANNERS:
+        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    if tls_ca is not None and not tls_ca.is_file():
+        raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
+    psets, _ = split_sets(set_ or [])
+    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents), planner=planner,
+                       planner_sets=psets, auth_file=auth_file, tls_ca=tls_ca, listen=listen or "",
+                       run_dir=run_dir, join_timeout_s=join_timeout)
+    raise typer.Exit(run_join(opts, Console()))
 
 
 @app.command()

@@ -63,6 +63,16 @@ class UpOptions:
     auth: bool | None = None
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
+    local_agents: tuple[int, ...] | None = None  # UAVs whose agents run here (None: all); `swarm join` runs the rest
+    join_timeout_s: float = 60.0  # how long the world waits for every agent before tick 0
+
+    @property
+    def agent_ids(self) -> tuple[int, ...]:
+        return tuple(range(self.n)) if self.local_agents is None else self.local_agents
+
+    @property
+    def remote_agents(self) -> tuple[int, ...]:
+        return tuple(i for i in range(self.n) if i not in self.agent_ids)
 
     @property
     def auth_on(self) -> bool:
@@ -89,10 +99,11 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
     world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
-                  "--render-workers", str(o.render_workers), *(a for s in o.world_sets for a in ("--set", s)))
+                  "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s),
+                  *(a for s in o.world_sets for a in ("--set", s)))
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
-    for i in range(o.n):
+    for i in o.agent_ids:
         args = (*common, "--id", str(i), "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s)))
         table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
@@ -184,8 +195,13 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             if spec not in first:
                 sup.spawn(spec)
         sup.wait_alive(table, timeout_s=60.0)
-        console.print(f"[bold]run {o.run_id}[/]: world + {o.n} agents alive ({o.planner}, {o.clock}); "
+        console.print(f"[bold]run {o.run_id}[/]: world + {len(o.agent_ids)} agents alive ({o.planner}, {o.clock}); "
                       f"record in {run_dir}")
+        if o.remote_agents:
+            from swarm.join import join_instructions
+
+            for line in join_instructions(o.listen, o.run_id, o.remote_agents, files is not None, socket.gethostname()):
+                console.print(line, highlight=False, soft_wrap=True)
         if security.reachable_from_elsewhere(o.listen):
             for line in security.attach_instructions(o.listen, o.run_id, files, socket.gethostname()):
                 console.print(line, highlight=False, soft_wrap=True)

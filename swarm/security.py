@@ -7,6 +7,9 @@ router holds the dictionary file):
 - `observer`: read-only. It may subscribe, query (the scenario), watch liveliness and hold an
   observer liveliness token; every put, delete, queryable or other token it sends is dropped by
   the router's access control, so commands, ticks and alive keys cannot be forged with it.
+- `agent`: the router of another host that runs agents (`swarm join`). It may read what an
+  observer may, put only agent keys (commands, neighbour states, debug) and hold UAV liveliness
+  tokens; ticks, states, camera frames and status cannot be forged with it.
 
 A session that authenticates as neither is refused at connection time; access control denies by
 default. Peers with direct links would bypass the router's rules: every session except the
@@ -31,7 +34,8 @@ from swarm.errors import ConfigError
 
 SWARM_USER = "swarm"
 OBSERVER_USER = "observer"
-USERS = (SWARM_USER, OBSERVER_USER)
+AGENT_USER = "agent"  # `swarm join` on another host: its router logs in as this user
+USERS = (SWARM_USER, OBSERVER_USER, AGENT_USER)
 AUTH_FILE_ENV = "SWARM_AUTH_FILE"  # a client without explicit credentials reads this file
 DICTIONARY_FILE = "users.txt"
 
@@ -109,7 +113,8 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def access_control() -> dict:
-    """Default deny; `swarm` may do anything under swarm/**; `observer` may only read."""
+    """Default deny; `swarm` may do anything under swarm/**; `observer` may only read; `agent`
+    may read and put agent keys."""
     everything = f"{keys.ROOT}/**"
     observer_token = keys.alive_pattern("*", keys.Role.OBSERVER)
     return {
@@ -126,12 +131,23 @@ def access_control() -> dict:
              "flows": ["egress"], "permission": "allow", "key_exprs": [everything]},
             {"id": "observer-presence", "messages": ["liveliness_token"], "flows": ["ingress"],
              "permission": "allow", "key_exprs": [observer_token]},
+            # a joined host's router: it also forwards its agents' subscriptions and tokens, and
+            # needs the world's subscriptions (egress) to route its commands there
+            {"id": "agent-publish", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+             "key_exprs": [keys.pattern(t, "*") for t in (keys.CMD, keys.NBR, keys.DEBUG)]},
+            {"id": "agent-presence", "messages": ["liveliness_token"], "flows": ["ingress"],
+             "permission": "allow", "key_exprs": [keys.alive_pattern("*", keys.Role.UAV)]},
+            {"id": "agent-receive", "messages": list(_ALL_MESSAGES), "flows": ["egress"],
+             "permission": "allow", "key_exprs": [everything]},
         ],
         "subjects": [{"id": "swarm", "usernames": [SWARM_USER]},
-                     {"id": "observer", "usernames": [OBSERVER_USER]}],
+                     {"id": "observer", "usernames": [OBSERVER_USER]},
+                     {"id": "agent", "usernames": [AGENT_USER]}],
         "policies": [{"id": "swarm", "rules": ["swarm-all"], "subjects": ["swarm"]},
                      {"id": "observer", "rules": ["observer-ask", "observer-receive", "observer-presence"],
-                      "subjects": ["observer"]}],
+                      "subjects": ["observer"]},
+                     {"id": "agent", "rules": ["observer-ask", "agent-publish", "agent-presence", "agent-receive"],
+                      "subjects": ["agent"]}],
     }
 
 

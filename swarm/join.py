@@ -1,0 +1,202 @@
+"""`swarm join`: agents of a run whose world runs on another host, one command per host.
+
+The standard Zenoh deployment for several hosts: one router per host. `swarm up --agents 0-2
+--listen tcp/ADDR:7447` runs the first router, the world and its share of the agents;
+`swarm join --connect tcp/ADDR:7447 --agents 3-5` starts this host's router, linked to that one
+(logged in as the `agent` user of swarm/security.py where authentication is on), and the other
+agents as clients of it, under the same supervisor code as `swarm up`. It returns when the
+world says the run is done; it fails with one line when it cannot join.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+
+from swarm import keys, security
+from swarm.bus import sent_by
+from swarm.clock import Clock, WallClock
+from swarm.errors import BusError, ConfigError, SwarmError
+from swarm.messages import Status
+from swarm.scenario import MAX_UAVS
+from swarm.supervisor import ProcSpec, Supervisor
+
+JOIN_TIMEOUT_S = 60.0
+
+
+def parse_ids(text: str, what: str = "--agents") -> tuple[int, ...]:
+    """`0-2,7` -> (0, 1, 2, 7): ranges and lists of UAV ids, sorted, each once."""
+    out: set[int] = set()
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi) if dash else int(lo)
+        except ValueError:
+            raise ConfigError(f"{what} {text!r}: give UAV ids as ranges and lists, e.g. 0-2,7") from None
+        if not 0 <= a <= b < MAX_UAVS:
+            raise ConfigError(f"{what} {text!r}: {part.strip()!r} is not a range of ids 0 to {MAX_UAVS - 1}")
+        out.update(range(a, b + 1))
+    return tuple(sorted(out))
+
+
+def format_ids(ids: tuple[int, ...]) -> str:
+    """(0, 1, 2, 7) -> `0-2,7`, the form --agents takes."""
+    parts, start = [], None
+    for k, i in enumerate(ids):
+        if start is None:
+            start = i
+        if k + 1 == len(ids) or ids[k + 1] != i + 1:
+            parts.append(str(start) if start == i else f"{start}-{i}")
+            start = None
+    return ",".join(parts)
+
+
+def join_instructions(listen: tuple[str, ...], run: str, remote: tuple[int, ...], auth: bool,
+                      host_hint: str) -> list[str]:
+    """What `swarm up --agents` prints for the agents another host must run."""
+    ep = next((e for e in listen if not security.is_loopback(e)), listen[0])
+    proto, _, rest = ep.partition("/")
+    host = security.endpoint_host(ep)
+    if host in ("0.0.0.0", "::"):
+        host = host_hint
+    target = f"{proto}/{host}:{rest.rpartition(':')[2]}"
+    lines = [f"waiting for agents {format_ids(remote)} from other hosts:"]
+    if auth:
+        lines.append(f"  copy {security.AGENT_USER}.cred (in the run's auth folder) to each, then:")
+    cred = f" --auth-file {security.AGENT_USER}.cred" if auth else ""
+    lines.append(f"  swarm join --connect {target} --run {run} --agents {format_ids(remote)}{cred}")
+    return lines
+
+
+@dataclass(frozen=True)
+class JoinOptions:
+    run: str
+    connect: tuple[str, ...]
+    agents: tuple[int, ...]
+    planner: str = "oapf"
+    planner_sets: tuple[str, ...] = ()
+    auth_file: Path | None = None
+    tls_ca: Path | None = None
+    listen: str = ""  # this host's router endpoint for its agents (default: a free loopback port)
+    run_dir: Path | None = None
+    join_timeout_s: float = JOIN_TIMEOUT_S
+    extra_router_json5: tuple[tuple[str, str], ...] = ()
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def router_json5(o: JoinOptions, dictionary: Path | None) -> tuple[tuple[str, str], ...]:
+    """This host's router: linked to the remote one; opening fails if that link cannot be made
+    within the join timeout (a router would otherwise retry for ever). With a login it presents
+    it there, and asks the same of this host's agents (`dictionary`): a Zenoh router that logs
+    in with a user name also wants one from every session that connects to it."""
+    out = [("connect/endpoints", json.dumps(list(o.connect))),
+           ("connect/timeout_ms", str(int(o.join_timeout_s * 1000))),
+           ("connect/exit_on_failure", "true")]
+    if o.auth_file is not None and dictionary is not None:
+        cred = security.read_credentials(o.auth_file)
+        out += [("transport/auth/usrpwd/user", json.dumps(cred.user)),
+                ("transport/auth/usrpwd/password", json.dumps(cred.password)),
+                ("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))]
+    if o.tls_ca is not None:
+        out += list(security.client_tls_json5(o.tls_ca))
+    return (*out, *o.extra_router_json5)
+
+
+def _local_dictionary(auth_file: Path, run_dir: Path) -> Path:
+    """This host's router's user dictionary: the one login of `auth_file`."""
+    cred = security.read_credentials(auth_file)
+    folder = run_dir / "auth"
+    folder.mkdir(parents=True, exist_ok=True)
+    os.chmod(folder, 0o700)
+    path = folder / security.DICTIONARY_FILE
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(f"{cred.user}:{cred.password}\n")
+    return path
+
+
+class _Done:
+    def __init__(self) -> None:
+        self.event = threading.Event()
+
+    def on_status(self, msg: Status) -> None:
+        if msg.done:
+            self.event.set()
+
+
+def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
+    clock = clock or WallClock()
+    keys.check_run_id(o.run)
+    run_dir = o.run_dir or Path("runs") / o.run / f"join-{socket.gethostname()}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    listen = o.listen or _free_endpoint()
+    dictionary = _local_dictionary(o.auth_file, run_dir) if o.auth_file is not None else None
+    try:
+        sup = Supervisor(o.run, run_dir, (listen,), clock, router_json5(o, dictionary))
+    except BusError as exc:
+        raise SwarmError(f"cannot join run {o.run}: no router at {', '.join(o.connect)} accepted this host's "
+                         f"router within {o.join_timeout_s:.0f} s (none answers, or it refused "
+                         f"{'the credentials in ' + str(o.auth_file) if o.auth_file else 'a login without --auth-file'}); "
+                         f"check --connect and --auth-file ({exc})") from None
+    # this host's agents log in to this host's router as the same user (or not at all)
+    if o.auth_file is not None:
+        os.environ[security.AUTH_FILE_ENV] = str(Path(o.auth_file).resolve())
+    else:
+        os.environ.pop(security.AUTH_FILE_ENV, None)
+    done = _Done()
+    try:
+        sup.bus.subscribe(keys.STATUS, done.on_status, sent_by("world"))
+        _wait_world(sup, o, clock)
+        taken = sorted(int(i) for role, i in sup.bus.alive_now(keys.Role.UAV) if int(i) in o.agents)
+        if taken:
+            raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
+                             "choose other ids with --agents")
+        specs = [ProcSpec(f"uav-{i}", "agents.uav",
+                          ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i),
+                           "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s))),
+                          keys.Role.UAV, str(i)) for i in o.agents]
+        for spec in specs:
+            sup.spawn(spec)
+        sup.wait_alive(specs, timeout_s=o.join_timeout_s)
+        console.print(f"[bold]joined run {o.run}[/] at {', '.join(o.connect)}: agents {format_ids(o.agents)} "
+                      f"alive; logs in {run_dir / 'logs'}")
+        return _watch(sup, o, done, console, clock)
+    except KeyboardInterrupt:
+        console.print("interrupted: stopping this host's agents")
+        return 130
+    finally:
+        sup.stop()
+        sup.close()
+
+
+def _wait_world(sup: Supervisor, o: JoinOptions, clock: Clock) -> None:
+    deadline = clock.now_s() + o.join_timeout_s
+    while not sup.is_alive(keys.Role.WORLD, "0"):
+        if clock.now_s() > deadline:
+            raise SwarmError(f"cannot join run {o.run}: the router at {', '.join(o.connect)} shows no live world "
+                             f"of that run within {o.join_timeout_s:.0f} s; start `swarm up --agents ...` there "
+                             "first, or check --run")
+        clock.sleep_s(0.1)
+
+
+def _watch(sup: Supervisor, o: JoinOptions, done: _Done, console: Console, clock: Clock) -> int:
+    while not done.event.is_set():
+        for line in sup.poll():
+            console.print(line, highlight=False)
+        if not sup.is_alive(keys.Role.WORLD, "0") and not done.event.wait(2.0):
+            raise SwarmError(f"run {o.run}: the world at {', '.join(o.connect)} went away before the run "
+                             "ended (link lost, or the world failed there)")
+        clock.sleep_s(0.1)
+    console.print(f"run {o.run} is done; this host's agents stop (the summary is on the world's host)")
+    return 0
