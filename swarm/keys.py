@@ -139,17 +139,22 @@ def heard_radius_m(reach_m: float, max_step_m: float) -> float:
     return reach_m + 2.0 * max_step_m
 
 
+CELL_SPLIT = 3  # cells per heard radius + step: finer cells, fewer far neighbours heard
+
+
 def cell_side_m(heard_m: float, max_step_m: float) -> float:
     """Side of a discovery cell.
 
-    A 3 x 3 block around the cell of a point covers everything within one side of it. An agent
-    keeps the blocks of its last two positions subscribed, so when the states of tick k-1
-    arrive, the block of its tick k-2 position is certainly declared; the heard radius around
-    its tick k-1 position (at most one step further) then lies inside it: side = heard radius +
-    one step. Filtering by that radius (not by which cells happened to be declared) makes
-    discovery deterministic.
+    The block `cells_around` a cell (CELL_SPLIT cells each way) covers everything within
+    CELL_SPLIT sides of any point of that cell. An agent keeps the blocks of its last two
+    positions subscribed, so when the states of tick k-1 arrive, the block of its tick k-2
+    position is certainly declared; the heard radius around its tick k-1 position (at most one
+    step further) then lies inside it: CELL_SPLIT sides = heard radius + one step. Filtering by
+    that radius (not by which cells happened to be declared) makes discovery deterministic.
+    Finer cells (a larger CELL_SPLIT) fit the block closer to that disc, so fewer states from
+    beyond it arrive in a dense swarm, for more subscriptions per agent ((2 CELL_SPLIT + 1)^2).
     """
-    return heard_m + max_step_m
+    return (heard_m + max_step_m) / CELL_SPLIT
 
 
 def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:
@@ -158,4 +163,5 @@ def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:
 
 def cells_around(cell: tuple[int, int]) -> list[tuple[int, int]]:
     cx, cy = cell
-    return [(cx + dx, cy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    span = range(-CELL_SPLIT, CELL_SPLIT + 1)
+    return [(cx + dx, cy + dy) for dx in span for dy in span]

@@ -44,7 +44,7 @@ def test_alive_keys_parse_back():
 def test_cells_floor_negative_coordinates():
     assert keys.cell_of(0.0, 0.0, 6.2) == (0, 0)
     assert keys.cell_of(-0.01, 6.2, 6.2) == (-1, 1)
-    assert len(set(keys.cells_around((0, 0)))) == 9
+    assert len(set(keys.cells_around((0, 0)))) == (2 * keys.CELL_SPLIT + 1) ** 2
 
 
 def test_block_of_the_older_position_covers_the_heard_radius():
@@ -66,5 +66,6 @@ def test_block_of_the_older_position_covers_the_heard_radius():
 
 def test_plain_side_r_would_miss_some():
     r, step = 6.0, 0.2
-    block = set(keys.cells_around(keys.cell_of(r - 0.01, 0.5, r)))
-    assert keys.cell_of(r - 0.01 + step + r - 0.05, 0.5, r) not in block
+    side = r / keys.CELL_SPLIT
+    block = set(keys.cells_around(keys.cell_of(side - 0.01, 0.5, side)))
+    assert keys.cell_of(side - 0.01 + step + r - 0.05, 0.5, side) not in block
