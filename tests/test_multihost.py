@@ -104,3 +104,38 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     assert sorted(rtt)[len(rtt) // 2] > 0 and max(rtt) >= 2 * DELAY_MS
     for i in (3, 4, 5):
         assert Path(tmp_path / "b" / "logs" / f"uav-{i}.log").exists()
+
+
+def test_the_agent_login_may_put_only_agent_keys(tmp_path):
+    """Real router, real access control: what a joined host may publish reaches the world's
+    side; a forged tick, state or camera frame does not."""
+    import time
+
+    from swarm import keys, security
+    from swarm.bus import Bus, SessionConfig
+
+    files = security.ensure_credentials(tmp_path / "auth")
+    assert files.credentials(security.AGENT_USER).exists()
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    run = "acl"
+    cred = {u: security.read_credentials(files.credentials(u)) for u in (security.SWARM_USER, security.AGENT_USER)}
+    login = lambda u: SessionConfig("client", connect=(ep,), user=cred[u].user, password=cred[u].password)  # noqa: E731
+    router = Bus(SessionConfig("router", listen=(ep,), extra_json5=security.router_json5(files)), run, "supervisor")
+    world = Bus(login(security.SWARM_USER), run, "world")
+    joined = Bus(login(security.AGENT_USER), run, "uav-3")
+    try:
+        got: list[str] = []
+        world.subscribe_raw(f"{keys.ROOT}/{run}/**", lambda k, _b: got.append(k))
+        time.sleep(0.5)
+        allowed = [keys.key(keys.CMD, run, id=3), keys.key(keys.NBR, run, cx=1, cy=-2, id=3),
+                   keys.key(keys.DEBUG, run, id=3)]
+        forged = [keys.key(keys.TICK, run), keys.key(keys.STATE, run, id=0), keys.key(keys.CAMERA, run, id=0),
+                  keys.key(keys.STATUS, run)]
+        for k in allowed + forged:
+            joined.raw_publisher(k).put(b"x")
+        assert wait_until(lambda: set(allowed) <= set(got), 10), got
+        time.sleep(0.5)
+        assert not set(forged) & set(got), got
+    finally:
+        for b in (joined, world, router):
+            b.close()
