@@ -45,7 +45,14 @@ def run_until_stopped(component: Component) -> int:
 
 
 def run_command(name: str, argv: list[str] | None) -> None:
-    """`python -m MODULE args` is `swarm NAME args`: one definition of the options."""
+    """`python -m MODULE args` is `swarm NAME args`: one definition of the options.
+
+    SIGINT is the supervisor's clean stop. A shell starts background jobs (`swarm up ... &` in
+    a script) with SIGINT ignored, every descendant inherits that, and Python then installs no
+    KeyboardInterrupt handler: the child would only die at the SIGTERM that follows, without
+    closing. So a child always takes SIGINT as KeyboardInterrupt."""
     from swarm.cli import app
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
     app([name, *(sys.argv[1:] if argv is None else argv)])
