@@ -19,7 +19,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from swarm import keys, security
+from swarm import keys, scenario, security
 from swarm.bus import sent_by
 from swarm.clock import Clock, WallClock
 from swarm.errors import BusError, ConfigError, SwarmError
@@ -158,6 +158,7 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
     try:
         sup.bus.subscribe(keys.STATUS, done.on_status, sent_by("world"))
         _wait_world(sup, o, clock)
+        _check_ids(sup, o)
         taken = sorted(int(i) for role, i in sup.bus.alive_now(keys.Role.UAV) if int(i) in o.agents)
         if taken:
             raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
@@ -188,6 +189,16 @@ def _wait_world(sup: Supervisor, o: JoinOptions, clock: Clock) -> None:
                              f"of that run within {o.join_timeout_s:.0f} s; start `swarm up --agents ...` there "
                              "first, or check --run")
         clock.sleep_s(0.1)
+
+
+def _check_ids(sup: Supervisor, o: JoinOptions) -> None:
+    """The ids must be UAVs of the run: the world serves its scenario as loaded."""
+    payload = sup.bus.fetch(keys.scenario_key(o.run), timeout_s=o.join_timeout_s)
+    if payload is None:
+        raise SwarmError(f"cannot join run {o.run}: its world did not send its scenario; check the link")
+    n = scenario.parse(payload.decode("utf-8"), f"run {o.run}'s scenario").n
+    if o.agents[-1] >= n:
+        raise SwarmError(f"--agents {format_ids(o.agents)}: run {o.run} has {n} UAVs (ids 0 to {n - 1})")
 
 
 def _watch(sup: Supervisor, o: JoinOptions, done: _Done, console: Console, clock: Clock) -> int:

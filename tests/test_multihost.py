@@ -83,6 +83,11 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
                                 "--run-dir", str(tmp_path / "refused")), log=tmp_path / "refused.log", env=env)
     assert refused.wait(60) == 1
     assert "error: cannot join run twohosts" in (tmp_path / "refused.log").read_text()
+    beyond = procs.start(in_ns(ns["o"], py, "-m", "swarm.cli", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+                               "--run", run, "--agents", "3-6", "--auth-file", str(cred), "--join-timeout", "20",
+                               "--run-dir", str(tmp_path / "beyond")), log=tmp_path / "beyond.log", env=env)
+    assert beyond.wait(60) == 1
+    assert f"error: --agents 3-6: run {run} has {N} UAVs" in (tmp_path / "beyond.log").read_text()
     join = procs.start(in_ns(ns["o"], py, "-m", "swarm.cli", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
                              "--run", run, "--agents", THERE, "--auth-file", str(cred), "--planner", PLANNER,
                              "--run-dir", str(tmp_path / "b"), private_shm=True),
