@@ -86,7 +86,6 @@ class JoinOptions:
     listen: str = ""  # this host's router endpoint for its agents (default: a free loopback port)
     run_dir: Path | None = None
     join_timeout_s: float = JOIN_TIMEOUT_S
-    extra_router_json5: tuple[tuple[str, str], ...] = ()
 
 
 def _free_endpoint() -> str:
@@ -103,14 +102,14 @@ def router_json5(o: JoinOptions, dictionary: Path | None) -> tuple[tuple[str, st
     out = [("connect/endpoints", json.dumps(list(o.connect))),
            ("connect/timeout_ms", str(int(o.join_timeout_s * 1000))),
            ("connect/exit_on_failure", "true")]
-    if o.auth_file is not None and dictionary is not None:
+    if o.auth_file is not None and dictionary is not None:  # both or neither (see join)
         cred = security.read_credentials(o.auth_file)
         out += [("transport/auth/usrpwd/user", json.dumps(cred.user)),
                 ("transport/auth/usrpwd/password", json.dumps(cred.password)),
                 ("transport/auth/usrpwd/dictionary_file", json.dumps(str(dictionary)))]
     if o.tls_ca is not None:
         out += list(security.client_tls_json5(o.tls_ca))
-    return (*out, *o.extra_router_json5)
+    return tuple(out)
 
 
 def _local_dictionary(auth_file: Path, run_dir: Path) -> Path:
@@ -145,10 +144,12 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
     try:
         sup = Supervisor(o.run, run_dir, (listen,), clock, router_json5(o, dictionary))
     except BusError as exc:
+        if "cannot listen" in str(exc):  # this host's own --listen endpoint
+            raise
         raise SwarmError(f"cannot join run {o.run}: no router at {', '.join(o.connect)} accepted this host's "
                          f"router within {o.join_timeout_s:.0f} s (none answers, or it refused "
                          f"{'the credentials in ' + str(o.auth_file) if o.auth_file else 'a login without --auth-file'}); "
-                         f"check --connect and --auth-file ({exc})") from None
+                         "check --connect and --auth-file") from None
     # this host's agents log in to this host's router as the same user (or not at all)
     if o.auth_file is not None:
         os.environ[security.AUTH_FILE_ENV] = str(Path(o.auth_file).resolve())
@@ -159,7 +160,7 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
         sup.bus.subscribe(keys.STATUS, done.on_status, sent_by("world"))
         _wait_world(sup, o, clock)
         _check_ids(sup, o)
-        taken = sorted(int(i) for role, i in sup.bus.alive_now(keys.Role.UAV) if int(i) in o.agents)
+        taken = sorted(int(i) for _, i in sup.bus.alive_now(keys.Role.UAV) if i.isdigit() and int(i) in o.agents)
         if taken:
             raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
                              "choose other ids with --agents")

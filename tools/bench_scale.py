@@ -119,7 +119,9 @@ class _Sampler:
             if p["name"] != "supervisor" and p["name"] != "observer":
                 self.pids[p["name"]] = p["pid"]
         self.pids["router"] = self.sup_pid
-        if "world" in self.pids and not any(k.startswith("render") for k in self.pids):
+        if "world" in self.pids:  # looked up again until counting starts: workers start one by one
+            for name in [k for k in self.pids if k.startswith("render-")]:
+                del self.pids[name]
             for k, child in enumerate(render_workers_of(self.pids["world"])):
                 self.pids[f"render-{k}"] = child
 
