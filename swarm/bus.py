@@ -2,16 +2,18 @@
 
 A `Bus` is one Zenoh session bound to one run. It publishes registry topics as encoded
 messages, decodes and validates what it receives (a malformed sample is counted by reason,
-logged once per key and reason, and never reaches the application), and holds liveliness
-tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
+logged once per key and reason with a rate limit, and never reaches the application), and
+holds liveliness tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -64,6 +66,10 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
         conf.insert_json5("transport/auth/usrpwd/password", json.dumps(cred.password))
+    # Zenoh puts messages over 3 KB (camera frames) into a 16 MB shared-memory pool by default;
+    # every agent maps the world's pool: +16-38 MB RSS per agent and no CPU gained at 64 KB
+    # frames (docs/scale.md), so frames travel as ordinary messages.
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     for k, v in cfg.extra_json5:
         conf.insert_json5(k, v)
     return conf
@@ -124,22 +130,42 @@ def live_runs(cfg: SessionConfig, role: Role = Role.WORLD, timeout_s: float = 1.
 
 
 class Rejections:
-    """Counts malformed or refused input by reason; logs each (key, reason) once."""
+    """Counts malformed or refused input by reason. Logs the first of each (key, reason), at
+    most LOG_BURST lines per LOG_WINDOW_S (a flood of hostile keys cannot flood the log); the
+    next line that is logged says how many were left out."""
 
-    def __init__(self) -> None:
+    LOG_BURST = 5
+    LOG_WINDOW_S = 10.0
+    MAX_KEYS = 1024  # (key, reason) pairs remembered; beyond, refusals are only counted
+
+    def __init__(self, now_s: Callable[[], float] = time.monotonic) -> None:
         self._lock = threading.Lock()
+        self._now_s = now_s
         self.by_reason: Counter[str] = Counter()
         self._logged: set[tuple[str, str]] = set()
+        self._window_start = -math.inf
+        self._window_lines = 0
+        self.unlogged = 0  # first refusals of a (key, reason) held back by the limit, not yet reported
 
     def add(self, key_expr: str, reason: str, detail: str) -> None:
         with self._lock:
             self.by_reason[reason] += 1
-            first = (key_expr, reason) not in self._logged
-            if first:
+            if (key_expr, reason) in self._logged:
+                return
+            now = self._now_s()
+            if now - self._window_start >= self.LOG_WINDOW_S:
+                self._window_start, self._window_lines = now, 0
+            emit = self._window_lines < self.LOG_BURST and len(self._logged) < self.MAX_KEYS
+            if emit:
                 self._logged.add((key_expr, reason))
-        if first:
-            log.warning("rejected message on %s: %s (%s); further ones from there are only counted",
-                        key_expr, reason, detail)
+                self._window_lines += 1
+                left_out, self.unlogged = self.unlogged, 0
+            else:
+                self.unlogged += 1
+        if emit:
+            log.warning("rejected message on %s: %s (%s); further ones from there are only counted%s",
+                        key_expr, reason, detail[:200],
+                        f"; {left_out} refusals on keys not yet logged were held back (rate limit)" if left_out else "")
 
     @property
     def total(self) -> int:
@@ -211,32 +237,37 @@ class Bus:
 
     # --- subscribe -----------------------------------------------------------------------
     def subscribe(self, topic: Topic, on_msg: Callable[[Any], None], check: Callable[[str, Any], str | None] | None = None,
-                  **fields: object) -> Any:
+                  remote_only: bool = False, **fields: object) -> Any:
         """Decode every sample on `topic` (placeholders not given are `*`) and pass the message
         to `on_msg`. `check(key, msg)` may return a rejection reason. Malformed samples and
-        samples of another run are counted in `rejections` and dropped."""
+        samples of another run are counted in `rejections` and dropped. `remote_only`: not the
+        samples this session publishes itself (an agent does not hear its own neighbour state)."""
         key_expr = keys.pattern(topic, self.run, **fields)
-        run = self.run
+        run, cls, put = self.run, topic.msg, zenoh.SampleKind.PUT
+        id_at = _id_position(topic)
+        decode, reject = codec.decode, self.rejections.add
 
         def callback(sample: zenoh.Sample) -> None:
-            k = str(sample.key_expr)
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != put:
                 return
             try:
-                msg = codec.decode(sample.payload.to_bytes(), topic.msg)
+                msg = decode(sample.payload.to_bytes(), cls)
             except DecodeError as exc:
-                self.rejections.add(k, exc.reason, exc.detail)
+                reject(str(sample.key_expr), exc.reason, exc.detail)
                 return
             if msg.header.run != run:
-                self.rejections.add(k, "wrong_run", f"header run {msg.header.run!r}")
+                reject(str(sample.key_expr), "wrong_run", f"header run {msg.header.run!r}")
                 return
-            reason = _key_mismatch(topic, k, msg) or (check(k, msg) if check else None)
-            if reason:
-                self.rejections.add(k, reason, f"from {msg.header.sender!r}")
-                return
+            if id_at is not None or check is not None:
+                k = str(sample.key_expr)
+                reason = _key_mismatch(id_at, k, msg) or (check(k, msg) if check else None)
+                if reason:
+                    reject(k, reason, f"from {msg.header.sender!r}")
+                    return
             on_msg(msg)
 
-        sub = self.session.declare_subscriber(key_expr, _direct(callback))
+        sub = self.session.declare_subscriber(key_expr, _direct(callback),
+                                              allowed_origin=zenoh.Locality.REMOTE if remote_only else None)
         self._closables.append(sub)
         return sub
 
@@ -332,12 +363,18 @@ def sent_by(sender: str) -> Callable[[str, Any], str | None]:
     return lambda _key, msg: None if msg.header.sender == sender else "wrong_sender"
 
 
-def _key_mismatch(topic: Topic, key_expr: str, msg: Any) -> str | None:
-    """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
+def _id_position(topic: Topic) -> int | None:
+    """Which chunk of a concrete key of `topic` holds the UAV id (None: not keyed by id)."""
     if "id" not in topic.fields:
         return None
-    index = topic.template.split("/").index("{id}")
-    parts = key_expr.split("/")[2:]
-    if index >= len(parts) or parts[index] != str(msg.uav_id):
+    return 2 + topic.template.split("/").index("{id}")  # after swarm/{run}/
+
+
+def _key_mismatch(id_at: int | None, key_expr: str, msg: Any) -> str | None:
+    """A message keyed by UAV id must carry that id: a command for another UAV is refused."""
+    if id_at is None:
+        return None
+    parts = key_expr.split("/")
+    if id_at >= len(parts) or parts[id_at] != str(msg.uav_id):
         return "id_mismatch"
     return None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -57,9 +58,20 @@ def _watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
-def _workers(count: int) -> int:
-    if not 0 <= count <= 8:
-        raise ConfigError(f"--render-workers {count}; choose 0 (render in the world's main thread) to 8")
+MAX_RENDER_WORKERS = 8
+
+
+def _workers(value: str | int) -> int:
+    """`--render-workers`: auto (one per core this process may use, at most 8) or 0 to 8."""
+    if value == "auto":
+        return max(1, min(MAX_RENDER_WORKERS, len(os.sched_getaffinity(0))))
+    try:
+        count = int(value)
+    except ValueError:
+        count = -1
+    if not 0 <= count <= MAX_RENDER_WORKERS:
+        raise ConfigError(f"--render-workers {value}; choose auto (one per core), 0 (render in the "
+                          f"world's main thread) or up to {MAX_RENDER_WORKERS}")
     return count
 
 
@@ -142,7 +154,7 @@ def up(
     max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
-    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes (0: its main thread)")] = 1,
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
     observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
     observe_serve: Annotated[bool, typer.Option(
         help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
@@ -154,6 +166,9 @@ def up(
         help="credentials folder, reused if present (default <run dir>/auth)")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    agents: Annotated[str | None, typer.Option(
+        help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
 ) -> None:
     """Fly a swarm: a world server and one agent process per UAV.
 
@@ -190,12 +205,56 @@ def up(
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=_tls_files(endpoints, tls_cert, tls_key),
+        local_agents=_local_agents(agents, n), join_timeout_s=join_timeout,
     )
     from swarm import keys
 
     keys.check_run_id(opts.run_id)
     _stop_on_sigterm()
     raise typer.Exit(run_swarm(opts, Console())["exit_code"])
+
+
+def _local_agents(agents: str | None, n: int) -> tuple[int, ...] | None:
+    if agents is None:
+        return None
+    from swarm.join import parse_ids
+
+    ids = parse_ids(agents)
+    if ids[-1] >= n:
+        raise ConfigError(f"--agents {agents}: UAV {ids[-1]} does not exist with --n {n}; use ids 0 to {n - 1}")
+    return ids
+
+
+@app.command()
+@user_errors
+def join(
+    run: RunOpt,
+    agents: Annotated[str, typer.Option(help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9")],
+    connect: Annotated[list[str], typer.Option(help="the world host's router, e.g. tcp/HOST:7447")],
+    auth_file: Annotated[Path | None, typer.Option(help="the agent.cred that `swarm up` wrote there")] = None,
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf (as on the world's host)")] = "oapf",
+    set_: SetOpt = None,
+    listen: Annotated[str | None, typer.Option(
+        help="this host's router endpoint for its agents (default: a free loopback port)")] = None,
+    tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) of a tls/ router")] = None,
+    run_dir: Annotated[Path | None, typer.Option(help="logs folder (default runs/<run>/join-<host>)")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long to try to reach the router and the world [s]")] = 60.0,
+) -> None:
+    """Run some agents of a swarm whose world runs on another host (one router per host)."""
+    from agents.planners import PLANNERS
+    from swarm.join import JoinOptions, parse_ids
+    from swarm.join import join as run_join
+
+    _logging("WARNING")
+    if planner not in PLANNERS:
+        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    if tls_ca is not None and not tls_ca.is_file():
+        raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
+    psets, _ = split_sets(set_ or [])
+    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents), planner=planner,
+                       planner_sets=psets, auth_file=auth_file, tls_ca=tls_ca, listen=listen or "",
+                       run_dir=run_dir, join_timeout_s=join_timeout)
+    raise typer.Exit(run_join(opts, Console()))
 
 
 @app.command()
@@ -213,7 +272,7 @@ def world(
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
     start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
-    render_workers: Annotated[int, typer.Option(help="processes drawing the cameras (0: in the main thread)")] = 1,
+    render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
     """The world server alone (python -m world.server).
@@ -224,7 +283,7 @@ def world(
     from world.server import ClockMode, WorldOptions, serve
 
     _logging()
-    _workers(render_workers)
+    workers = _workers(render_workers)
     _watch_parent(exit_with_parent)
     modes = {m.value: m for m in ClockMode}
     if clock not in modes:
@@ -238,7 +297,7 @@ def world(
         run=run, scenario=sc, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume, render_workers=render_workers,
+        start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
     raise typer.Exit(serve(opts))
 
@@ -387,12 +446,30 @@ def bench_runtime(
     n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
-    render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes")] = 1,
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
     from tools.bench_runtime import run
 
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
+
+
+@bench_app.command("scale")
+@user_errors
+def bench_scale(
+    json_: JsonOpt = None,
+    n: Annotated[str, typer.Option(help="swarm sizes, comma-separated")] = "5,10,20,50",
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "open",
+    planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
+    plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
+) -> None:
+    """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
+    from tools.bench_scale import parse_ns, run
+
+    _workers(render_workers)
+    run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
+        plots_dir=plots)
 
 
 @bench_app.command("agent")
