@@ -1,4 +1,4 @@
-"""The per-tick logic of one agent without any I/O: perceive -> neighbours -> plan.
+"""The per-tick logic of one agent without any I/O: perceive -> neighbours -> plan -> filter.
 
 Shared by the agent process (`agents.uav`) and the in-process evaluator, so both compute the
 same commands from the same messages.
@@ -15,6 +15,7 @@ from agents.neighbours import select_neighbours
 from agents.params import PlannerParams
 from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState, PlanOutput
+from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED, SAFETY_MODES, cbf_filter
 from swarm.errors import ConfigError
 from swarm.keys import heard_radius_m
 from swarm.messages import (
@@ -54,17 +55,27 @@ def neighbour_reach_m(p: PlannerParams) -> float:
 
 @dataclass(frozen=True)
 class StepResult:
-    vel_cmd_xy: tuple[float, float]  # [m/s]
-    plan: PlanOutput
+    vel_cmd_xy: tuple[float, float]  # the command sent, after the safety filter [m/s]
+    plan: PlanOutput  # plan.vel_cmd_xy: the planner's command before the filter
+    filter_flags: int = 0  # agents.safety FLAG_* bits
+
+
+def check_safety(safety: str) -> str:
+    if safety not in SAFETY_MODES:
+        raise ConfigError(f"--safety {safety!r}; choose one of {', '.join(SAFETY_MODES)}")
+    return safety
 
 
 class AgentCore:
-    def __init__(self, uav_id: int, planner: str, params: PlannerParams):
+    def __init__(self, uav_id: int, planner: str, params: PlannerParams, safety: str = "off"):
         if planner not in PLANNERS:
             raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
         self.uav_id = uav_id
         self.planner = planner
+        self.safety = check_safety(safety)
         self.p = params
+        self.filter_interventions = 0  # ticks the filter changed the command by > 1 cm/s
+        self.filter_infeasible = 0  # ticks it found no safe command and braked
         self._plan = PLANNERS[planner]
         self.static_memory: tuple[MemObstacle, ...] = ()
         self._bodies: dict[int, tuple[int, MemObstacle]] = {}  # seg label -> (step seen, body)
@@ -113,12 +124,23 @@ class AgentCore:
                 del self._bodies[label]
 
     def plan(self, state: UavState, heard: dict[int, NeighbourState]) -> StepResult:
+        """The planner gets the heard neighbours within r (each planner keeps its own nearest:
+        k_nn for the APFs, orca_max_neighbours for ORCA); the filter (if on) guards against every
+        heard neighbour and every remembered obstacle."""
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
-        nbrs = select_neighbours(own.pos_xy, predict(heard, self.p.dt_s), self.p.r_comm_m, self.p.k_nn)
-        out = self._plan(own, nbrs, self.memory, self.pstate, self.p)
+        predicted = predict(heard, self.p.dt_s)
+        nbrs = select_neighbours(own.pos_xy, predicted, self.p.r_comm_m, len(predicted))
+        memory = self.memory
+        out = self._plan(own, nbrs, memory, self.pstate, self.p)
         self.pstate = out.state
-        return StepResult((float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1])), out)
+        cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
+        if self.safety == "off":
+            return StepResult(cmd, out)
+        res = cbf_filter(own.pos_xy, own.vel_xy, np.array(cmd), tuple(predicted), memory, self.p)
+        self.filter_interventions += bool(res.flags & FLAG_INTERVENED)
+        self.filter_infeasible += bool(res.flags & FLAG_INFEASIBLE)
+        return StepResult(res.vel_cmd_xy, out, res.flags)
 
     def debug(self, hdr: Header, res: StepResult) -> Debug:
         out = res.plan
@@ -128,7 +150,8 @@ class AgentCore:
         sub = out.state.sub_goal_xy
         return Debug(hdr, self.uav_id, self.planner, _vec(out.f_att), _vec(out.f_rep), _vec(out.f_int),
                      res.vel_cmd_xy, None if sub is None else _vec(sub),
-                     float(min(1.0, max(risks, default=0.0))), tuple(out.neighbours), obstacles)
+                     float(min(1.0, max(risks, default=0.0))), tuple(out.neighbours), obstacles,
+                     self.safety, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
 
 
 def _vec(v) -> tuple[float, float]:

@@ -50,13 +50,29 @@ class PlannerParams:
     ground_z_min_m: float = 0.05  # perception drops points lower than this (ground) [m]
     fit_radius_max_m: float = 5.0  # a fitted footprint circle larger than this is implausible [m]
     body_memory_ticks: int = 15  # an unheard UAV body stays an obstacle this long after last seen [ticks]
+    # --- the safety filter and the ORCA baseline (ALGORITHM.md "Beyond the paper", docs/safety.md) ---
+    a_max_mps2: float = 4.0  # acceleration limit, the world's (WorldParams.a_max_mps2) [m/s^2]
+    cbf_margin_uav_m: float = 0.1  # filter: D_uu = 2 r_uav + this between UAV centres [m]
+    cbf_margin_obs_m: float = 0.1  # filter: keep r_uav + this from an obstacle footprint [m]
+    cbf_gain: float = 0.5  # filter: discrete barrier gain inside a margin, h(k+1) >= (1 - gain) h(k) [1]
+    cbf_brake_share: float = 0.8  # filter: share of a_max a barrier's braking curve plans with [1]
+    orca_horizon_s: float = 3.0  # ORCA time horizon against other UAVs [s]
+    orca_horizon_obst_s: float = 2.0  # ORCA time horizon against obstacles [s]
+    orca_max_neighbours: int = 10  # ORCA neighbours considered
 
     def __post_init__(self) -> None:
         for name in ("r_comm_m", "d_m", "d_o_m", "r_uav_m", "v_max_mps", "dt_s", "tau_s", "k_nn",
                      "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
-                     "e_cap"):
+                     "e_cap", "a_max_mps2", "cbf_gain", "orca_horizon_s", "orca_horizon_obst_s",
+                     "orca_max_neighbours"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be > 0")
+        for name in ("cbf_margin_uav_m", "cbf_margin_obs_m"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be >= 0")
+        for name in ("cbf_gain", "cbf_brake_share"):
+            if not 0 < getattr(self, name) <= 1.0:
+                raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be in (0, 1]")
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"planner parameter weighting={self.weighting!r}; "
                               f"choose one of {', '.join(WEIGHTINGS)}")

@@ -4,6 +4,7 @@
 The methods of "Multi-UAV Swarm Obstacle Avoidance Based on Potential Field Optimization"
 (T-APF, I-APF, O-APF), exactly as fixed by ALGORITHM.md; one function per term, named after
 its equation. docs/algorithm.md maps every equation to its function and lists the departures.
+`orca` is a baseline outside the paper (RVO2 through pyrvo; docs/safety.md).
 
 Frames: world ENU, planar (x, y) at the flight altitude; metres, seconds, radians. Forces are
 velocity-like [m/s]: the command is the saturated resultant.
@@ -16,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import pyrvo
 
 from agents.neighbours import select_neighbours
 from agents.params import PlannerParams
@@ -438,9 +440,55 @@ def oapf(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     return _plan(own, neighbours, memory, state, params, risk_gated=True, enhanced=True)
 
 
+# --- the ORCA baseline (not in the paper; ALGORITHM.md "Beyond the paper") -------------------
+
+ORCA_POLYGON_SIDES = 12  # sides of the polygon circumscribing a remembered footprint circle
+
+
+def footprint_polygon(ob: MemObstacle) -> list[tuple[float, float]]:
+    """The regular polygon circumscribing the footprint circle, counter-clockwise (RVO2's order)."""
+    k = ORCA_POLYGON_SIDES
+    r = ob.radius_m / math.cos(math.pi / k)
+    cx, cy = float(ob.centre_xy[0]), float(ob.centre_xy[1])
+    return [(cx + r * math.cos(2 * math.pi * i / k), cy + r * math.sin(2 * math.pi * i / k)) for i in range(k)]
+
+
+def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...],
+         state: PlannerState, params: PlannerParams) -> PlanOutput:
+    """ORCA through RVO2 (`pyrvo`): a fresh RVO2 problem per tick from what this agent knows.
+
+    Agent 0 is this UAV (radius r_uav, its velocity, preferred velocity towards its slot capped
+    at v_lim = min(v_max, |t - p| / tau)); each heard neighbour is an agent at its predicted
+    position with its reported velocity as its velocity and preferred velocity; each remembered
+    obstacle is the polygon circumscribing its footprint (RVO2 keeps the UAV's radius from it).
+    Neighbour distance r_comm, orca_max_neighbours, horizons orca_horizon_s (UAVs) and
+    orca_horizon_obst_s (obstacles); RVO2 steps once with dt and agent 0's new velocity is the
+    command. RVO2 computes in float32."""
+    to_goal = own.target_xy - own.pos_xy
+    if _norm(to_goal) < params.eps_goal_m:
+        return PlanOutput(np.zeros(2), state)
+    pref = saturate(to_goal, velocity_limit(own, params))
+    sim = pyrvo.RVOSimulator(params.dt_s, params.r_comm_m, params.orca_max_neighbours, params.orca_horizon_s,
+                             params.orca_horizon_obst_s, params.r_uav_m, params.v_max_mps)
+    others = tuple(nb for nb in neighbours if nb.uav_id != own.uav_id)
+    for pos, vel, pref_v in ((own.pos_xy, own.vel_xy, pref), *((nb.pos_xy, nb.vel_xy, nb.vel_xy) for nb in others)):
+        i = sim.add_agent((float(pos[0]), float(pos[1])))
+        sim.set_agent_velocity(i, (float(vel[0]), float(vel[1])))
+        sim.set_agent_pref_velocity(i, (float(pref_v[0]), float(pref_v[1])))
+    for ob in memory:
+        sim.add_obstacle(footprint_polygon(ob))
+    if memory:
+        sim.process_obstacles()
+    sim.do_step()
+    v = sim.get_agent_velocity(0)
+    ids = tuple(nb.uav_id for nb in select_neighbours(own.pos_xy, others, params.r_comm_m, params.orca_max_neighbours))
+    return PlanOutput(np.array([float(v.x), float(v.y)]), state, f_att=pref, neighbours=ids)
+
+
 PLANNERS: dict[str, Planner] = {
     "straight": straight,
     "tapf": tapf,
     "iapf": iapf,
     "oapf": oapf,
+    "orca": orca,
 }

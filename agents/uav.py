@@ -1,4 +1,4 @@
-"""One UAV agent process: receive -> perceive -> neighbours -> plan -> publish.
+"""One UAV agent process: receive -> perceive -> neighbours -> plan -> filter -> publish.
 
 Per tick k, on its own state and camera of tick k:
 1. re-declare its neighbour-cell subscriptions if it crossed a cell border;
@@ -6,7 +6,8 @@ Per tick k, on its own state and camera of tick k:
 3. take the neighbour states of tick k-1 (every live agent published them before its command
    for k-1, so they are here before the world released tick k), predict them one period ahead,
    keep the k nearest within r;
-4. perceive obstacles, merge them into memory, run the planner, publish the command for k.
+4. perceive obstacles, merge them into memory, run the planner and the safety filter
+   (agents/safety.py, `--safety`), publish the command for k.
 
 It never reads another UAV's ground truth from the world. `python -m agents.uav --help`
 (or `swarm agent`) lists the options.
@@ -34,6 +35,7 @@ class AgentOptions:
     run: str
     uav_id: int
     planner: str = "oapf"
+    safety: str = "cbf"  # agents.safety SAFETY_MODES: the filter after the planner
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     params: PlannerParams = field(default_factory=PlannerParams)
     lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
@@ -115,7 +117,7 @@ class _Inbox:
 
 class Agent:
     def __init__(self, opts: AgentOptions, clock: Clock):
-        self.core = AgentCore(opts.uav_id, opts.planner, opts.params)
+        self.core = AgentCore(opts.uav_id, opts.planner, opts.params, opts.safety)
         self.o = opts
         self.p = opts.params
         self.clock = clock
@@ -221,7 +223,7 @@ class Agent:
         self._pub_nbr.put(neighbour_msg(hdr, state))
         res = self.core.step(state, cam, self._received(state.header.tick))
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
-                      rejected=self.bus.rejections.total, nbr_cell=self._cell)
+                      rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags)
         self._pub_cmd.put(cmd)
         if self._pub_debug.has_subscribers:  # an observer: building the message costs per tick
             self._pub_debug.put(self.core.debug(hdr, res))

@@ -95,6 +95,7 @@ def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
+SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf (docs/safety.md)")]
 
 
 @app.command()
@@ -127,8 +128,10 @@ def up(
         help="credentials folder, reused if present (default <run dir>/auth)")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """Run a world server and one agent process per UAV over Zenoh; print and write a summary."""
+    from agents.core import check_safety
     from agents.planners import PLANNERS
     from swarm import chaos as chaos_rules
     from swarm import scenario as scenarios
@@ -159,7 +162,7 @@ def up(
         restart=restarts[restart], max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
-        tls=_tls_files(endpoints, tls_cert, tls_key),
+        tls=_tls_files(endpoints, tls_cert, tls_key), safety=check_safety(safety),
     )
     from swarm import keys
 
@@ -214,15 +217,17 @@ def agent(
     connect: ConnectOpt = None,
     set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    safety: SafetyOpt = "cbf",
 ) -> None:
-    """One UAV agent: perception, neighbours, planner (python -m agents.uav)."""
+    """One UAV agent: perception, neighbours, planner, safety filter (python -m agents.uav)."""
+    from agents.core import check_safety
     from agents.params import PlannerParams
     from agents.uav import AgentOptions, serve
 
     _logging()
     _watch_parent(exit_with_parent)
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=apply_overrides(PlannerParams(), set_ or []))
+                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety))
     raise typer.Exit(serve(opts))
 
 

@@ -46,6 +46,7 @@ ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 @dataclass(frozen=True)
 class EvalOptions:
     planner: str = "oapf"
+    safety: str = "off"  # agents.safety SAFETY_MODES: the filter after the planner
     planner_params: PlannerParams = field(default_factory=PlannerParams)
     world_params: WorldParams = field(default_factory=WorldParams)
     until_done: bool = True
@@ -69,11 +70,12 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
              progress: ProgressFn | None = None) -> list[TickRow]:
     """Step the whole swarm in this process; returns the run record (as ticks.jsonl would hold it)."""
     wp, pp = opts.world_params, opts.planner_params
-    if not math.isclose(wp.dt_s, pp.dt_s) or not math.isclose(wp.v_max_mps, pp.v_max_mps):
-        raise ConfigError(f"world dt_s={wp.dt_s}, v_max_mps={wp.v_max_mps} differ from the planner's "
-                          f"dt_s={pp.dt_s}, v_max_mps={pp.v_max_mps}; set both (swarm up --set does)")
+    if not all(math.isclose(getattr(wp, f), getattr(pp, f)) for f in ("dt_s", "v_max_mps", "a_max_mps2")):
+        raise ConfigError(f"world dt_s={wp.dt_s}, v_max_mps={wp.v_max_mps}, a_max_mps2={wp.a_max_mps2} differ "
+                          f"from the planner's dt_s={pp.dt_s}, v_max_mps={pp.v_max_mps}, "
+                          f"a_max_mps2={pp.a_max_mps2}; set both (swarm up --set does)")
     ids = list(range(scenario.n))
-    cores = {i: AgentCore(i, opts.planner, pp) for i in ids}
+    cores = {i: AgentCore(i, opts.planner, pp, opts.safety) for i in ids}
     max_ticks = opts.max_ticks if opts.max_ticks is not None else max_ticks_for(scenario, wp)
     arrived: set[int] = set()
     heard: dict[int, NeighbourState] = {}  # neighbour states of the previous tick, by sender
@@ -85,6 +87,7 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
             t_sim = tick * wp.dt_s
             snapshot = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
             cmds: dict[int, tuple[float, float]] = {}
+            flags: dict[int, int] = {}
             published: dict[int, NeighbourState] = {}
             for i in ids:
                 kin, mode = snapshot[i]
@@ -95,7 +98,8 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 agent_hdr = Header(opts.run, f"uav-{i}", tick + 1, tick, t_sim)
                 published[i] = neighbour_msg(agent_hdr, state)
                 received = {j: m for j, m in heard.items() if j != i}
-                cmds[i] = cores[i].step(state, cam, received).vel_cmd_xy
+                res = cores[i].step(state, cam, received)
+                cmds[i], flags[i] = res.vel_cmd_xy, res.filter_flags
             heard = published
 
             held = frozenset(arrived)
@@ -108,7 +112,7 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 if i not in arrived and i not in held:
                     arrived.add(i)
                     events.append(EventRow(EventKind.ARRIVAL.value, i, f"tick {tick + 1}"))
-            rows.append(_row(tick, wp.dt_s, snapshot, cmds, events))
+            rows.append(_row(tick, wp.dt_s, snapshot, cmds, events, flags))
 
             tick += 1
             if progress is not None:
@@ -117,7 +121,7 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
             if (opts.until_done and not flying) or tick >= max_ticks:
                 break
         final = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
-        rows.append(_row(tick, wp.dt_s, final, {}, []))
+        rows.append(_row(tick, wp.dt_s, final, {}, [], {}))
     return rows
 
 
@@ -135,7 +139,7 @@ def summarise(rows: list[TickRow], scenario: Scenario, opts: EvalOptions) -> dic
 
 
 def _row(tick: int, dt_s: float, snapshot, cmds: dict[int, tuple[float, float]],
-         events: list[EventRow]) -> TickRow:
-    uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value)
+         events: list[EventRow], flags: dict[int, int]) -> TickRow:
+    uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value, flags.get(i, 0))
                  for i, (kin, mode) in snapshot.items())
     return TickRow(tick, tick * dt_s, uavs, tuple(events))

@@ -63,6 +63,7 @@ class UpOptions:
     auth: bool | None = None
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
+    safety: str = "cbf"  # the agents' safety filter (agents/safety.py): off or cbf
 
     @property
     def auth_on(self) -> bool:
@@ -93,7 +94,8 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
     for i in range(o.n):
-        args = (*common, "--id", str(i), "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s)))
+        args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
+                *(a for s in o.planner_sets for a in ("--set", s)))
         table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
     table.extend(observer_specs(o, run_dir, connect))
@@ -147,7 +149,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json(run_dir / META_FILE, {
         "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
-        "planner": o.planner, "clock": o.clock, "n": o.n, "seed": o.seed,
+        "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
         "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
         "world_params": dataclasses.asdict(o.world_params),
     })
@@ -260,8 +262,8 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
     world_info = _read_json(run_dir / "world.json")
     sim_time = m["sim_time_s"]
     summary = {
-        "run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "clock": o.clock,
-        "n": o.n, "seed": o.seed, **m,
+        "run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.safety,
+        "clock": o.clock, "n": o.n, "seed": o.seed, **m,
         "wall_time_s": wall_s,
         "real_time_factor": sim_time / wall_s if wall_s > 0 else None,
         "rejected_messages": world_info.get("rejected_messages", 0),
@@ -289,6 +291,8 @@ def print_summary(console: Console, s: dict, run_dir: Path) -> None:
     fmt = lambda v: "-" if v is None else f"{v:.2f} m"  # noqa: E731
     t.add_row("min separation / clearance", f"{fmt(s['min_separation_m'])} / {fmt(s['min_clearance_m'])}")
     t.add_row("path length total", f"{s['path_length_m']['total']:.2f} m")
+    t.add_row("safety filter: interventions / infeasible",
+              f"{s['safety']}: {s['filter_interventions']['total']} / {s['filter_infeasible']['total']} ticks")
     t.add_row("heading changes (tick / 0.5 m)", f"{s['heading_changes']['total']} / {s['heading_changes']['resampled_0_5m_total']}")
     t.add_row("ticks / sim time / wall time", f"{s['ticks']} / {s['sim_time_s']:.1f} s / {s['wall_time_s']:.1f} s")
     t.add_row("rejected messages", str(s["rejected_messages"]))

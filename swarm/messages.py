@@ -118,6 +118,8 @@ class Command:
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
     rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
+    # the safety filter on this command (agents/safety.py): bit 1 changed it, bit 2 infeasible, braked
+    filter_flags: int = field(default=0, metadata=_num(0, 3))
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,6 +187,12 @@ class Debug:
         default_factory=lambda: np.zeros((0, 4)),
         metadata={"dtype": "float64", "ndim": 2, "max_elems": 4 * 4096},
     )
+    # the safety filter (agents/safety.py): the planner's command before it, and this agent's
+    # counts so far of ticks it changed the command (> 1 cm/s) and found no safe command
+    safety: str = field(default="off", metadata={"max_len": 16})
+    vel_plan_xy: tuple[float, float] | None = field(default=None, metadata=_vel())
+    filter_interventions: int = field(default=0, metadata=_num(0, 2**40))
+    filter_infeasible: int = field(default=0, metadata=_num(0, 2**40))
 
 
 MESSAGE_TYPES: tuple[type, ...] = (Tick, UavState, Camera, Command, NeighbourState, Status, Event, Debug)

@@ -15,6 +15,8 @@ Used by `summary.json`, the benchmarks and the observer alike. Definitions: ALGO
   time from the last such tick to the first tick at or after it on which the formation holds;
   None if it never holds again, or if there was no avoidance.
 - Collisions: the world's collision events (counted once at onset), obstacle or UAV-UAV.
+- Safety filter: ticks on which a UAV's recorded command carries the filter's "changed" or
+  "infeasible" flag (reported by the agent in its command, recorded by the world).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.params import PlannerParams
+from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED
 from swarm.record import TickRow
 from swarm.scenario import Obstacle, Scenario
 
@@ -159,6 +162,16 @@ def min_clearance_m(traj: dict[int, np.ndarray], obstacles: Sequence[Obstacle]) 
     return best
 
 
+def filter_counts(rows: Sequence[TickRow], flag: int) -> dict:
+    """{"total", "per_uav"}: recorded commands whose safety filter flags have bit `flag`
+    (agents.safety FLAG_INTERVENED or FLAG_INFEASIBLE), as the agents reported them."""
+    per: dict[str, int] = {}
+    for row in rows:
+        for u in row.uav:
+            per[str(u.id)] = per.get(str(u.id), 0) + bool(u.filter & flag)
+    return {"total": sum(per.values()), "per_uav": dict(sorted(per.items(), key=lambda kv: int(kv[0])))}
+
+
 def collision_counts(rows: Sequence[TickRow]) -> dict[str, int]:
     counts = {"obstacle": 0, "uav": 0}
     for row in rows:
@@ -260,6 +273,8 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
                             "resampled_0_5m_per_uav": per_hc_arc},
         "total_turning_rad": {"total": sum(per_turn.values()), "per_uav": per_turn},
         **formation_metrics(rows, scenario, dt_s, d_m, phi_tol_m, avoid_range_m),
+        "filter_interventions": filter_counts(rows, FLAG_INTERVENED),
+        "filter_infeasible": filter_counts(rows, FLAG_INFEASIBLE),
         "ticks": len(rows),
         "sim_time_s": rows[-1].t_sim if rows else 0.0,
         "dt_s": dt_s,

@@ -4,8 +4,11 @@ a crash loses at most the tick being written.
 Row k holds the world state at tick k (what the agents were told), the command applied for
 tick k (null where none arrived), each UAV's mode, and the events of the step k -> k+1:
 
-    {"tick": k, "t_sim": s, "uav": [{"id", "pos": [x, y], "vel": [vx, vy], "yaw", "cmd", "mode"}],
+    {"tick": k, "t_sim": s, "uav": [{"id", "pos": [x, y], "vel": [vx, vy], "yaw", "cmd", "mode", "filter"}],
      "events": [{"kind", "uav_id", "detail"}]}
+
+"filter" is the safety filter's flags on that command (Command.filter_flags: bit 1 changed it,
+bit 2 infeasible); rows of records without it read as 0.
 
 JSON keeps floats exact (Python writes the shortest repr that reads back bit for bit).
 """
@@ -31,6 +34,7 @@ class UavRow:
     yaw: float
     cmd: tuple[float, float] | None
     mode: str
+    filter: int = 0  # safety filter flags of `cmd` (agents/safety.py)
 
 
 @dataclass(frozen=True)
@@ -52,7 +56,8 @@ class TickRow:
             "tick": self.tick,
             "t_sim": self.t_sim,
             "uav": [{"id": u.id, "pos": list(u.pos), "vel": list(u.vel), "yaw": u.yaw,
-                     "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode} for u in self.uav],
+                     "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode, "filter": u.filter}
+                    for u in self.uav],
             "events": [{"kind": e.kind, "uav_id": e.uav_id, "detail": e.detail} for e in self.events],
         }, separators=(",", ":"))
 
@@ -62,7 +67,8 @@ class TickRow:
         return TickRow(
             d["tick"], d["t_sim"],
             tuple(UavRow(u["id"], tuple(u["pos"]), tuple(u["vel"]), u["yaw"],
-                         None if u["cmd"] is None else tuple(u["cmd"]), u["mode"]) for u in d["uav"]),
+                         None if u["cmd"] is None else tuple(u["cmd"]), u["mode"], u.get("filter", 0))
+                  for u in d["uav"]),
             tuple(EventRow(e["kind"], e["uav_id"], e["detail"]) for e in d["events"]),
         )
 

@@ -74,6 +74,7 @@ class WorldServer:
         self._cv = threading.Condition()
         self._tick = -1
         self._cmds: dict[int, Command] = {}  # lockstep: commands stamped with the current tick
+        self._cmd_filter: dict[int, int] = {}  # safety filter flags of the commands _collect returned
         self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
         self._alive: set[int] = set()
         self.lost: set[int] = set()
@@ -304,8 +305,9 @@ class WorldServer:
         if self.o.clock is ClockMode.REALTIME:
             self.clock.sleep_s(realtime_deadline_s - self.clock.now_s())
             with self._cv:
-                return {i: c.vel_cmd_xy for i, c in self._latest.items()
-                        if tick - c.header.tick <= self.o.stale_ticks}
+                used = {i: c for i, c in self._latest.items() if tick - c.header.tick <= self.o.stale_ticks}
+                self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
+                return {i: c.vel_cmd_xy for i, c in used.items()}
         # A UAV already flagged silent gets only a short grace after the others have answered:
         # one agent that is up but mute must not cost every tick the whole barrier timeout.
         deadline = self.clock.now_s() + self.o.barrier_timeout_s
@@ -325,6 +327,7 @@ class WorldServer:
                                                    if c.nbr_cell is not None))
                     if loud := [i for i in waiting if i not in self._silent]:  # silent ones were reported
                         log.warning("tick %d: no command from %s within %.1f s; they brake", tick, loud, self.o.barrier_timeout_s)
+                    self._cmd_filter = {i: c.filter_flags for i, c in self._cmds.items()}
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
                 self._cv.wait(left)
 
@@ -365,7 +368,8 @@ class WorldServer:
 
     def _row(self, tick: int, snapshot: dict[int, tuple[Kin, UavMode]],
              cmds: dict[int, tuple[float, float]], events: list[EventRow]) -> TickRow:
-        uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value)
+        uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value,
+                            self._cmd_filter.get(i, 0) if i in cmds else 0)
                      for i, (kin, mode) in snapshot.items())
         return TickRow(tick, tick * self.p.dt_s, uavs, tuple(events))
 

@@ -1,0 +1,166 @@
+"""The safety filter: a stage after any planner (perceive -> plan -> filter -> command).
+
+Pure: it sees only what the agent knows (its own state, the neighbours it heard, its obstacle
+memory) and returns the velocity command to send. Not in the paper; ALGORITHM.md "Beyond the
+paper" fixes it and docs/safety.md maps each equation to its function here.
+
+`cbf`: v_safe = argmin |v - v_nom|^2 subject to, for every barrier near enough to bind,
+
+    -n . v <= s_allowed                        (closing speed along the barrier normal n)
+
+with s_allowed from `approach_limit` (braking distance under a share of a_max; inside the
+margin the discrete barrier gain), split between two UAVs by `neighbour_budget`; and to the world's kinematics,
+|v| <= v_max and |v - v_now| <= a_max dt, as inscribed polygons (so the answer is flown exactly).
+Solved by quadprog (Goldfarb-Idnani, dense; the fastest of quadprog / osqp on this 2-variable
+problem, see docs/safety.md). Infeasible: brake at a_max along the current velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import quadprog
+
+from agents.params import PlannerParams
+from agents.planners import MemObstacle, Neighbour
+
+SAFETY_MODES = ("off", "cbf")
+POLYGON_SIDES = 32  # sides of the polygons inscribed in the speed and acceleration discs
+INTERVENTION_MPS = 0.01  # a change of the command larger than this counts as an intervention [m/s]
+FLAG_INTERVENED = 1  # Command.filter_flags / UavRow.filter bits
+FLAG_INFEASIBLE = 2
+
+_DIRS = np.array([[math.cos(2 * math.pi * k / POLYGON_SIDES), math.sin(2 * math.pi * k / POLYGON_SIDES)]
+                  for k in range(POLYGON_SIDES)])
+_INSCRIBED = math.cos(math.pi / POLYGON_SIDES)  # edge distance of the inscribed polygon / radius
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """One constraint -normal . v <= allowed_mps on the command v."""
+
+    normal_xy: tuple[float, float]  # unit, pointing away from the hazard
+    allowed_mps: float  # largest closing speed towards the hazard [m/s] (negative: must back off)
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    vel_cmd_xy: tuple[float, float]  # [m/s]
+    flags: int  # FLAG_INTERVENED | FLAG_INFEASIBLE bits
+    barriers: int  # barriers near enough to bind this tick
+
+
+def reachable_velocity(v_now: np.ndarray, v_cmd: np.ndarray, params: PlannerParams) -> np.ndarray:
+    """The velocity the world flies for command `v_cmd` (world/kinematics.py: the change clipped
+    to a_max dt, then the speed to v_max) [m/s]."""
+    dv = _clip_norm(v_cmd - v_now, params.a_max_mps2 * params.dt_s)
+    return _clip_norm(v_now + dv, params.v_max_mps)
+
+
+def approach_limit(h_m: float, a_mps2: float, params: PlannerParams) -> float:
+    """Largest closing speed s [m/s] at barrier value h [m] (distance left to the margin).
+
+    h >= 0: s solves h = s^2 / (2 a_b) + s dt / 2, the distance flown in this period and then
+    braking in steps of dt at a_b = cbf_brake_share * `a_mps2` (the share left over absorbs
+    the polygons, the curvature of the barrier and the neighbour's one-tick-old state), so
+    along the curve the next period's limit is one braking step lower and stays reachable.
+    h < 0 (inside the margin): the discrete barrier h(k+1) >= (1 - gain) h(k), s = gain h / dt,
+    negative, so the UAV must back off."""
+    dt = params.dt_s
+    if h_m < 0.0:
+        return params.cbf_gain * h_m / dt
+    a_b = params.cbf_brake_share * a_mps2
+    return a_b * (math.sqrt((dt / 2.0) ** 2 + 2.0 * h_m / a_b) - dt / 2.0)
+
+
+def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) -> Barrier | None:
+    """h_k = |p - c| - R - (r_uav + margin_obs), n = unit(p - c); one UAV brakes at a_max."""
+    offset = pos_xy - ob.centre_xy
+    dist = math.hypot(float(offset[0]), float(offset[1]))
+    if dist == 0.0:
+        return None  # centre on the obstacle's centre: no direction to back off along
+    h = dist - ob.radius_m - params.r_uav_m - params.cbf_margin_obs_m
+    n = offset / dist
+    return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params))
+
+
+def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) -> Barrier | None:
+    """h_ij = |p_i - p_j| - D_uu - a_max dt^2, D_uu = 2 r_uav + margin_uav, n = unit(p_i - p_j).
+
+    p_j is j's state of the previous tick moved on with its velocity then; j's velocity may have
+    changed by a_max dt since, so p_j is known to a_max dt^2. The closing speed both can brake
+    from (2 a_max together) is shared by `neighbour_budget`."""
+    offset = pos_xy - nb.pos_xy
+    dist = math.hypot(float(offset[0]), float(offset[1]))
+    if dist == 0.0:
+        return None
+    h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - params.a_max_mps2 * params.dt_s**2
+    n = offset / dist
+    pair = approach_limit(h, 2.0 * params.a_max_mps2, params)
+    closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i
+    return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j))
+
+
+def neighbour_budget(pair_mps: float, closing_j_mps: float) -> float:
+    """UAV i's share of the pair's allowed closing speed: half, or all that j's reported
+    velocity leaves when j closes faster than its half."""
+    return min(pair_mps / 2.0, pair_mps - closing_j_mps)
+
+
+def barriers(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...],
+             params: PlannerParams) -> list[Barrier]:
+    """Every barrier that can bind: those allowing less closing speed than v_max."""
+    out = [obstacle_barrier(pos_xy, ob, params) for ob in memory]
+    out += [neighbour_barrier(pos_xy, nb, params) for nb in neighbours]
+    return [b for b in out if b is not None and b.allowed_mps < params.v_max_mps]
+
+
+def _satisfies(v: np.ndarray, bs: list[Barrier]) -> bool:
+    return all(-(b.normal_xy[0] * v[0] + b.normal_xy[1] * v[1]) <= b.allowed_mps for b in bs)
+
+
+def brake(v_now: np.ndarray, params: PlannerParams) -> np.ndarray:
+    """The current velocity reduced by a_max dt (to zero at most) [m/s]."""
+    speed = math.hypot(float(v_now[0]), float(v_now[1]))
+    step = params.a_max_mps2 * params.dt_s
+    return np.zeros(2) if speed <= step else v_now * (1.0 - step / speed)
+
+
+def solve_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: PlannerParams) -> np.ndarray | None:
+    """argmin |v - v_nom|^2 over the barriers and the inscribed speed and acceleration
+    polygons; None where infeasible."""
+    rows = [np.array(b.normal_xy) for b in bs]
+    rhs = [-b.allowed_mps for b in bs]
+    v_lim = params.v_max_mps * _INSCRIBED
+    dv_lim = params.a_max_mps2 * params.dt_s * _INSCRIBED
+    c = np.vstack([np.array(rows).reshape(-1, 2), -_DIRS, -_DIRS]).T  # C^T v >= b
+    b = np.concatenate([np.array(rhs, dtype=float), np.full(POLYGON_SIDES, -v_lim),
+                        -dv_lim - _DIRS @ v_now])
+    try:
+        return quadprog.solve_qp(np.eye(2), v_nom.astype(float), c, b, 0)[0]
+    except ValueError:  # quadprog's "constraints are inconsistent, no solution"
+        return None
+
+
+def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighbours: tuple[Neighbour, ...],
+               memory: tuple[MemObstacle, ...], params: PlannerParams) -> FilterResult:
+    """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
+    world would fly for it keeps every barrier; else the QP's answer; else a brake."""
+    bs = barriers(pos_xy, neighbours, memory, params)
+    if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
+        return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
+    v = solve_qp(v_nom, vel_xy, bs, params)
+    flags = 0
+    if v is None:
+        v = brake(vel_xy, params)
+        flags |= FLAG_INFEASIBLE
+    if math.hypot(float(v[0] - v_nom[0]), float(v[1] - v_nom[1])) > INTERVENTION_MPS:
+        flags |= FLAG_INTERVENED
+    return FilterResult((float(v[0]), float(v[1])), flags, len(bs))
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    n = math.hypot(float(v[0]), float(v[1]))
+    return v * (limit / n) if n > limit else v

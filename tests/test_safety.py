@@ -1,0 +1,151 @@
+"""The safety filter (agents/safety.py) and the ORCA planner, as pure functions, flown through the
+world's kinematics (world/kinematics.py) with neighbour states one tick old, as agents hear them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents import safety
+from agents.params import PlannerParams
+from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState
+from swarm.config import WorldParams
+from swarm.errors import ConfigError
+from world.kinematics import Kin, step_kinematics
+
+P = PlannerParams()
+W = WorldParams()
+D_UU = 2 * P.r_uav_m + P.cbf_margin_uav_m
+
+
+def cylinder(x: float, y: float, r: float, key: int = 0) -> MemObstacle:
+    return MemObstacle(key, np.array([x, y]), r, np.array([x - r, y - r]), np.array([x + r, y + r]), 2)
+
+
+def fly(starts, targets, planner: str, use_filter: bool, memory=(), ticks: int = 200):
+    """Step UAVs with `planner` (and the filter) in lockstep; each hears the others' states of
+    the previous tick moved one period ahead (agents.core.predict). Returns the (T, N, 2) path
+    and the filter flags of every tick."""
+    kins = [Kin(tuple(s), (0.0, 0.0), 0.0) for s in starts]
+    prev = list(kins)
+    states = [PlannerState() for _ in starts]
+    path, flags = [], []
+    for _ in range(ticks):
+        path.append([k.pos_xy for k in kins])
+        cmds, tick_flags = [], []
+        for i, k in enumerate(kins):
+            own = Own(i, np.array(k.pos_xy), np.array(k.vel_xy), np.array(starts[i]), np.array(targets[i]))
+            nbrs = tuple(Neighbour(j, np.array(m.pos_xy) + np.array(m.vel_xy) * P.dt_s, np.array(m.vel_xy))
+                         for j, m in enumerate(prev) if j != i)
+            out = PLANNERS[planner](own, nbrs, tuple(memory), states[i], P)
+            states[i] = out.state
+            cmd = out.vel_cmd_xy
+            if use_filter:
+                res = safety.cbf_filter(own.pos_xy, own.vel_xy, cmd, nbrs, tuple(memory), P)
+                cmd, f = np.array(res.vel_cmd_xy), res.flags
+            else:
+                f = 0
+            cmds.append(cmd)
+            tick_flags.append(f)
+        prev = kins
+        kins = [step_kinematics(k, (float(c[0]), float(c[1])), W) for k, c in zip(kins, cmds)]
+        flags.append(tick_flags)
+    path.append([k.pos_xy for k in kins])
+    return np.array(path), np.array(flags)
+
+
+def separation(path: np.ndarray) -> float:
+    return float(np.hypot(*(path[:, 0] - path[:, 1]).T).min())
+
+
+def test_a_head_on_pair_keeps_d_uu():
+    starts, targets = [(0.0, 0.0), (12.0, 0.02)], [(12.0, 0.0), (0.0, 0.02)]
+    unfiltered, _ = fly(starts, targets, "straight", False, ticks=60)
+    assert separation(unfiltered) < 2 * P.r_uav_m  # straight lines collide without the filter
+    path, flags = fly(starts, targets, "straight", True, ticks=60)
+    assert separation(path) >= D_UU - 0.02
+    assert (flags & safety.FLAG_INTERVENED).any()
+
+
+def test_a_uav_aimed_at_a_wall_stops_before_it():
+    wall = cylinder(10.0, 0.0, 3.0)
+    path, flags = fly([(0.0, 0.0)], [(20.0, 0.0)], "straight", True, memory=[wall], ticks=80)
+    clearance = np.hypot(path[:, 0, 0] - 10.0, path[:, 0, 1]) - 3.0
+    assert clearance.min() >= P.r_uav_m + P.cbf_margin_obs_m - 0.02
+    assert np.hypot(*(path[-1, 0] - path[-2, 0])) < 1e-3  # at rest in front of it
+    assert not (flags & safety.FLAG_INFEASIBLE).any()  # braked in time, never cornered
+
+
+def test_no_barrier_near_leaves_the_command_unchanged():
+    v_nom = np.array([1.3, -0.7])
+    far = (Neighbour(1, np.array([30.0, 0.0]), np.array([-2.0, 0.0])),)
+    res = safety.cbf_filter(np.zeros(2), np.array([0.2, 0.0]), v_nom, far, (cylinder(0.0, 25.0, 1.0),), P)
+    assert res.vel_cmd_xy == (1.3, -0.7) and res.flags == 0 and res.barriers == 0
+
+
+def test_a_near_barrier_that_the_command_keeps_is_left_alone():
+    wall = cylinder(0.0, 2.0, 1.0)  # 1 m to the side, the UAV flies along it
+    res = safety.cbf_filter(np.zeros(2), np.array([2.0, 0.0]), np.array([2.0, 0.0]), (), (wall,), P)
+    assert res.barriers == 1 and res.vel_cmd_xy == (2.0, 0.0) and res.flags == 0
+
+
+def test_infeasible_brakes_at_the_acceleration_limit():
+    # 2 m/s straight at a footprint already inside the margin: backing off cannot be reached
+    wall = cylinder(0.5, 0.0, 0.1)
+    v_now = np.array([2.0, 0.0])
+    res = safety.cbf_filter(np.zeros(2), v_now, np.array([2.0, 0.0]), (), (wall,), P)
+    assert res.flags & safety.FLAG_INFEASIBLE and res.flags & safety.FLAG_INTERVENED
+    assert res.vel_cmd_xy == pytest.approx((2.0 - P.a_max_mps2 * P.dt_s, 0.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-3, 3), min_size=6, max_size=6), st.floats(0.1, 2.0))
+def test_a_changed_command_can_be_flown(xs, r):
+    px, py, vx, vy, nx, ny = xs
+    v_now = np.array([vx, vy]) * min(1.0, P.v_max_mps / max(1e-9, math.hypot(vx, vy)))
+    nb = (Neighbour(1, np.array([px, py]), np.array([-vx, -vy])),)
+    res = safety.cbf_filter(np.zeros(2), v_now, np.array([nx, ny]), nb, (cylinder(-px, py, r),), P)
+    v = np.array(res.vel_cmd_xy)
+    if res.flags:  # the filter's own command: within the speed and acceleration limits
+        assert math.hypot(*v) <= P.v_max_mps + 1e-9
+        assert math.hypot(*(v - v_now)) <= P.a_max_mps2 * P.dt_s + 1e-9
+    assert res == safety.cbf_filter(np.zeros(2), v_now, np.array([nx, ny]), nb, (cylinder(-px, py, r),), P)
+
+
+def test_the_neighbour_budget_takes_up_what_the_other_does_not():
+    assert safety.neighbour_budget(1.0, 0.0) == 0.5  # j keeps away: half each
+    assert safety.neighbour_budget(1.0, 0.8) == pytest.approx(0.2)  # j closes at 0.8: i leaves 0.2
+
+
+def test_filter_parameters_take_set_and_are_checked():
+    from swarm.config import apply_overrides
+
+    assert apply_overrides(P, ["cbf_margin_uav_m=0.2", "cbf_gain=0.3"]).cbf_gain == 0.3
+    with pytest.raises(ConfigError, match="cbf_gain"):
+        PlannerParams(cbf_gain=1.5)
+    with pytest.raises(ConfigError, match="safety"):
+        from agents.core import AgentCore
+
+        AgentCore(0, "oapf", P, safety="on")
+
+
+def test_orca_crossing_pair_passes_without_contact_and_arrives():
+    starts, targets = [(0.0, 0.0), (6.0, -6.0)], [(12.0, 0.0), (6.0, 6.0)]
+    straight, _ = fly(starts, targets, "straight", False, ticks=100)
+    assert separation(straight) < 2 * P.r_uav_m  # the straight lines meet at (6, 0) at once
+    path, _ = fly(starts, targets, "orca", False, ticks=100)
+    assert separation(path) >= 2 * P.r_uav_m - 0.02
+    for i in range(2):
+        assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
+
+
+def test_orca_goes_round_a_remembered_obstacle():
+    wall = cylinder(6.0, 0.1, 1.5)
+    path, _ = fly([(0.0, 0.0)], [(12.0, 0.0)], "orca", False, memory=[wall], ticks=120)
+    clearance = np.hypot(path[:, 0, 0] - 6.0, path[:, 0, 1] - 0.1) - 1.5
+    assert clearance.min() >= P.r_uav_m - 0.02
+    assert math.dist(path[-1, 0], (12.0, 0.0)) < P.eps_goal_m
