@@ -395,6 +395,29 @@ def bench_paper(
     run(json_path=json_, plots_dir=plots, distributed=distributed)
 
 
+@bench_app.command("mc")
+@user_errors
+def bench_mc(
+    scenarios: Annotated[str, typer.Option(help="comma-separated: random-4, random-6, random-10, paper, open, .toml paths")] = "random-4,random-6,random-10",
+    seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
+    n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
+    planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
+    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf")] = "cbf",
+    workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+    dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
+    set_: SetOpt = None,
+) -> None:
+    """Monte Carlo: planners x safety x n x scenarios x seeds through the in-process evaluator."""
+    from tools.bench_mc import parse_list, parse_ns, parse_seeds, run
+
+    psets, wsets = split_sets(set_ or [])
+    run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+        scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
+        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets)
+
+
 def main() -> None:
     app()
 

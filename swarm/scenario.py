@@ -102,6 +102,11 @@ def load(name_or_path: str, n: int | None = None, seed: int = 0) -> Scenario:
     return parse(text, source, n)
 
 
+def seeded(name_or_path: str) -> bool:
+    """True for a `random-K` layout, the only kind `seed` changes."""
+    return _RANDOM_RE.match(name_or_path) is not None
+
+
 def to_toml(sc: Scenario) -> str:
     """The scenario as loaded, as a scenario file (explicit starts and targets)."""
     pts = lambda ps: "[" + ", ".join(f"[{x!r}, {y!r}]" for x, y in ps) + "]"  # noqa: E731

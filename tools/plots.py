@@ -88,3 +88,46 @@ def plot_headings(rows: Sequence[TickRow], title: str, path: Path,
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _method(planner: str, safety: str) -> str:
+    return f"{planner}/{safety}"
+
+
+def plot_mc_counts(cells: Sequence[dict], path: Path) -> Path:
+    """`swarm bench mc`: successful and collided runs of every cell (planner/safety, n, scenario)."""
+    labels = [f"{_method(c['planner'], c['safety'])} n={c['n']} {c['scenario']}" for c in cells]
+    y = np.arange(len(cells))
+    fig, ax = plt.subplots(figsize=(8, 1.5 + 0.3 * len(cells)))
+    ax.barh(y - 0.2, [c["success"] for c in cells], 0.4, label="success", color="tab:green")
+    ax.barh(y + 0.2, [c["collision_runs"] for c in cells], 0.4, label="runs with a collision", color="tab:red")
+    ax.set_yticks(y, labels, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("runs")
+    ax.set_title("swarm bench mc: success and collision runs per cell")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_mc_separation(runs: Sequence[dict], path: Path) -> Path:
+    """`swarm bench mc`: distribution of each run's minimum UAV separation per method (n >= 2)."""
+    by: dict[str, list[float]] = {}
+    for r in runs:
+        if r["min_separation_m"] is not None:
+            by.setdefault(_method(r["planner"], r["safety"]), []).append(r["min_separation_m"])
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if by:
+        names = sorted(by)
+        ax.boxplot([by[k] for k in names], vert=False, whis=(0, 100))
+        ax.set_yticks(range(1, len(names) + 1), names)
+    ax.axvline(2 * 0.3, color="tab:red", linestyle="--", linewidth=1, label="contact: 2 r_uav = 0.6 m")
+    ax.set_xlabel("minimum separation of a run [m]")
+    ax.set_title("swarm bench mc: minimum UAV separation per method (whiskers: min and max)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path

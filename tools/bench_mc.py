@@ -1,0 +1,270 @@
+"""`swarm bench mc`: Monte Carlo over seeded layouts, planners, safety modes and swarm sizes.
+
+The cross product planners x safety x n x scenarios x seeds runs through the in-process
+evaluator (swarm.evaluator: the world model, perception, planners and filter of the distributed
+system) on a local process pool, or on a Dask cluster (`dask_address`, the optional extra
+`[cluster]`). Every run's metrics are swarm.metrics.summarise of its record, as in summary.json.
+
+A scenario without a seeded layout (paper, open, a TOML file) is the same for every seed, so it
+runs once per (planner, safety, n), with the first seed. Runs with the same seed share a layout
+across planners, safety modes and n (ALGORITHM.md's protocol).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from agents.core import check_safety
+from agents.params import PlannerParams
+from agents.planners import PLANNERS
+from swarm import scenario as scenarios
+from swarm.config import WorldParams, apply_overrides
+from swarm.errors import ConfigError, SwarmError
+from swarm.evaluator import EvalOptions, evaluate
+from swarm.record import write_json
+
+RUN_FIELDS = ("planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
+              "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
+              "formation_hold_share", "filter_interventions", "filter_infeasible", "sim_time_s",
+              "wall_time_s")
+CELL_KEYS = ("planner", "safety", "n", "scenario")
+
+
+@dataclass(frozen=True)
+class Task:
+    planner: str
+    safety: str
+    n: int
+    scenario: str  # the reference given: a name, random-K or a TOML path
+    seed: int
+    planner_sets: tuple[str, ...] = ()
+    world_sets: tuple[str, ...] = ()
+
+
+def parse_list(text: str, what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ConfigError(f"{what} {text!r} is empty; give one or more comma-separated values")
+    return items
+
+
+def parse_seeds(text: str) -> range:
+    """`A:B`, the half-open range A, A+1, ..., B-1, or one seed `A`."""
+    a, sep, b = text.partition(":")
+    try:
+        lo = int(a)
+        hi = int(b) if sep else lo + 1
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}; write A:B (seeds A to B-1) or one integer") from None
+    if not 0 <= lo < hi:
+        raise ConfigError(f"--seeds {text!r} is empty or negative; write A:B with 0 <= A < B")
+    return range(lo, hi)
+
+
+def parse_ns(text: str) -> list[int]:
+    out = []
+    for item in parse_list(text, "--n"):
+        try:
+            n = int(item)
+        except ValueError:
+            raise ConfigError(f"--n {item!r} is not an integer; write e.g. --n 1,3,5") from None
+        if not 1 <= n <= scenarios.MAX_UAVS:
+            raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
+        out.append(n)
+    return out
+
+
+def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
+         planner_sets: tuple[str, ...] = (), world_sets: tuple[str, ...] = ()) -> list[Task]:
+    """The cross product, in this order (planner, safety, n, scenario, seed); a scenario
+    without a seeded layout gets the first seed only. Every name is checked first."""
+    for p in planners:
+        if p not in PLANNERS:
+            raise ConfigError(f"--planners: unknown planner {p!r}; choose from {', '.join(sorted(PLANNERS))}")
+    for s in safety:
+        check_safety(s)
+    for ref in scenario_refs:  # a broken scenario fails here, before any run starts
+        scenarios.load(ref, max(ns), seeds[0])
+    return [Task(p, s, n, ref, seed, planner_sets, world_sets)
+            for p in planners for s in safety for n in ns for ref in scenario_refs
+            for seed in (seeds if scenarios.seeded(ref) else seeds[:1])]
+
+
+def run_task(task: Task) -> dict:
+    """One run through the in-process evaluator; its record under RUN_FIELDS."""
+    t0 = time.perf_counter()
+    pp = apply_overrides(PlannerParams(), task.planner_sets)
+    wp = apply_overrides(WorldParams(), task.world_sets)
+    sc = scenarios.load(task.scenario, task.n, task.seed)
+    ev = evaluate(sc, EvalOptions(planner=task.planner, safety=task.safety, planner_params=pp, world_params=wp))
+    s = ev.summary
+    rec = {"planner": task.planner, "safety": task.safety, "n": task.n, "scenario": task.scenario,
+           "seed": task.seed, **{k: s[k] for k in RUN_FIELDS[5:-1]}}
+    rec["path_length_m"] = {k: s["path_length_m"][k] for k in ("total", "per_uav")}
+    rec["heading_changes"] = {k: s["heading_changes"][k] for k in ("total", "per_uav")}
+    rec["filter_interventions"] = s["filter_interventions"]["total"]
+    rec["filter_infeasible"] = s["filter_infeasible"]["total"]
+    rec["wall_time_s"] = time.perf_counter() - t0
+    return rec
+
+
+def _quiet_worker() -> None:
+    """Pool workers: PyBullet's C code prints a banner on stdout; keep it off the progress bar."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+
+
+def _median(values: list[float]) -> float | None:
+    return statistics.median(values) if values else None
+
+
+def _mean(values: list[float]) -> float | None:
+    return statistics.fmean(values) if values else None
+
+
+def cell_summary(runs: list[dict]) -> dict:
+    """Aggregates of one (planner, safety, n, scenario) cell. Path and heading changes per UAV
+    are over the runs in which every UAV arrived (a swarm stopped short flies less)."""
+    first = runs[0]
+    n = first["n"]
+    collided = [r for r in runs if r["collisions"]["obstacle"] or r["collisions"]["uav"]]
+    seps = [r["min_separation_m"] for r in runs if r["min_separation_m"] is not None]
+    clears = [r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None]
+    arrived = [r for r in runs if len(r["arrived"]) == n]
+    forms = [r["formation_hold_share"] for r in runs if r["formation_hold_share"] is not None]
+    return {
+        **{k: first[k] for k in CELL_KEYS},
+        "runs": len(runs),
+        "success": sum(r["success"] for r in runs),
+        "all_arrived": len(arrived),
+        "collision_runs": len(collided),
+        "obstacle_collision_runs": sum(bool(r["collisions"]["obstacle"]) for r in runs),
+        "uav_collision_runs": sum(bool(r["collisions"]["uav"]) for r in runs),
+        "min_separation_m": {"median": _median(seps), "min": min(seps, default=None)},
+        "min_clearance_m": {"median": _median(clears), "min": min(clears, default=None)},
+        "path_per_uav_m": {"mean": _mean([r["path_length_m"]["total"] / n for r in arrived]),
+                           "median": _median([r["path_length_m"]["total"] / n for r in arrived])},
+        "heading_changes_per_uav": {"mean": _mean([r["heading_changes"]["total"] / n for r in arrived]),
+                                    "median": _median([r["heading_changes"]["total"] / n for r in arrived])},
+        "formation_hold_share": {"mean": _mean(forms), "median": _median(forms)},
+        "filter_interventions": {"total": sum(r["filter_interventions"] for r in runs),
+                                 "median_per_run": _median([r["filter_interventions"] for r in runs])},
+        "filter_infeasible": {"total": sum(r["filter_infeasible"] for r in runs),
+                              "runs": sum(r["filter_infeasible"] > 0 for r in runs)},
+        "wall_time_s": {"median": _median([r["wall_time_s"] for r in runs])},
+    }
+
+
+def cells(runs: list[dict], tasks: list[Task]) -> list[dict]:
+    order: dict[tuple, list[dict]] = {}
+    for t in tasks:
+        order.setdefault((t.planner, t.safety, t.n, t.scenario), [])
+    for r in runs:
+        order[tuple(r[k] for k in CELL_KEYS)].append(r)
+    return [cell_summary(rs) for rs in order.values() if rs]
+
+
+def _execute(tasks: list[Task], workers: int, dask_address: str | None, on_done) -> list[dict]:
+    """Run every task; `on_done(record)` after each. Results in task order."""
+    results: dict[int, dict] = {}
+    if dask_address is not None:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise ConfigError("--dask needs dask.distributed: pip install 'uav-swarm-runtime[cluster]'") from None
+        try:
+            client = Client(dask_address, timeout=30)
+        except OSError as exc:
+            raise SwarmError(f"--dask {dask_address}: no Dask scheduler answered ({exc}); "
+                             "start one (dask scheduler) or check the address") from None
+        with client:
+            futures = client.map(run_task, tasks, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                rec = fut.result()
+                results[index[fut.key]] = rec
+                on_done(rec)
+    else:
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process holding PyBullet or Zenoh
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+            futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
+            for fut in cf.as_completed(futures):
+                rec = fut.result()
+                results[futures[fut]] = rec
+                on_done(rec)
+    return [results[i] for i in range(len(tasks))]
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def print_cells(console: Console, cs: list[dict]) -> None:
+    t = Table(title="swarm bench mc: per cell (runs with the same seed share a layout)")
+    for col in ("planner", "safety", "n", "scenario", "success", "collision runs (obs/uav)",
+                "sep med/min [m]", "clear med/min [m]", "path/UAV [m]", "turns/UAV", "formation",
+                "interventions", "infeasible"):
+        t.add_column(col, justify="right" if col not in ("planner", "safety", "scenario") else "left")
+    for c in cs:
+        t.add_row(c["planner"], c["safety"], str(c["n"]), c["scenario"], f"{c['success']}/{c['runs']}",
+                  f"{c['collision_runs']} ({c['obstacle_collision_runs']}/{c['uav_collision_runs']})",
+                  f"{_fmt(c['min_separation_m']['median'], '.2f')}/{_fmt(c['min_separation_m']['min'], '.2f')}",
+                  f"{_fmt(c['min_clearance_m']['median'], '.2f')}/{_fmt(c['min_clearance_m']['min'], '.2f')}",
+                  _fmt(c["path_per_uav_m"]["mean"], ".2f"), _fmt(c["heading_changes_per_uav"]["mean"], ".1f"),
+                  _fmt(c["formation_hold_share"]["mean"], ".2f"), str(c["filter_interventions"]["total"]),
+                  str(c["filter_infeasible"]["total"]))
+    console.print(t)
+
+
+def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
+        workers: int | None = None, json_path: Path | None = None, plots_dir: Path | None = None,
+        dask_address: str | None = None, planner_sets: tuple[str, ...] = (),
+        world_sets: tuple[str, ...] = (), console: Console | None = None) -> dict:
+    console = console or Console(width=None if sys.stdout.isatty() else 200)  # a log keeps whole columns
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ConfigError(f"--workers {workers}; choose 1 or more")
+    tasks = grid(planners, safety, ns, scenario_refs, seeds, planner_sets, world_sets)
+    where = f"Dask scheduler {dask_address}" if dask_address else f"{workers} local worker processes"
+    console.print(f"swarm bench mc: {len(tasks)} runs on {where}")
+    t0 = time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("ETA"), TimeRemainingColumn(), console=console) as progress:
+        bar = progress.add_task("runs", total=len(tasks))
+        runs = _execute(tasks, workers, dask_address, lambda rec: progress.advance(bar))
+    cs = cells(runs, tasks)
+    print_cells(console, cs)
+    out = {"grid": {"planners": planners, "safety": safety, "n": ns, "scenarios": scenario_refs,
+                    "seeds": [seeds.start, seeds.stop], "planner_sets": list(planner_sets),
+                    "world_sets": list(world_sets), "workers": None if dask_address else workers,
+                    "dask": dask_address, "wall_time_s": time.perf_counter() - t0},
+           "runs": runs, "cells": cs}
+    if json_path is not None:
+        write_json(json_path, out)
+    if plots_dir is not None:
+        from tools.plots import plot_mc_counts, plot_mc_separation
+
+        plots_dir.mkdir(parents=True, exist_ok=True)
+        for p in (plot_mc_counts(cs, plots_dir / "mc_success_collisions.png"),
+                  plot_mc_separation(runs, plots_dir / "mc_min_separation.png")):
+            console.print(f"wrote {p}")
+    return out
