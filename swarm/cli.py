@@ -103,7 +103,7 @@ SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: o
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
     scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf")] = "oapf",
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
     seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario; also picks chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
@@ -213,7 +213,7 @@ def world(
 def agent(
     run: RunOpt,
     id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf")] = "oapf",
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     connect: ConnectOpt = None,
     set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
@@ -350,11 +350,14 @@ def bench_runtime(
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[int, typer.Option(help="the world's camera-drawing processes")] = 1,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """World tick split, command round trip and real-time factor of a real lockstep run."""
+    from agents.core import check_safety
     from tools.bench_runtime import run
 
-    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
+    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers),
+        safety=check_safety(safety))
 
 
 @bench_app.command("agent")
@@ -363,11 +366,13 @@ def bench_agent(
     json_: JsonOpt = None,
     planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
+    safety: SafetyOpt = "cbf",
 ) -> None:
-    """Per-step cost of one agent at 128 x 128: decode, perception, planning."""
+    """Per-step cost of one agent at 128 x 128: decode, perception, planning (+ safety filter)."""
+    from agents.core import check_safety
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames)
+    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety))
 
 
 @bench_app.command("faults")
@@ -388,11 +393,13 @@ def bench_paper(
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
     distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
+    safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf")] = "off",
 ) -> None:
     """T-APF, I-APF and O-APF for n = 1, 3, 5 beside the paper's Table 2."""
+    from agents.core import check_safety
     from tools.bench_paper import run
 
-    run(json_path=json_, plots_dir=plots, distributed=distributed)
+    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=check_safety(safety))
 
 
 @bench_app.command("mc")

@@ -85,23 +85,23 @@ def test_in_process_runs_are_deterministic():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("planner,n,sets", [
-    ("oapf", 3, ()),
+@pytest.mark.parametrize("planner,safety,n,sets", [
+    ("oapf", "cbf", 3, ()),  # swarm up's default: the safety filter after the planner
     # T-APF's tick 1 depends on every tick-0 neighbour state (an unheard UAV's body is an
     # obstacle to it, and T-APF is repelled by every obstacle); one nominal flight time is enough
-    ("tapf", 3, ("time_limit_factor=1.0",)),
+    ("tapf", "off", 3, ("time_limit_factor=1.0",)),
 ])
-def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, tmp_path, planner, n, sets):
+def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, tmp_path, planner, safety, n, sets):
     """`swarm up` (world + n agent processes over Zenoh, lockstep) and the evaluator: the same
     positions on every tick, to 1e-9 m."""
     run_dir = tmp_path / "run"
-    res = procs.run("up", "--n", str(n), "--until-done", "--planner", planner, "--scenario", "paper",
+    res = procs.run("up", "--n", str(n), "--until-done", "--planner", planner, "--safety", safety, "--scenario", "paper",
                     "--run-dir", str(run_dir), "--listen", endpoint,
                     *(a for s in sets for a in ("--set", s)), timeout=240)
     assert res.returncode == 0, res.stdout[-3000:]
     dist = read_ticks(run_dir)
     wp = apply_overrides(WorldParams(), sets)
-    ours = simulate(scenario.load("paper", n), EvalOptions(planner=planner, world_params=wp))
+    ours = simulate(scenario.load("paper", n), EvalOptions(planner=planner, safety=safety, world_params=wp))
     assert len(dist) == len(ours), f"distributed {len(dist)} rows, in-process {len(ours)}"
     worst, where = 0.0, None
     for rd, ro in zip(dist, ours):
@@ -115,3 +115,4 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     assert worst <= 1e-9, (f"max deviation {worst:.3g} m at (tick, uav) {where}; first differing command "
                            f"(tick, uav, distributed, in-process): {first_cmd}")
     assert [[u.mode for u in r.uav] for r in dist] == [[u.mode for u in r.uav] for r in ours]
+    assert [[u.filter for u in r.uav] for r in dist] == [[u.filter for u in r.uav] for r in ours]

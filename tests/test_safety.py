@@ -149,3 +149,51 @@ def test_orca_goes_round_a_remembered_obstacle():
     clearance = np.hypot(path[:, 0, 0] - 6.0, path[:, 0, 1] - 0.1) - 1.5
     assert clearance.min() >= P.r_uav_m - 0.02
     assert math.dist(path[-1, 0], (12.0, 0.0)) < P.eps_goal_m
+
+
+# --- through the system: evaluator, record, summary, and a real swarm ----------------------
+
+COLLIDING_LAYOUT = ("random-4", 1)  # found with swarm bench mc: O-APF alone has a UAV-UAV collision
+
+
+def test_the_filter_flags_reach_the_record_and_the_summary():
+    from swarm import metrics
+    from swarm.record import TickRow, UavRow
+
+    rows = [TickRow(k, k * 0.1, (UavRow(0, (0.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", f),
+                                 UavRow(1, (5.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", 0)), ())
+            for k, f in enumerate((0, 1, 3, 1))]
+    assert metrics.filter_counts(rows, safety.FLAG_INTERVENED) == {"total": 3, "per_uav": {"0": 3, "1": 0}}
+    assert metrics.filter_counts(rows, safety.FLAG_INFEASIBLE)["total"] == 1
+    assert TickRow.from_json(rows[2].to_json()) == rows[2]
+    old = rows[2].to_json().replace(',"filter":3', "").replace(',"filter":0', "")
+    assert TickRow.from_json(old).uav[0].filter == 0  # records written before the filter read as 0
+
+
+def test_on_a_layout_where_oapf_collides_the_filter_keeps_every_uav_apart():
+    from swarm import scenario
+    from swarm.evaluator import EvalOptions, evaluate
+
+    sc = scenario.load(COLLIDING_LAYOUT[0], 5, COLLIDING_LAYOUT[1])
+    off = evaluate(sc, EvalOptions(planner="oapf", safety="off")).summary
+    assert off["collisions"]["uav"] >= 1
+    on = evaluate(sc, EvalOptions(planner="oapf", safety="cbf")).summary
+    assert on["success"] and on["collisions"] == {"obstacle": 0, "uav": 0}
+    assert on["min_separation_m"] >= 2 * P.r_uav_m
+    assert on["filter_interventions"]["total"] > 0
+
+
+@pytest.mark.slow
+def test_swarm_up_flies_with_the_filter_by_default_on_a_layout_where_oapf_collides(procs, endpoint, tmp_path):
+    import json
+
+    run_dir = tmp_path / "run"
+    layout, seed = COLLIDING_LAYOUT
+    res = procs.run("up", "--n", "5", "--until-done", "--scenario", layout, "--seed", str(seed),
+                    "--run-dir", str(run_dir), "--listen", endpoint, timeout=400)
+    assert res.returncode == 0, res.stdout[-3000:]
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["safety"] == "cbf" and s["planner"] == "oapf"
+    assert s["success"] is True and s["collisions"] == {"obstacle": 0, "uav": 0}
+    assert s["filter_interventions"]["total"] > 0
+    assert set(s["filter_interventions"]["per_uav"]) == {"0", "1", "2", "3", "4"}

@@ -45,13 +45,13 @@ def _frames(count: int) -> list[tuple[bytes, bytes]]:
     return out
 
 
-def run(json_path: Path | None, planner: str = "oapf", frames: int = 300) -> dict:
+def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = "cbf") -> dict:
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
     console = Console()
     params = PlannerParams()
     data = _frames(frames)
-    core = AgentCore(0, planner, params)
+    core = AgentCore(0, planner, params, safety)
     dec, per, pla, step = [], [], [], []
     for state_b, cam_b in data:
         t0 = time.perf_counter()
@@ -60,21 +60,21 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300) -> dic
         t1 = time.perf_counter()
         core.remember(cam, frozenset())
         t2 = time.perf_counter()
-        core.plan(state, {})
+        core.plan(state, {})  # planner, then the safety filter when it is on
         t3 = time.perf_counter()
         dec.append((t1 - t0) * 1e3)
         per.append((t2 - t1) * 1e3)
         pla.append((t3 - t2) * 1e3)
         step.append((t3 - t0) * 1e3)
-    r = {"planner": planner, "frames": frames, "step_ms": stats(step), "decode_ms": stats(dec),
+    r = {"planner": planner, "safety": safety, "frames": frames, "step_ms": stats(step), "decode_ms": stats(dec),
          "perception_ms": stats(per), "planning_ms": stats(pla),
          "obstacles_in_memory_at_end": len(core.memory)}
-    t = Table(title=f"swarm bench agent: {planner}, 128 x 128, {frames} real frames")
+    t = Table(title=f"swarm bench agent: {planner}, safety {safety}, 128 x 128, {frames} real frames")
     t.add_column("part")
     t.add_column("p50 [ms]", justify="right")
     t.add_column("p99 [ms]", justify="right")
     for label, key in (("decode state + camera", "decode_ms"), ("perception + memory", "perception_ms"),
-                       ("planning", "planning_ms"), ("whole step", "step_ms")):
+                       ("planning + safety filter" if safety != "off" else "planning", "planning_ms"), ("whole step", "step_ms")):
         t.add_row(label, f"{r[key]['p50']:.3f}", f"{r[key]['p99']:.3f}")
     console.print(t)
     console.print(f"target: perception + planning p50 < 1 ms, p99 < 3 ms; "

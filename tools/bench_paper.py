@@ -70,8 +70,8 @@ def rate_over_t(t: float, x: float) -> float | None:
 Tick = Callable[[int, int], None]  # (ticks done, tick limit)
 
 
-def run_in_process(method: str, n: int, on_tick: Tick) -> list[TickRow]:
-    return simulate(scenarios.load(SCENARIO, n), EvalOptions(planner=method), progress=on_tick)
+def run_in_process(method: str, n: int, on_tick: Tick, safety: str = "off") -> list[TickRow]:
+    return simulate(scenarios.load(SCENARIO, n), EvalOptions(planner=method, safety=safety), progress=on_tick)
 
 
 def _free_endpoint() -> str:
@@ -79,13 +79,13 @@ def _free_endpoint() -> str:
 
 
 def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
-                    timeout_s: float = DISTRIBUTED_TIMEOUT_S) -> list[TickRow]:
+                    timeout_s: float = DISTRIBUTED_TIMEOUT_S, safety: str = "off") -> list[TickRow]:
     """`swarm up --until-done` as a subprocess in its own process group (always killed at the
     end); returns its run record."""
     sc = scenarios.load(SCENARIO, n)
     limit = max_ticks_for(sc, WorldParams())
     args = [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done",
-            "--planner", method, "--scenario", SCENARIO, "--run-dir", str(run_dir),
+            "--planner", method, "--safety", safety, "--scenario", SCENARIO, "--run-dir", str(run_dir),
             "--listen", _free_endpoint(), "--timeout", str(timeout_s)]
     log_path = run_dir.parent / f"{run_dir.name}.log"
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -256,9 +256,10 @@ def plot(rows_n5: dict[str, list[TickRow]], plots_dir: Path) -> list[Path]:
 # --- entry point ---------------------------------------------------------------------------
 
 def run(json_path: Path | None = None, plots_dir: Path | None = None, distributed: bool = False,
-        console: Console | None = None, runs_dir: Path | None = None) -> dict:
+        console: Console | None = None, runs_dir: Path | None = None, safety: str = "off") -> dict:
     """Run the 9 (method, n) cases, print Table 2 beside the paper's, write JSON and plots.
-    `runs_dir` keeps the distributed runs' records (default: a temporary folder)."""
+    `runs_dir` keeps the distributed runs' records (default: a temporary folder). `safety`
+    "off" (the default) keeps Table 2 the literal method; "cbf" adds the safety filter."""
     console = console or Console()
     source = "distributed" if distributed else "in-process"
     t0 = time.monotonic()
@@ -280,9 +281,9 @@ def run(json_path: Path | None = None, plots_dir: Path | None = None, distribute
 
                 t_run = time.monotonic()
                 if distributed:
-                    rows = run_distributed(m, n, base / f"{m}-n{n}", on_tick)
+                    rows = run_distributed(m, n, base / f"{m}-n{n}", on_tick, safety=safety)
                 else:
-                    rows = run_in_process(m, n, on_tick)
+                    rows = run_in_process(m, n, on_tick, safety)
                 records.append(record(m, n, rows, source, time.monotonic() - t_run))
                 if n == PLOT_N:
                     rows_n5[m] = rows
@@ -301,7 +302,7 @@ def run(json_path: Path | None = None, plots_dir: Path | None = None, distribute
         console.print(f"plots: {', '.join(str(p) for p in plots)}", highlight=False)
     wall_s = time.monotonic() - t0
     console.print(f"bench wall time {wall_s:.1f} s ({source})", highlight=False)
-    result = {"scenario": SCENARIO, "source": source, "records": records, "table2": ours,
+    result = {"scenario": SCENARIO, "source": source, "safety": safety, "records": records, "table2": ours,
               "paper_table2": paper, "checks": verdicts, "plots": [str(p) for p in plots],
               "wall_time_s": wall_s}
     if json_path is not None:

@@ -39,14 +39,14 @@ def _wait_port(port: int, timeout_s: float) -> bool:
 
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
-            render_workers: int = 1) -> dict:
+            render_workers: int = 1, safety: str = "cbf") -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
     run_dir = work_dir / run_id
     up = subprocess.Popen(
         [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done", "--planner", planner,
-         "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
+         "--safety", safety, "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
          "--render-workers", str(render_workers)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     pong = None
@@ -93,11 +93,12 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
 
 
 def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper",
-        render_workers: int = 1) -> dict:
+        render_workers: int = 1, safety: str = "cbf") -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
-        r = measure(n, planner, scenario, Path(tmp), console, render_workers)
-    t = Table(title=f"swarm bench runtime: {n} UAVs, 128 x 128 cameras, lockstep, {planner}, "
+        r = measure(n, planner, scenario, Path(tmp), console, render_workers, safety)
+    r["safety"] = safety
+    t = Table(title=f"swarm bench runtime: {n} UAVs, 128 x 128 cameras, lockstep, {planner}, safety {safety}, "
                     f"{render_workers} render worker(s)")
     t.add_column("figure")
     t.add_column("p50", justify="right")

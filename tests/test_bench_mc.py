@@ -1,0 +1,87 @@
+"""`swarm bench mc`: the cross product, its JSON schema, bad input, and a Dask cluster."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from swarm.errors import ConfigError
+from tools import bench_mc
+
+RUN_KEYS = {"planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
+            "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
+            "formation_hold_share", "filter_interventions", "filter_infeasible", "sim_time_s",
+            "wall_time_s"}
+SHORT = ("time_limit_factor=0.2",)  # a fifth of the tick limit: the schema, not the outcome
+
+
+def test_the_grid_is_the_cross_product_and_a_fixed_scenario_runs_once():
+    tasks = bench_mc.grid(["oapf", "orca"], ["off", "cbf"], [1, 3], ["random-4", "paper"], range(3, 6))
+    assert len(tasks) == 2 * 2 * 2 * (3 + 1)
+    keys = {(t.planner, t.safety, t.n, t.scenario, t.seed) for t in tasks}
+    assert len(keys) == len(tasks)
+    assert {t.seed for t in tasks if t.scenario == "random-4"} == {3, 4, 5}
+    assert {t.seed for t in tasks if t.scenario == "paper"} == {3}
+    assert bench_mc.parse_seeds("0:100") == range(0, 100) and bench_mc.parse_seeds("7") == range(7, 8)
+
+
+@pytest.mark.parametrize("call,match", [
+    (lambda: bench_mc.parse_seeds("5:2"), "--seeds"),
+    (lambda: bench_mc.parse_seeds("a:b"), "--seeds"),
+    (lambda: bench_mc.parse_ns("1,x"), "--n"),
+    (lambda: bench_mc.grid(["apf"], ["off"], [1], ["open"], range(1)), "unknown planner"),
+    (lambda: bench_mc.grid(["oapf"], ["on"], [1], ["open"], range(1)), "--safety"),
+    (lambda: bench_mc.grid(["oapf"], ["off"], [1], ["random-5"], range(1)), "random-5"),
+])
+def test_bad_input_is_one_clear_error(call, match):
+    with pytest.raises(ConfigError, match=match):
+        call()
+
+
+def test_bench_mc_runs_the_grid_and_writes_runs_cells_and_plots(procs, tmp_path):
+    out = procs.run("bench", "mc", "--scenarios", "open,random-4", "--seeds", "0:2", "--n", "1,2",
+                    "--planners", "straight,orca", "--safety", "off,cbf", "--workers", "2",
+                    "--json", str(tmp_path / "mc.json"), "--plots", str(tmp_path / "plots"),
+                    *(a for s in SHORT for a in ("--set", s)), timeout=400)
+    assert out.returncode == 0, out.stdout[-3000:]
+    r = json.loads((tmp_path / "mc.json").read_text())
+    assert len(r["runs"]) == 2 * 2 * 2 * 3
+    for run in r["runs"]:
+        assert set(run) == RUN_KEYS
+        assert set(run["collisions"]) == {"obstacle", "uav"}
+        assert set(run["path_length_m"]) == {"total", "per_uav"} == set(run["heading_changes"])
+        assert len(run["path_length_m"]["per_uav"]) == run["n"]
+        assert isinstance(run["filter_interventions"], int) and isinstance(run["filter_infeasible"], int)
+        if run["safety"] == "off":
+            assert run["filter_interventions"] == 0 == run["filter_infeasible"]
+    assert len(r["cells"]) == 2 * 2 * 2 * 2
+    for cell in r["cells"]:
+        runs = [x for x in r["runs"] if all(x[k] == cell[k] for k in ("planner", "safety", "n", "scenario"))]
+        assert cell["runs"] == len(runs) == (2 if cell["scenario"] == "random-4" else 1)
+        assert cell["success"] == sum(x["success"] for x in runs)
+    # the same seed gives the same layout and so the same run, whatever the process
+    a = [x for x in r["runs"] if (x["planner"], x["safety"], x["n"], x["scenario"]) == ("orca", "off", 2, "random-4")]
+    assert a[0]["path_length_m"] != a[1]["path_length_m"]  # two seeds, two layouts
+    assert (tmp_path / "plots" / "mc_success_collisions.png").stat().st_size > 0
+    assert (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
+    assert "ETA" in out.stdout and "orca" in out.stdout
+
+
+def test_bad_flags_are_one_line_and_exit_1(procs):
+    out = procs.run("bench", "mc", "--seeds", "9:3", timeout=60)
+    assert out.returncode == 1 and "error: --seeds '9:3'" in out.stdout and "Traceback" not in out.stdout
+
+
+def test_bench_mc_sends_the_runs_to_a_dask_scheduler(tmp_path):
+    import distributed  # the [cluster] extra; the test extra installs it too
+
+    tasks = bench_mc.grid(["orca"], ["cbf"], [1], ["random-4"], range(0, 2), (), SHORT)
+    local = [bench_mc.run_task(t) for t in tasks]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        r = bench_mc.run(["orca"], ["cbf"], [1], ["random-4"], range(0, 2), dask_address=cluster.scheduler_address,
+                         world_sets=SHORT, json_path=tmp_path / "mc.json")
+    assert r["grid"]["dask"] == cluster.scheduler_address
+    strip = lambda rec: {k: v for k, v in rec.items() if k != "wall_time_s"}  # noqa: E731
+    assert [strip(x) for x in r["runs"]] == [strip(x) for x in local]  # same runs as in this process
