@@ -126,13 +126,6 @@ def run_task(task: Task) -> dict:
     return rec
 
 
-def _quiet_worker() -> None:
-    """Pool workers: PyBullet's C code prints a banner on stdout; keep it off the progress bar."""
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.close(devnull)
-
-
 def _median(values: list[float]) -> float | None:
     return statistics.median(values) if values else None
 
@@ -205,7 +198,7 @@ def _execute(tasks: list[Task], workers: int, dask_address: str | None, on_done)
                 on_done(rec)
     else:
         ctx = multiprocessing.get_context("spawn")  # no fork of a process holding PyBullet or Zenoh
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_quiet_worker) as pool:
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
             for fut in cf.as_completed(futures):
                 rec = fut.result()
