@@ -197,3 +197,22 @@ def test_swarm_up_flies_with_the_filter_by_default_on_a_layout_where_oapf_collid
     assert s["success"] is True and s["collisions"] == {"obstacle": 0, "uav": 0}
     assert s["filter_interventions"]["total"] > 0
     assert set(s["filter_interventions"]["per_uav"]) == {"0", "1", "2", "3", "4"}
+
+
+def test_the_agent_filters_its_plan_and_reports_it_in_command_flags_and_debug():
+    from agents.core import AgentCore
+    from swarm import codec
+    from swarm.messages import Debug, Header, NeighbourState, UavState
+
+    hdr = Header("r", "world", 1, 5, 0.5)
+    core = AgentCore(0, "straight", P, safety="cbf")
+    state = UavState(hdr, 0, (0.0, 0.0, 3.0), (2.0, 0.0, 0.0), 0.0, (-10.0, 0.0), (10.0, 0.0))
+    oncoming = {1: NeighbourState(Header("r", "uav-1", 5, 4, 0.4), 1, (1.2, 0.0, 3.0), (-2.0, 0.0, 0.0))}
+    res = core.plan(state, oncoming)
+    assert res.plan.vel_cmd_xy[0] == pytest.approx(2.0)  # the planner flies on
+    assert res.filter_flags & safety.FLAG_INTERVENED and res.vel_cmd_xy[0] < 2.0 - P.a_max_mps2 * P.dt_s * 0.9
+    d = codec.decode(codec.encode(core.debug(hdr, res)), Debug)
+    assert d.safety == "cbf" and d.vel_plan_xy == pytest.approx((2.0, 0.0)) and d.vel_cmd_xy == res.vel_cmd_xy
+    assert d.filter_interventions == 1 and d.filter_infeasible == int(bool(res.filter_flags & safety.FLAG_INFEASIBLE))
+    off = AgentCore(0, "straight", P).plan(state, oncoming)
+    assert off.vel_cmd_xy == pytest.approx((2.0, 0.0)) and off.filter_flags == 0
