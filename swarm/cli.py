@@ -380,11 +380,13 @@ def bench_agent(
 def bench_faults(
     json_: JsonOpt = None,
     trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """How fast killed or frozen agents, a killed world and a killed supervisor are handled."""
+    from agents.core import check_safety
     from tools.bench_faults import run
 
-    run(json_path=json_, trials=trials)
+    run(json_path=json_, trials=trials, safety=check_safety(safety))
 
 
 @bench_app.command("paper")

@@ -51,10 +51,10 @@ def _has_event(run_dir: Path, kind: str, uav: int) -> bool:
         return False
 
 
-def _start(work: Path, name: str, *extra: str) -> tuple[subprocess.Popen, Path]:
+def _start(work: Path, name: str, *extra: str, safety: str = "cbf") -> tuple[subprocess.Popen, Path]:
     run_dir = work / name
     p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", "--n", "3", "--scenario", "open",
-                          "--planner", "straight", "--run-dir", str(run_dir), "--listen",
+                          "--planner", "straight", "--safety", safety, "--run-dir", str(run_dir), "--listen",
                           f"tcp/127.0.0.1:{free_port()}", "--run", name, *extra],
                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     if _until(lambda: _rows(run_dir) > 20, 60) is None:
@@ -68,17 +68,17 @@ def _pid(run_dir: Path, name: str) -> int:
     return next(p["pid"] for p in table["processes"] if p["name"] == name)
 
 
-def measure(work: Path, trials: int) -> dict:
+def measure(work: Path, trials: int, safety: str = "cbf") -> dict:
     out: dict[str, list[float]] = {"agent_sigkill_to_lost_s": [], "agent_sigstop_to_lost_s": [],
                                    "world_sigkill_to_resumed_tick_s": [], "supervisor_sigkill_to_no_child_s": []}
     for k in range(trials):
-        p, d = _start(work, f"kill{k}", "--until-done")
+        p, d = _start(work, f"kill{k}", "--until-done", safety=safety)
         try:
             os.killpg(_pid(d, "uav-1"), signal.SIGKILL)
             out["agent_sigkill_to_lost_s"].append(_until(lambda d=d: _has_event(d, "lost", 1), 10))
         finally:
             stop_group(p)
-        p, d = _start(work, f"stop{k}", "--until-done")
+        p, d = _start(work, f"stop{k}", "--until-done", safety=safety)
         try:
             pid = _pid(d, "uav-1")
             os.killpg(pid, signal.SIGSTOP)
@@ -86,14 +86,14 @@ def measure(work: Path, trials: int) -> dict:
             os.killpg(pid, signal.SIGCONT)
         finally:
             stop_group(p)
-        p, d = _start(work, f"world{k}", "--until-done", "--restart", "on-failure")
+        p, d = _start(work, f"world{k}", "--until-done", "--restart", "on-failure", safety=safety)
         try:
             os.killpg(_pid(d, "world"), signal.SIGKILL)
             rows = _rows(d)
             out["world_sigkill_to_resumed_tick_s"].append(_until(lambda d=d, rows=rows: _rows(d) > rows + 1, 60))
         finally:
             stop_group(p)
-        p, d = _start(work, f"sup{k}")
+        p, d = _start(work, f"sup{k}", safety=safety)
         try:
             children = [_pid(d, n) for n in ("world", "uav-0", "uav-1", "uav-2")]
             os.kill(p.pid, signal.SIGKILL)
@@ -104,10 +104,10 @@ def measure(work: Path, trials: int) -> dict:
     return out
 
 
-def run(json_path: Path | None, trials: int = 3) -> dict:
+def run(json_path: Path | None, trials: int = 3, safety: str = "cbf") -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-faults-") as tmp:
-        raw = measure(Path(tmp), trials)
+        raw = measure(Path(tmp), trials, safety)
     r = {k: {**stats([x * 1e3 for x in v if x is not None]), "missed": sum(x is None for x in v)}
          for k, v in raw.items()}
     t = Table(title=f"swarm bench faults: 3 UAVs, lockstep, {trials} trials each [ms]")
