@@ -118,6 +118,7 @@ def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
+SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf (docs/safety.md)")]
 
 
 EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
@@ -138,7 +139,7 @@ def _stop_on_sigterm() -> None:
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
     scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf")] = "oapf",
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
     seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario; also picks chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
@@ -169,11 +170,13 @@ def up(
     agents: Annotated[str | None, typer.Option(
         help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """Fly a swarm: a world server and one agent process per UAV.
 
     Prints progress and a summary table, and writes the run folder (ticks.jsonl, summary.json,
     logs)."""
+    from agents.core import check_safety
     from agents.planners import PLANNERS
     from swarm import chaos as chaos_rules
     from swarm import scenario as scenarios
@@ -204,7 +207,7 @@ def up(
         restart=restarts[restart], max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
-        tls=_tls_files(endpoints, tls_cert, tls_key),
+        tls=_tls_files(endpoints, tls_cert, tls_key), safety=check_safety(safety),
         local_agents=_local_agents(agents, n), join_timeout_s=join_timeout,
     )
     from swarm import keys
@@ -307,21 +310,23 @@ def world(
 def agent(
     run: RunOpt,
     id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf")] = "oapf",
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     connect: ConnectOpt = None,
     set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """One UAV agent alone (python -m agents.uav).
 
-    Perception, neighbours and planner; exits when its run ends."""
+    Perception, neighbours, planner and safety filter; exits when its run ends."""
+    from agents.core import check_safety
     from agents.params import PlannerParams
     from agents.uav import AgentOptions, serve
 
     _logging()
     _watch_parent(exit_with_parent)
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=apply_overrides(PlannerParams(), set_ or []))
+                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety))
     raise typer.Exit(serve(opts))
 
 
@@ -447,11 +452,14 @@ def bench_runtime(
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
+    from agents.core import check_safety
     from tools.bench_runtime import run
 
-    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers))
+    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers),
+        safety=check_safety(safety))
 
 
 @bench_app.command("scale")
@@ -478,11 +486,13 @@ def bench_agent(
     json_: JsonOpt = None,
     planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
+    safety: SafetyOpt = "cbf",
 ) -> None:
-    """Per-step cost of one agent: decode, perception, planning."""
+    """Per-step cost of one agent: decode, perception, planning, safety filter."""
+    from agents.core import check_safety
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames)
+    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety))
 
 
 @bench_app.command("faults")
@@ -490,11 +500,13 @@ def bench_agent(
 def bench_faults(
     json_: JsonOpt = None,
     trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
+    safety: SafetyOpt = "cbf",
 ) -> None:
     """Detection and recovery time of each fault."""
+    from agents.core import check_safety
     from tools.bench_faults import run
 
-    run(json_path=json_, trials=trials)
+    run(json_path=json_, trials=trials, safety=check_safety(safety))
 
 
 @bench_app.command("paper")
@@ -503,11 +515,36 @@ def bench_paper(
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
     distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
+    safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf")] = "off",
 ) -> None:
     """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
+    from agents.core import check_safety
     from tools.bench_paper import run
 
-    run(json_path=json_, plots_dir=plots, distributed=distributed)
+    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=check_safety(safety))
+
+
+@bench_app.command("mc")
+@user_errors
+def bench_mc(
+    scenarios: Annotated[str, typer.Option(help="comma-separated: random-4, random-6, random-10, paper, open, .toml paths")] = "random-4,random-6,random-10",
+    seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
+    n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
+    planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
+    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf")] = "cbf",
+    workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+    dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
+    set_: SetOpt = None,
+) -> None:
+    """Monte Carlo: planners x safety x n x scenarios x seeds through the in-process evaluator."""
+    from tools.bench_mc import parse_list, parse_ns, parse_seeds, run
+
+    psets, wsets = split_sets(set_ or [])
+    run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+        scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
+        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets)
 
 
 def main(argv: list[str] | None = None) -> None:
