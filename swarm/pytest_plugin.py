@@ -4,8 +4,8 @@ real swarms.
 - `swarm`: a factory; `s = swarm(n=5, restart="on-failure")` starts a fresh `swarm.testing.Swarm`
   in the test's tmp_path (keywords as for `Swarm`); every swarm it started is stopped at teardown.
 - `swarm_evaluator`: runs a scenario in this process (swarm.evaluator), for the trajectory of an
-  unfaulted run: `swarm_evaluator(n=5, scenario="paper", planner="oapf", set={...}, seed=0)`, or
-  `swarm_evaluator(s)` with the options of a `Swarm`.
+  unfaulted run: `swarm_evaluator(n=5, scenario="paper", planner="oapf", safety="cbf", set={...},
+  seed=0)` (swarm up's defaults), or `swarm_evaluator(s)` with the options of a `Swarm`.
 
 A failing test's report gets a section per swarm: run folder, summary, last lines of each log.
 """
@@ -44,7 +44,8 @@ def swarm(request, tmp_path):
 @pytest.fixture
 def swarm_evaluator():
     def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str = "oapf",
-                 seed: int = 0, set: Mapping[str, Any] | None = None, until_done: bool = True):
+                 safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
+                 until_done: bool = True):
         from agents.params import PlannerParams
         from swarm import evaluator
         from swarm import scenario as scenarios
@@ -55,10 +56,12 @@ def swarm_evaluator():
             o = swarm.options
             n, scenario, planner = o["n"], o["scenario"], o["planner"]
             seed, set, until_done = o.get("seed", 0), o.get("set"), o.get("until_done", True)
+            safety = o.get("safety", "cbf")  # swarm up's default
         items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
         psets, wsets = split_sets(items)
         opts = evaluator.EvalOptions(planner=planner, planner_params=apply_overrides(PlannerParams(), psets),
-                                     world_params=apply_overrides(WorldParams(), wsets), until_done=until_done)
+                                     world_params=apply_overrides(WorldParams(), wsets), until_done=until_done,
+                                     safety=safety)
         return evaluator.evaluate(scenarios.load(str(scenario), n, seed), opts)
 
     return evaluate
