@@ -8,6 +8,12 @@ Per tick k, on its own state and camera of tick k:
    keep the k nearest within r;
 4. perceive obstacles, merge them into memory, run the planner, publish the command for k.
 
+Its waits (for the frame, the tick, the neighbour states it must have) have no time limit: in
+lockstep a partial input would change the trajectory. They end when the input comes, a newer
+state supersedes it, or the run ends; the limits below only log. A state for a tick it already
+answered (the world published the tick again: something was lost in flight, or a resumed world
+replays it) is answered with the cached neighbour states and command, never re-planned.
+
 It never reads another UAV's ground truth from the world. `python -m agents.uav --help`
 (or `swarm agent`) lists the options.
 """
@@ -37,8 +43,8 @@ class AgentOptions:
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     params: PlannerParams = field(default_factory=PlannerParams)
     lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
-    frame_wait_s: float = 1.0  # how long a state waits for its camera frame
-    nbr_wait_s: float = 0.5  # how long a tick waits for the neighbour states it must have
+    frame_wait_s: float = 1.0  # a state still without its camera frame after this long is logged
+    nbr_wait_s: float = 0.5  # a tick still without the neighbour states it must have is logged
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
 
 
@@ -144,6 +150,8 @@ class Agent:
         self._cell_since: dict[tuple[int, int], int] = {}  # step in which each cell was subscribed
         self._steps = 0
         self._pub_nbr = None
+        # what was sent for the last two ticks: (neighbour state, its cell, command)
+        self._sent: dict[int, tuple[NeighbourState, tuple[int, int], Command | None]] = {}
         self.bus.declare_alive(keys.Role.UAV, i)
 
     def _update_cells(self, x: float, y: float) -> None:
@@ -167,7 +175,8 @@ class Agent:
             self._cell = cell
 
     def _wait_inputs(self, seen_version: int) -> tuple[UavState, Camera | None, int] | None:
-        """Block until a state newer than `seen_version` is here, then for its frame."""
+        """Block until a state newer than `seen_version` is here, then for its frame (none for a
+        lost UAV or a tick already answered); a newer state arriving meanwhile replaces it."""
         ib = self.inbox
         t0 = self.clock.now_s()
         with ib.cv:
@@ -177,45 +186,70 @@ class Agent:
                 if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
                     return None
                 ib.cv.wait(0.2)
-            state, version = ib.state, ib.version
-            if state.mode == UavMode.LOST.value:
-                return state, None, version
-            deadline = self.clock.now_s() + self.o.frame_wait_s
-            while ib.camera is None or ib.camera.header.tick < state.header.tick:
-                left = deadline - self.clock.now_s()
-                if left <= 0:
-                    log.warning("tick %d: no camera frame; planning from memory", state.header.tick)
+            logged = False
+            t0 = self.clock.now_s()
+            while True:
+                state, version = ib.state, ib.version
+                tick = state.header.tick
+                if state.mode == UavMode.LOST.value or tick in self._sent:
                     return state, None, version
-                ib.cv.wait(left)
-            cam = ib.camera if ib.camera.header.tick == state.header.tick else None
-            return state, cam, version
+                if ib.camera is not None and ib.camera.header.tick == tick:
+                    return state, ib.camera, version
+                if ib.over:
+                    return None
+                if not logged and self.clock.now_s() - t0 > self.o.frame_wait_s:
+                    log.warning("tick %d: no camera frame after %.1f s; waiting for it", tick, self.o.frame_wait_s)
+                    logged = True
+                ib.cv.wait(0.2)
 
-    def _wait_neighbours(self, tick: int) -> None:
-        """Wait, at most nbr_wait_s, for the neighbour states of tick-1 that must come: those of
-        UAVs whose cell (from the tick's directory) this agent has subscribed since before
-        tick-1. With direct callbacks they are already here on one router; the wait keeps the
-        guarantee where order is not kept (several routers, other transports)."""
+    def _wait_neighbours(self, tick: int, version: int) -> None:
+        """Wait for the neighbour states of tick-1 that must come: those of live UAVs (the tick's
+        `live`) whose cell (the tick's directory) this agent has subscribed since before tick-1.
+        With direct callbacks they are already here on one router; the wait keeps the guarantee
+        where order is not kept (several routers, other transports) or a sample was lost (the
+        world then publishes the tick again, and each agent re-sends its neighbour state). A
+        newer state ends the wait (realtime: this tick is late already)."""
         if self._steps < 2:
             return
         settled = {c for c, since in self._cell_since.items() if since <= self._steps - 1}
         ib = self.inbox
-        deadline = self.clock.now_s() + self.o.nbr_wait_s
+        t0 = self.clock.now_s()
+        logged = False
         with ib.cv:
-            while ib.tick is None or ib.tick.header.tick < tick:
-                left = deadline - self.clock.now_s()
-                if left <= 0:
-                    log.warning("tick %d: no tick message; planning with the neighbour states at hand", tick)
+            while not ib.over and ib.state.header.tick == tick:
+                if ib.version != version:  # the tick again: others may miss our last neighbour state
+                    version = ib.version
+                    ib.cv.release()
+                    try:
+                        self._resend(tick - 1, command=False)
+                    finally:
+                        ib.cv.acquire()
+                    continue
+                missing = None
+                if ib.tick is not None and ib.tick.header.tick == tick:
+                    live = set(ib.tick.live)
+                    missing = sorted(j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and j in live
+                                     and (cx, cy) in settled and tick - 1 not in ib.nbr.get(j, {}))
+                    if not missing:
+                        return
+                elif ib.tick is not None and ib.tick.header.tick > tick:
                     return
-                ib.cv_nbr.wait(left)
-            if ib.tick.header.tick != tick:
-                return
-            expected = {j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and (cx, cy) in settled}
-            while missing := sorted(j for j in expected if tick - 1 not in ib.nbr.get(j, {})):
-                left = deadline - self.clock.now_s()
-                if left <= 0:
-                    log.warning("tick %d: no neighbour state from %s within %.1f s", tick, missing, self.o.nbr_wait_s)
-                    return
-                ib.cv_nbr.wait(left)
+                if not logged and self.clock.now_s() - t0 > self.o.nbr_wait_s:
+                    log.warning("tick %d: %s after %.1f s; waiting", tick,
+                                f"no neighbour state from {missing}" if missing else "no tick message", self.o.nbr_wait_s)
+                    logged = True
+                ib.cv_nbr.wait(0.2)
+
+    def _resend(self, tick: int, command: bool = True) -> None:
+        """Publish again what was sent for `tick` (and the neighbour state of the tick before),
+        exactly as first sent."""
+        for t in (tick - 1, tick) if command else (tick,):
+            if t not in self._sent:
+                continue
+            nbr, cell, cmd = self._sent[t]
+            self.bus.put(keys.NBR, nbr, cx=cell[0], cy=cell[1], id=self.o.uav_id)
+            if command and t == tick and cmd is not None:
+                self._pub_cmd.put(cmd)
 
     def _received(self, tick: int) -> dict[int, NeighbourState]:
         """Neighbour states stamped tick-1, by sender."""
@@ -227,12 +261,18 @@ class Agent:
         sw = Stopwatch()
         self._steps += 1
         self._update_cells(state.pos_world[0], state.pos_world[1])
-        hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), state.header.tick, state.header.t_sim)
-        self._pub_nbr.put(neighbour_msg(hdr, state))
-        res = self.core.step(state, cam, self._received(state.header.tick))
+        tick = state.header.tick
+        hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), tick, state.header.t_sim)
+        nbr = neighbour_msg(hdr, state)
+        self._pub_nbr.put(nbr)
+        self._sent[tick] = (nbr, self._cell, None)
+        res = self.core.step(state, cam, self._received(tick))
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
                       rejected=self.bus.rejections.total, nbr_cell=self._cell)
         self._pub_cmd.put(cmd)
+        self._sent[tick] = (nbr, self._cell, cmd)
+        for old in [t for t in self._sent if t < tick - 1]:
+            del self._sent[old]
         if self._pub_debug.has_subscribers:  # an observer: building the message costs per tick
             self._pub_debug.put(self.core.debug(hdr, res))
         return cmd
@@ -250,7 +290,10 @@ class Agent:
             state, cam, seen = got
             if state.mode == UavMode.LOST.value:
                 continue  # the world holds this body; a restarted agent gets a fresh token
-            self._wait_neighbours(state.header.tick)
+            if state.header.tick in self._sent:  # answered already: the same answer, not a new plan
+                self._resend(state.header.tick)
+                continue
+            self._wait_neighbours(state.header.tick, seen)
             self.step(state, cam)
 
     def close(self) -> None:

@@ -38,6 +38,7 @@ _CONGESTION = {
     Prio.FRAME: zenoh.CongestionControl.BLOCK,
     Prio.INFO: zenoh.CongestionControl.DROP,
 }
+_RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     if cfg.lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
+    if cfg.mode == "client":  # a lost router link is retried every 0.1-1 s, not 1-4 s
+        conf.insert_json5("connect/retry", json.dumps(_RECONNECT))
     cred = _credentials(cfg)
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
@@ -195,6 +198,11 @@ class Bus:
         pub = Publisher(self, topic, keys.key(topic, self.run, **fields))
         self._closables.append(pub)
         return pub
+
+    def put(self, topic: Topic, msg: Any, **fields: object) -> None:
+        """One sample on `topic` without a declared publisher (a re-send on a key left behind)."""
+        self.session.put(keys.key(topic, self.run, **fields), codec.encode(msg),
+                         priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio])
 
     def raw_publisher(self, key_expr: str) -> Any:
         """A publisher of undecoded bytes on the control lane (benchmarks, fault injection)."""

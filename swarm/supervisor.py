@@ -26,6 +26,8 @@ from swarm.runs import PROCESSES_FILE
 
 log = logging.getLogger("supervisor")
 
+ROUTER_LEASE_MS = 1000
+
 
 class Restart(str, Enum):
     NEVER = "never"
@@ -69,7 +71,10 @@ class Supervisor:
         self.run = run
         self.run_dir = run_dir
         self.clock = clock
-        self.bus = Bus(SessionConfig("router", listen=listen, extra_json5=router_json5), run, "supervisor")
+        # the lease the router announces: a frozen router is noticed by every client within about
+        # a second (they pause and reconnect) instead of Zenoh's default ten
+        self.bus = Bus(SessionConfig("router", listen=listen, lease_ms=ROUTER_LEASE_MS, extra_json5=router_json5),
+                       run, "supervisor")
         self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.children: dict[str, Child] = {}
         self.restarts_enabled = True  # False once the run is over: nothing is restarted then

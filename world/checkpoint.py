@@ -19,6 +19,7 @@ class Checkpoint:
     arrived: list[int]
     lost: list[int]
     collisions: dict[str, int]
+    nbr_cells: tuple[tuple[int, int, int], ...] = ()  # the directory the next tick publishes
 
 
 def save_checkpoint(run_dir: Path, ckpt: Checkpoint) -> None:
@@ -26,6 +27,7 @@ def save_checkpoint(run_dir: Path, ckpt: Checkpoint) -> None:
         "next_tick": ckpt.next_tick,
         "kin": {str(i): {"pos": list(k.pos_xy), "vel": list(k.vel_xy), "yaw": k.yaw_rad} for i, k in ckpt.kin.items()},
         "arrived": ckpt.arrived, "lost": ckpt.lost, "collisions": ckpt.collisions,
+        "nbr_cells": [list(c) for c in ckpt.nbr_cells],
     })
 
 
@@ -35,4 +37,5 @@ def load_checkpoint(run_dir: Path) -> Checkpoint | None:
         return None
     d = json.loads(path.read_text(encoding="utf-8"))
     kin = {int(i): Kin(tuple(k["pos"]), tuple(k["vel"]), k["yaw"]) for i, k in d["kin"].items()}
-    return Checkpoint(d["next_tick"], kin, d["arrived"], d["lost"], d["collisions"])
+    return Checkpoint(d["next_tick"], kin, d["arrived"], d["lost"], d["collisions"],
+                      tuple(tuple(c) for c in d.get("nbr_cells", ())))

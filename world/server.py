@@ -1,9 +1,16 @@
 """The world server process: owns simulated time, the PyBullet world and the run record.
 
-Lockstep (default): for tick k it publishes every UAV's state and camera, then the tick, then
-waits for a command stamped k from every live UAV (a liveliness token and not lost), or until
-the barrier timeout, then steps. Realtime: it steps at a fixed rate with each UAV's newest
-command; a command older than `stale_ticks` makes that UAV brake and hold.
+Lockstep (default): for tick k it publishes the tick, then every UAV's state and camera, then
+waits for a command stamped k from every live UAV (a liveliness token and not lost), however
+long, then steps. A UAV that has not answered within the barrier timeout is reported `silent`
+and the tick is published again (agents that answered re-send their command), so a command lost
+in flight costs one timeout, never a divergence. Realtime: it steps at a fixed rate with each
+UAV's newest command; a command older than `stale_ticks` makes that UAV brake and hold.
+
+Its own router link is told from an agent's death: every token vanishes with the link (the
+world's own token too), and a process frozen past its lease sees them go and come back at
+once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
+link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
 
 `python -m world.server --help` (or `swarm world`) lists the options.
 """
@@ -60,11 +67,14 @@ class WorldOptions:
     clock: ClockMode = ClockMode.LOCKSTEP
     until_done: bool = True
     params: WorldParams = field(default_factory=WorldParams)
-    barrier_timeout_s: float = 2.0  # lockstep: how long tick k waits for missing commands
+    barrier_timeout_s: float = 2.0  # lockstep: a UAV without a command this long is silent; tick re-sent
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
     stale_ticks: int = 3  # realtime: a command older than this many ticks means brake
     silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
-    silent_grace_s: float = 0.1  # lockstep: how long a silent UAV is waited for once the others answered
+    confirm_s: float = 0.5  # a vanished token is judged this long after, with the link events around it
+    settle_s: float = 3.0  # a token vanishing this close to a link loss, return or stall went with the link
+    rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
+    stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -83,6 +93,13 @@ class WorldServer:
         self._cmds: dict[int, Command] = {}  # lockstep: commands stamped with the current tick
         self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
         self._alive: set[int] = set()
+        self._gone: dict[int, float] = {}  # UAV tokens that vanished [s], not yet judged
+        self._away: dict[int, float] = {}  # gone with a link loss: waited for until this time [s]
+        self._link_down = False
+        self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
+        self._republish = False  # a link or token came back: publish the current tick again
+        self._resend: list[tuple[object, object]] = []  # (publisher, message) of the current tick
+        self._prev_cmds: dict[int, Command] = {}  # the last tick's accepted commands
         self.lost: set[int] = set()
         self.arrived: set[int] = set()
         self._pending_events: list[EventRow] = []
@@ -107,7 +124,7 @@ class WorldServer:
         self._pub_event = self.bus.publisher(keys.EVENTS)
         self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
         self.bus.subscribe(keys.CMD, self._on_cmd)
-        self.bus.watch_alive(self._on_alive, keys.Role.UAV)
+        self.bus.watch_alive(self._on_alive)
         self.bus.declare_alive(keys.Role.WORLD, 0)
 
     # --- callbacks (Zenoh threads: short) ------------------------------------------------
@@ -121,10 +138,10 @@ class WorldServer:
             elif self.o.clock is ClockMode.LOCKSTEP:
                 if cmd.header.tick > self._tick:
                     reason = "future_tick"
-                elif cmd.header.tick < self._tick:
-                    reason = "stale_tick"
+                elif cmd.header.tick < self._tick:  # an agent's re-send of the last tick is no fault
+                    reason = None if self._prev_cmds.get(cmd.uav_id) == cmd else "stale_tick"
                 elif cmd.uav_id in self._cmds:
-                    reason = "duplicate"
+                    reason = None if self._cmds[cmd.uav_id] == cmd else "duplicate"
                 else:
                     self._cmds[cmd.uav_id] = cmd
                     self._note_rtt(cmd)
@@ -148,25 +165,66 @@ class WorldServer:
             self.rtt_ms.append((self.clock.now_s() - t_pub) * 1e3 - cmd.compute_ms)
 
     def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
-        if not ident.isdigit() or int(ident) not in self.ids:
+        if role is keys.Role.WORLD:  # our own token (one world per run) goes and comes with the link
+            self._on_link(alive)
+            return
+        if role is not keys.Role.UAV or not ident.isdigit() or int(ident) not in self.ids:
             return
         uav = int(ident)
         with self._cv:
             if alive:
-                self._alive.add(uav)
-                self._last_answer[uav] = self._tick  # it answers from the next tick on
-                if uav in self.lost:
-                    self.lost.discard(uav)
-                    self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
-            else:
-                self._alive.discard(uav)
-                if not self.bus.connected_to_router():
-                    # every token vanishes when our own link drops: that is not mass death
-                    log.warning("token of UAV %d gone while this world has no router; not marking it lost", uav)
-                elif self._tick >= 0 and uav not in self.lost:
-                    self.lost.add(uav)
-                    self._pending_events.append(EventRow(EventKind.LOST.value, uav, "liveliness token gone"))
+                self._gone.pop(uav, None)
+                if self._away.pop(uav, None) is not None or uav in self._alive:
+                    self._republish = True  # back after a link loss: it may have missed the tick
+                else:
+                    self._alive.add(uav)
+                    self._last_answer[uav] = self._tick  # it answers from the next tick on
+                    if uav in self.lost:
+                        self.lost.discard(uav)
+                        self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
+            elif uav in self._alive and uav not in self._away:
+                self._gone.setdefault(uav, self.clock.now_s())
             self._cv.notify_all()
+
+    def _on_link(self, up: bool) -> None:
+        with self._cv:
+            if up != self._link_down:  # not a change (the token's first sighting)
+                return
+            now = self.clock.now_s()
+            self._link_down = not up
+            self._link_event_s = now
+            for uav in self._away:  # waited for from the link's return on
+                self._away[uav] = now + self.o.rejoin_s if up else math.inf
+            self._republish = self._republish or up
+            self._cv.notify_all()
+        if up:
+            log.info("router link back; publishing tick %d again", self._tick)
+        else:
+            log.warning("router link lost at tick %d; waiting for it (no UAV is marked lost for it)", self._tick)
+
+    def _judge_tokens(self) -> None:
+        """Decide vanished tokens (call with the lock held): a token gone without a link event
+        around it is a lost UAV; one gone with the link is away until `rejoin_s` after its return."""
+        now = self.clock.now_s()
+        for uav, t_gone in list(self._gone.items()):
+            if now - t_gone < self.o.confirm_s:
+                continue
+            del self._gone[uav]
+            if self._link_down or self._link_event_s >= t_gone - self.o.settle_s:
+                self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.o.rejoin_s
+                log.info("UAV %d's token went with the router link; waiting for it", uav)
+            else:
+                self._mark_lost(uav, "liveliness token gone")
+        for uav, until in list(self._away.items()):
+            if now >= until:
+                del self._away[uav]
+                self._mark_lost(uav, f"token not back within {self.o.rejoin_s:.0f} s of the link's return")
+
+    def _mark_lost(self, uav: int, why: str) -> None:
+        self._alive.discard(uav)
+        if self._tick >= 0 and uav not in self.lost:
+            self.lost.add(uav)
+            self._pending_events.append(EventRow(EventKind.LOST.value, uav, why))
 
     # --- helpers -------------------------------------------------------------------------
     def _header(self, tick: int) -> Header:
@@ -225,8 +283,10 @@ class WorldServer:
             while True:
                 t0 = self.clock.now_s()
                 with self._cv:
+                    self._judge_tokens()
+                    self._republish = False  # the tick is published now
                     self._tick = tick
-                    self._cmds = {}
+                    self._prev_cmds, self._cmds = self._cmds, {}
                     # a UAV (re)joining during this tick missed its state: it answers from the next
                     self._expected = self._alive - self.lost
                     for i in self._expected:
@@ -237,8 +297,8 @@ class WorldServer:
                     self._publish_event(tick, ev)
                 render_ms, publish_ms, snapshot = self._publish_tick(tick)
                 t_wait = self.clock.now_s()
-                cmds = self._collect(tick, t_next + self.p.dt_s)
-                events += self._silence(tick)
+                cmds, silent = self._collect(tick, t_next + self.p.dt_s)
+                events += silent
                 t_phys = self.clock.now_s()
                 step_events = self._step(tick, cmds)
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
@@ -288,9 +348,8 @@ class WorldServer:
         is rendered; returns (render ms summed over frames,
         publish ms, snapshot)."""
         t0 = self.clock.now_s()
-        with self._cv:
-            live = tuple(sorted(self._alive - self.lost))
-        self._pub_tick.put(Tick(self._header(tick), self.p.dt_s, live, self._nbr_cells))
+        self._pub_tick.put(self._tick_msg(tick))
+        self._resend = []
         snapshot = self._snapshot()
         frames = self._frames(snapshot)
         render_ms = 0.0
@@ -303,44 +362,79 @@ class WorldServer:
                 render_ms += ms
             with self._cv:
                 self._t_state_pub[i] = self.clock.now_s()
-            self._pub_state[i].put(state_msg(hdr, i, kin, mode, self.sc))
+            sent = [(self._pub_state[i], state_msg(hdr, i, kin, mode, self.sc))]
             if frame is not None:
-                self._pub_cam[i].put(camera_msg(hdr, i, frame))
+                sent.append((self._pub_cam[i], camera_msg(hdr, i, frame)))
+            for pub, msg in sent:
+                pub.put(msg)
+            self._resend += sent
         total_ms = (self.clock.now_s() - t0) * 1e3
         return render_ms, total_ms - render_ms, snapshot
 
-    def _collect(self, tick: int, realtime_deadline_s: float) -> dict[int, tuple[float, float]]:
+    def _tick_msg(self, tick: int) -> Tick:
+        with self._cv:
+            live = tuple(sorted(self._alive - self.lost))
+        return Tick(self._header(tick), self.p.dt_s, live, self._nbr_cells)
+
+    def _publish_again(self, tick: int) -> None:
+        """The current tick once more, as first sent (the tick message with today's live set)."""
+        self._pub_tick.put(self._tick_msg(tick))
+        for pub, msg in self._resend:
+            pub.put(msg)
+
+    def _collect(self, tick: int, realtime_deadline_s: float) -> tuple[dict[int, tuple[float, float]], list[EventRow]]:
         if self.o.clock is ClockMode.REALTIME:
             self.clock.sleep_s(realtime_deadline_s - self.clock.now_s())
             with self._cv:
-                return {i: c.vel_cmd_xy for i, c in self._latest.items()
+                self._judge_tokens()
+                cmds = {i: c.vel_cmd_xy for i, c in self._latest.items()
                         if tick - c.header.tick <= self.o.stale_ticks}
-        # A UAV already flagged silent gets only a short grace after the others have answered:
-        # one agent that is up but mute must not cost every tick the whole barrier timeout.
-        deadline = self.clock.now_s() + self.o.barrier_timeout_s
-        grace_end: float | None = None
-        with self._cv:
-            while True:
+            return cmds, self._silence(tick)
+        # Wait for every expected UAV whose token lives, however long. Silence is counted from
+        # the tick's start or the last link event; the link down, it is not counted at all.
+        silent: list[EventRow] = []
+        t_mark = self.clock.now_s()
+        slice_s = 0.1
+        while True:
+            with self._cv:
+                self._judge_tokens()
                 waiting = [i for i in sorted(self._expected) if i in self._alive and i not in self.lost
                            and i not in self._cmds]
                 now = self.clock.now_s()
-                if waiting and all(i in self._silent for i in waiting):
-                    grace_end = grace_end if grace_end is not None else now + self.o.silent_grace_s
-                    left = min(deadline, grace_end) - now
-                else:
-                    left = deadline - now
-                if not waiting or left <= 0:
+                if not waiting:
                     self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in self._cmds.items()
                                                    if c.nbr_cell is not None))
-                    if loud := [i for i in waiting if i not in self._silent]:  # silent ones were reported
-                        log.warning("tick %d: no command from %s within %.1f s; they brake", tick, loud, self.o.barrier_timeout_s)
-                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}
-                self._cv.wait(left)
+                    self._silent -= set(self._cmds)
+                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
+                t_mark = now if self._link_down else max(t_mark, self._link_event_s)
+                again = self._republish and not self._link_down
+                loud: list[int] = []
+                if now - t_mark >= self.o.barrier_timeout_s:
+                    loud = [i for i in waiting if i not in self._away and i not in self._silent]
+                    self._silent.update(loud)
+                    if loud:
+                        log.warning("tick %d: no command from %s within %.1f s; waiting for them and "
+                                    "publishing the tick again", tick, loud, self.o.barrier_timeout_s)
+                    again, t_mark = True, now
+                if again:
+                    self._republish = False
+                else:
+                    t0 = self.clock.now_s()
+                    self._cv.wait(min(slice_s, max(0.0, t_mark + self.o.barrier_timeout_s - now)))
+                    if self.clock.now_s() - t0 > slice_s + self.o.stall_s:  # this process was frozen
+                        log.warning("tick %d: this world was stalled for %.1f s", tick, self.clock.now_s() - t0)
+                        self._link_event_s = self.clock.now_s()
+                        self._republish = True
+            for i in loud:
+                silent.append(EventRow(EventKind.SILENT.value, i, f"no command for tick {tick} "
+                                       f"within {self.o.barrier_timeout_s:.1f} s"))
+                self._publish_event(tick, silent[-1])
+            if again:
+                self._publish_again(tick)
 
     def _silence(self, tick: int) -> list[EventRow]:
-        """Flag, once per episode, live UAVs that did not answer: in lockstep one tick missed at
-        the barrier timeout, in realtime no command for `silent_after_s`."""
-        ticks = 1 if self.o.clock is ClockMode.LOCKSTEP else max(1, round(self.o.silent_after_s / self.p.dt_s))
+        """Realtime: flag, once per episode, live UAVs that sent no command for `silent_after_s`."""
+        ticks = max(1, round(self.o.silent_after_s / self.p.dt_s))
         out = []
         with self._cv:
             for i in sorted(self._expected & (self._alive - self.lost)):
@@ -380,7 +474,7 @@ class WorldServer:
 
     def _checkpoint(self, next_tick: int) -> Checkpoint:
         return Checkpoint(next_tick, {i: self.sim.kin(i) for i in self.ids}, sorted(self.arrived),
-                          sorted(self.lost), dict(self.collisions))
+                          sorted(self.lost), dict(self.collisions), self._nbr_cells)
 
     def _restore(self, ckpt: Checkpoint) -> int:
         for i, kin in ckpt.kin.items():
@@ -390,6 +484,7 @@ class WorldServer:
         with self._cv:  # lost before the crash, unless its agent is back already
             self.lost = set(ckpt.lost) - self._alive
         self.collisions = dict(ckpt.collisions)
+        self._nbr_cells = ckpt.nbr_cells  # the resumed tick tells agents whom to wait for, as before
         return ckpt.next_tick
 
     def _write_files(self, ticks: int, finished: bool, wall_s: float) -> None:
