@@ -37,6 +37,14 @@ class ExitCode(IntEnum):
     INTERRUPTED = 130  # stopped by Ctrl-C (SIGINT) or SIGTERM
 
 
+class RecordError(SwarmError):
+    """The run record cannot be written (a full disk, a folder that became unwritable)."""
+
+    def __init__(self, path: object, exc: OSError):
+        super().__init__(f"cannot write the run record {str(path)!r} ({exc.strerror or exc}); "
+                         "free space there or choose another --run-dir")
+
+
 class RunError(SwarmError):
     """A run under test (swarm.testing) ended, or failed to start, when it was expected to go on."""
 

@@ -22,6 +22,7 @@ from swarm.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.chaos import ChaosRule, ChaosSchedule
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams, apply_overrides
+from swarm.errors import RecordError
 from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
@@ -167,22 +168,22 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         _restore_env(saved_env)
         _discard(run_dir, created, keep_logs=False)
         raise
-    write_json(run_dir / META_FILE, {
-        "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
-        "planner": o.planner, "clock": o.clock, "n": o.n, "seed": o.seed,
-        "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
-        "world_params": dataclasses.asdict(o.world_params),
-    })
     progress = _Progress()
-    sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
-    sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
-    runs.register(o.run_id, run_dir)
     table = process_table(o, run_dir, local_endpoint(o.listen[0]))
     # an observer subscribes before the world starts, so a recording holds every tick
     first = [s for s in table if s.role is keys.Role.OBSERVER]
     interrupted, started = False, False
     end = _End()
     try:
+        write_json(run_dir / META_FILE, {
+            "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
+            "planner": o.planner, "clock": o.clock, "n": o.n, "seed": o.seed,
+            "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
+            "world_params": dataclasses.asdict(o.world_params),
+        })
+        sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
+        sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
+        runs.register(o.run_id, run_dir)
         for spec in first:
             sup.spawn(spec)
         sup.wait_alive(first, timeout_s=60.0)
@@ -206,21 +207,30 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         interrupted = True
         console.print("interrupted: stopping every process")
     finally:
-        others = [n for n in sup.children if n not in {s.name for s in first}]
-        if started and not interrupted and end == _End():  # agents end by themselves after the world
-            sup.wait_exited(others, CHILD_EXIT_S)
-        sup.stop(others)
-        observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
-        sup.close()
-        runs.unregister(o.run_id)
-        _restore_env(saved_env)
-        if not started and not interrupted:
-            _discard(run_dir, created, keep_logs=True)
-    if end.failure is not None:
-        console.print(f"[bold red]error:[/] {end.failure}", highlight=False, soft_wrap=True)
+        try:
+            others = [n for n in sup.children if n not in {s.name for s in first}]
+            if started and not interrupted and end == _End():  # agents end by themselves after the world
+                sup.wait_exited(others, CHILD_EXIT_S)
+            sup.stop(others)
+            observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
+        finally:  # whatever failed above, the session closes: its threads would keep this process alive
+            sup.close()
+            runs.unregister(o.run_id)
+            _restore_env(saved_env)
+            if not started and not interrupted:
+                _discard(run_dir, created, keep_logs=True)
+    # a folder that refused a write is the cause, whatever else failed with it
+    failure = str(sup.record_error) if sup.record_error is not None else end.failure
     summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
-                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=end.failure)
-    write_json(run_dir / SUMMARY_FILE, summary)
+                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure)
+    try:
+        write_json(run_dir / SUMMARY_FILE, summary)
+    except RecordError as exc:  # the likely cause of a world that failed too
+        failure = str(exc)
+        summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
+                                interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure)
+    if failure is not None:
+        console.print(f"[bold red]error:[/] {failure}", highlight=False, soft_wrap=True)
     print_summary(console, summary, run_dir)
     _report_recording(console, o, observer_codes, run_dir)
     return summary
@@ -294,6 +304,8 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
     while True:
         for line in sup.poll():
             console.print(line, highlight=False)
+        if sup.record_error is not None:  # nothing more could be recorded: stop the run now
+            return _End(failure=str(sup.record_error))
         with progress.lock:
             t_sim, st = progress.t_sim_s, progress.status
         if st is not None and st.done:

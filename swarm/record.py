@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, RecordError
 
 TICKS_FILE = "ticks.jsonl"
 META_FILE = "meta.json"
@@ -71,16 +71,24 @@ class TickRow:
 
 
 class RecordWriter:
-    """Appends tick rows; `resume_after` drops rows past a checkpointed tick (no duplicates)."""
+    """Appends tick rows, unbuffered: a write the disk refuses raises RecordError and leaves at
+    most a torn last line, which readers skip; nothing is left to flush on close."""
 
     def __init__(self, run_dir: Path):
         self.path = Path(run_dir) / TICKS_FILE
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "a", encoding="utf-8")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "ab", buffering=0)
+        except OSError as exc:
+            raise RecordError(self.path, exc) from None
 
     def append(self, row: TickRow) -> None:
-        self._f.write(row.to_json() + "\n")
-        self._f.flush()
+        data = memoryview((row.to_json() + "\n").encode("utf-8"))
+        try:
+            while data:
+                data = data[self._f.write(data):]
+        except OSError as exc:
+            raise RecordError(self.path, exc) from None
 
     def close(self) -> None:
         self._f.close()
@@ -111,9 +119,14 @@ def iter_ticks(run_dir: Path) -> Iterator[TickRow]:
 
 
 def write_json(path: Path, data: object) -> None:
+    """Write whole or not at all: a refused write (RecordError) leaves the old file as it was."""
     tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise RecordError(path, exc) from None
 
 
 RECORD_FILES = (TICKS_FILE, SUMMARY_FILE, META_FILE)  # any of them: the folder holds a run

@@ -20,7 +20,7 @@ from pathlib import Path
 from swarm import keys
 from swarm.bus import Bus, SessionConfig
 from swarm.clock import Clock
-from swarm.errors import SwarmError
+from swarm.errors import RecordError, SwarmError
 from swarm.record import write_json
 from swarm.runs import PROCESSES_FILE
 
@@ -78,6 +78,7 @@ class Supervisor:
         self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.children: dict[str, Child] = {}
         self.restarts_enabled = True  # False once the run is over: nothing is restarted then
+        self.record_error: RecordError | None = None  # the run folder refused a write: the run must end
         self._alive: set[tuple[keys.Role, str]] = set()
         self._cv = threading.Condition()
         self.bus.watch_alive(self._on_alive)
@@ -223,8 +224,11 @@ class Supervisor:
         return rows
 
     def _write_table(self) -> None:
-        write_json(self.run_dir / PROCESSES_FILE, {"run_id": self.run, "supervisor_pid": os.getpid(),
-                                                   "processes": self.processes()})
+        try:
+            write_json(self.run_dir / PROCESSES_FILE, {"run_id": self.run, "supervisor_pid": os.getpid(),
+                                                       "processes": self.processes()})
+        except RecordError as exc:  # the caller ends the run and reports it; stopping goes on
+            self.record_error = self.record_error or exc
 
     def close(self) -> None:
         self.bus.close()

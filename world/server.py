@@ -29,7 +29,7 @@ from swarm import keys, summary
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, RecordError
 from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import (
@@ -279,6 +279,7 @@ class WorldServer:
         tick = start_tick
         t_next = t_start = self.clock.now_s()
         finished = False
+        record_ok = True
         try:
             while True:
                 t0 = self.clock.now_s()
@@ -324,9 +325,13 @@ class WorldServer:
             self._publish_event(tick, EventRow(EventKind.FINISHED.value, -1, f"{tick} ticks"))
             self._pub_status.put(self._status(tick, True))
             finished = True
+        except RecordError:
+            record_ok = False  # nothing more can be written; the rows and checkpoint so far stay readable
+            raise
         finally:
             writer.close()
-            self._write_files(tick, finished, self.clock.now_s() - t_start)
+            if record_ok:
+                self._write_files(tick, finished, self.clock.now_s() - t_start)
         return 0
 
     def _snapshot(self) -> dict[int, tuple[Kin, UavMode]]:
