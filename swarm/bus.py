@@ -32,10 +32,12 @@ _PRIORITY = {
     Prio.FRAME: zenoh.Priority.DATA,
     Prio.INFO: zenoh.Priority.DATA_LOW,
 }
-# Control and frames must not be dropped in lockstep (a lost frame stalls a tick); info may be.
+# Control traffic blocks rather than drop. Frames and info may be dropped where a queue is full,
+# so a subscriber that stops reading (a frozen or slow observer) never holds the router and the
+# world back; a frame an agent misses that way is sent again with its tick (world/server.py).
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
-    Prio.FRAME: zenoh.CongestionControl.BLOCK,
+    Prio.FRAME: zenoh.CongestionControl.DROP,
     Prio.INFO: zenoh.CongestionControl.DROP,
 }
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
@@ -106,8 +108,8 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         if "Unable to connect" in text:
             raise BusError(
                 f"no Zenoh router answers at {', '.join(cfg.connect)}; start `swarm up` first "
-                "or pass --connect with the router's endpoint (a router open to other machines "
-                "also wants credentials: --auth-file)"
+                "or pass --connect with the router's endpoint (a `swarm up` router also wants the "
+                "run's credentials: --auth-file runs/<run>/auth/observer.cred, or $SWARM_AUTH_FILE)"
             ) from None
         raise BusError(f"cannot open a Zenoh session ({_short(exc)})") from None
 

@@ -148,8 +148,8 @@ def up(
         help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
     record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
     auth: Annotated[bool | None, typer.Option(
-        "--auth/--no-auth", help="Zenoh user/password and access control (default: on when a "
-        "--listen endpoint is reachable from other machines)")] = None,
+        "--auth/--no-auth", help="Zenoh user/password and access control, per-run credentials in "
+        "<run dir>/auth (default: on, on loopback too; --no-auth warns)")] = None,
     auth_dir: Annotated[Path | None, typer.Option(
         help="credentials folder, reused if present (default <run dir>/auth)")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,

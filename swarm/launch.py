@@ -61,15 +61,15 @@ class UpOptions:
     observe: bool = False
     observe_serve: bool = False
     record: Path | None = None
-    # router authentication and access control (swarm/security.py); None: on when any listen
-    # endpoint is reachable from other machines
+    # router authentication and access control (swarm/security.py); None: on (also on loopback:
+    # any local process could otherwise publish commands)
     auth: bool | None = None
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
 
     @property
     def auth_on(self) -> bool:
-        return security.reachable_from_elsewhere(self.listen) if self.auth is None else self.auth
+        return True if self.auth is None else self.auth
 
 
 def new_run_id(scenario_name: str) -> str:
@@ -161,6 +161,9 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         elif security.reachable_from_elsewhere(o.listen):
             console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
                           "anyone who reaches it can send commands (drop --no-auth)")
+        else:
+            console.print("[bold yellow]warning:[/] authentication is off (--no-auth): any process on this "
+                          "machine can publish on the swarm's keys and steer the UAVs")
         if files is not None:  # the children (world, agents) authenticate as the swarm user
             os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
         sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)

@@ -141,9 +141,12 @@ def test_children_exit_by_themselves_when_the_supervisor_is_killed(procs, endpoi
     assert time.monotonic() - t0 < 10
 
 
-def _inject(procs, run: str, endpoint: str, key: str, uav: int, rate: float, duration: float):
+def _inject(procs, run: str, endpoint: str, key: str, uav: int, rate: float, duration: float, cred: Path):
+    """An injector logged in with the run's own credentials: the worst case, past the router's
+    access control (without them it is refused, tests/test_auth.py)."""
     return procs.start([sys.executable, "-m", "tools.inject", "--run", run, "--connect", endpoint,
-                        "--key", key, "--id", str(uav), "--rate", str(rate), "--duration", str(duration)])
+                        "--key", key, "--id", str(uav), "--rate", str(rate), "--duration", str(duration)],
+                       env={"SWARM_AUTH_FILE": str(cred)})
 
 
 def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endpoint, tmp_path):
@@ -151,8 +154,9 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
     up = procs.swarm("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
                      "--run", "fuzzed", log=tmp_path / "up.log")
     assert wait_until(lambda: _rows_so_far(d) > 3, 60), (tmp_path / "up.log").read_text()
-    injectors = [_inject(procs, "fuzzed", endpoint, "cmd", 0, 10000, 2.0)]  # a 10 kHz flood
-    injectors += [_inject(procs, "fuzzed", endpoint, key, 1, 300, 2.0) for key in ("state", "camera", "nbr", "tick")]
+    cred = d / "auth" / "swarm.cred"
+    injectors = [_inject(procs, "fuzzed", endpoint, "cmd", 0, 10000, 2.0, cred)]  # a 10 kHz flood
+    injectors += [_inject(procs, "fuzzed", endpoint, key, 1, 300, 2.0, cred) for key in ("state", "camera", "nbr", "tick")]
     for p in injectors:
         assert p.wait(60) == 0, p.stdout.read().decode()
     assert up.wait(180) == 0, (tmp_path / "up.log").read_text()

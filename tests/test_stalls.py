@@ -34,3 +34,10 @@ def test_a_router_frozen_for_three_seconds_leaves_the_run_unchanged(swarm, swarm
     _freeze(s, "supervisor", 3.0)                      # the router lives in `swarm up`
     _same_as_untouched(s, swarm_evaluator)
     assert "router link lost" in s.log("world") and "router link back" in s.log("world")
+
+
+def test_a_frozen_observer_leaves_the_run_unchanged(swarm, swarm_evaluator, tmp_path):
+    s = swarm(n=3, scenario="open", planner="oapf", record=tmp_path / "run.rrd")
+    s.wait_tick(40, timeout=120)
+    _freeze(s, "observer", 3.0)                        # it subscribes to every state and camera
+    _same_as_untouched(s, swarm_evaluator)

@@ -22,6 +22,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from swarm import security
 from swarm.errors import SwarmError
 from swarm.record import write_json
 from tools import pingpong
@@ -50,9 +51,12 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
          "--render-workers", str(render_workers)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     pong = None
+    saved_auth = os.environ.get(security.AUTH_FILE_ENV)
     try:
         if not _wait_port(port, 30.0):
             raise SwarmError(f"the swarm's router never listened on {endpoint}: {up.communicate()[0].decode()[-500:]}")
+        # the router wants the run's credentials, written before it listens
+        os.environ[security.AUTH_FILE_ENV] = str(run_dir / "auth" / f"{security.SWARM_USER}.cred")
         pong = subprocess.Popen([sys.executable, "-m", "tools.pingpong", "--run", run_id, "--connect", endpoint],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
         console.print(f"swarm up --n {n} --planner {planner} --scenario {scenario}: running, pinging the router")
@@ -68,6 +72,10 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
         if up.returncode != 0:
             raise SwarmError(f"swarm up failed (exit {up.returncode}): {out.decode()[-800:]}")
     finally:
+        if saved_auth is None:
+            os.environ.pop(security.AUTH_FILE_ENV, None)
+        else:
+            os.environ[security.AUTH_FILE_ENV] = saved_auth
         if pong is not None:
             stop_group(pong)
         stop_group(up)

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import argparse
 import random
+import sys
 import time
 
 import numpy as np
 
 from swarm import codec, keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.errors import SwarmError
 from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavState
 
 KINDS = ("garbage", "wrong_shape", "nan", "inf", "huge", "future_tick", "other_id", "wrong_run", "spoofed")
@@ -113,8 +115,11 @@ def main() -> None:
     if a.payload_file is not None:
         with open(a.payload_file, "rb") as f:
             payload = f.read()
-    n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate,
-               a.duration, payload=payload, count=a.count)
+    try:
+        n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate,
+                   a.duration, payload=payload, count=a.count)
+    except SwarmError as exc:  # e.g. the router refused this session: one line, no traceback
+        sys.exit(f"error: {exc}")
     print(f"sent {n} samples on {a.key}")
 
 
