@@ -6,6 +6,7 @@ import dataclasses
 import logging
 import os
 import shutil
+import signal
 import socket
 import threading
 import time
@@ -32,6 +33,10 @@ log = logging.getLogger("swarm")
 
 OBSERVER_GRACE_S = 60.0  # an observer stopped at the end still writes and compacts its .rrd
 CHILD_EXIT_S = 10.0  # after the world's end, how long agents get to exit by themselves
+# A live world sends a tick message at least every barrier timeout (2 s), waiting or not: one
+# that sent none for this long is frozen and is killed (its restart policy may resume it).
+FROZEN_WORLD_S = 10.0
+OWN_STALL_S = 1.0  # a watch loop that overslept this much was frozen itself: no verdict on the world
 
 
 @dataclass(frozen=True)
@@ -128,10 +133,12 @@ def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
 class _Progress:
     """The world's latest status and simulated time, kept by bus callbacks."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Clock) -> None:
         self.lock = threading.Lock()
+        self.clock = clock
         self.status: Status | None = None
         self.t_sim_s = 0.0
+        self.t_tick_s: float | None = None  # when the last tick message came [s, wall]
 
     def on_status(self, msg: Status) -> None:
         with self.lock:
@@ -140,6 +147,7 @@ class _Progress:
     def on_tick(self, msg: Tick) -> None:
         with self.lock:
             self.t_sim_s = msg.header.t_sim
+            self.t_tick_s = self.clock.now_s()
 
 
 def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
@@ -171,7 +179,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         _restore_env(saved_env)
         _discard(run_dir, created, keep_logs=False)
         raise
-    progress = _Progress()
+    progress = _Progress(clock)
     table = process_table(o, run_dir, local_endpoint(o.listen[0]))
     # an observer subscribes before the world starts, so a recording holds every tick
     first = [s for s in table if s.role is keys.Role.OBSERVER]
@@ -304,9 +312,23 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
            t0: float) -> _End:
     last_print = -1.0
     chaos = ChaosSchedule(list(o.chaos), o.seed)
+    world_pid, t_loop = None, clock.now_s()
     while True:
         for line in sup.poll():
             console.print(line, highlight=False)
+        now = clock.now_s()
+        world = sup.children["world"]
+        with progress.lock:
+            if world.pid != world_pid or now - t_loop > OWN_STALL_S:  # a new world, or we were frozen
+                world_pid, progress.t_tick_s = world.pid, None  # judged from its first tick on
+            t_tick = progress.t_tick_s
+        t_loop = now
+        if world.state == "running" and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
+            console.print(f"world (pid {world.pid}) sent no tick for {FROZEN_WORLD_S:.0f} s: frozen; killing it",
+                          highlight=False)
+            sup.signal("world", signal.SIGKILL)
+            with progress.lock:
+                progress.t_tick_s = None
         if sup.record_error is not None:  # nothing more could be recorded: stop the run now
             return _End(failure=str(sup.record_error))
         with progress.lock:
@@ -317,7 +339,6 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         for name, rule in chaos.due(t_sim, running):
             console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
             sup.signal(name, rule.sig)
-        world = sup.children["world"]
         if world.state == "exited":
             if world.exit_codes[-1] != 0:
                 return _End(failure=f"the world server failed (exit {world.exit_codes[-1]}); "
