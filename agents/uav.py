@@ -73,8 +73,8 @@ class _Inbox:
     def check_world(self, key: str, msg: UavState | Camera | Tick) -> str | None:
         """State, camera and tick: from the world, and not far ahead of the last state. A jump
         further than MAX_TICK_JUMP (a world that ran on while this agent was stopped) is taken
-        once the next message of the same kind continues or repeats it (the world publishes a
-        tick again while it waits for this agent); a lone far-future stamp is not."""
+        once the next message of the same kind continues it; a lone far-future stamp is not (nor
+        one repeated: the world does not wait for a rejoining agent until it has answered)."""
         if msg.header.sender != "world":
             return "wrong_sender"
         own = self._own_tick()
@@ -83,7 +83,7 @@ class _Inbox:
         kind = type(msg)
         pending = self._jumps.get(kind)
         self._jumps[kind] = msg.header.tick
-        if pending is not None and pending <= msg.header.tick <= pending + 1:
+        if pending is not None and msg.header.tick == pending + 1:
             return None
         return "future_tick"
 

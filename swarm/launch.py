@@ -233,13 +233,15 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     # a folder that refused a write is the cause, whatever else failed with it
     failure = str(sup.record_error) if sup.record_error is not None else end.failure
     summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
-                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure)
+                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure,
+                            rejected=sup.bus.rejections.snapshot())
     try:
         write_json(run_dir / SUMMARY_FILE, summary)
     except RecordError as exc:  # the likely cause of a world that failed too
         failure = str(exc)
         summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
-                                interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure)
+                                interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure,
+                                rejected=sup.bus.rejections.snapshot())
     if failure is not None:
         console.print(f"[bold red]error:[/] {failure}", highlight=False, soft_wrap=True)
     print_summary(console, summary, run_dir)
@@ -360,8 +362,9 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
 
 def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: float, *,
                   interrupted: bool = False, timed_out_s: float | None = None,
-                  failure: str | None = None) -> dict:
-    """summary.json of a `swarm up` run: formation figures use the run's own --set values."""
+                  failure: str | None = None, rejected: dict[str, int] | None = None) -> dict:
+    """summary.json of a `swarm up` run: formation figures use the run's own --set values;
+    `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
     pp = apply_overrides(PlannerParams(), o.planner_sets)
     head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "clock": o.clock,
             "n": o.n, "seed": o.seed}
@@ -370,6 +373,10 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
                       interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     s["processes"] = [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],
                        "restarts": p["restarts"]} for p in processes]
+    s["rejected_by_supervisor"] = dict(rejected or {})
+    s["rejected_messages"] += sum(s["rejected_by_supervisor"].values())
+    for reason, count in s["rejected_by_supervisor"].items():
+        s["rejected_by_reason"][reason] = s["rejected_by_reason"].get(reason, 0) + count
     return s
 
 

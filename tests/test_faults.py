@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive, wait_until
 
+from swarm import scenario
+from swarm.evaluator import EvalOptions, simulate
 from swarm.record import read_ticks
 from swarm.runs import proc_state
 
@@ -171,6 +173,9 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
     for r in read_ticks(d):
         for u in r.uav:
             assert u.cmd != (2.0, 2.0) or u.id != 0
+    # lockstep stays exact under the flood: the record is the untouched run's to the last bit
+    untouched = simulate(scenario.load("paper", 3), EvalOptions(planner="oapf"))
+    assert [[u.pos for u in r.uav] for r in read_ticks(d)] == [[u.pos for u in r.uav] for r in untouched]
     # logged once per key and reason, not per sample
     log = (d / "logs" / "world.log").read_text()
     assert log.count("rejected message on swarm/fuzzed/uav/0/cmd: not_msgpack") == 1

@@ -3,7 +3,10 @@ swarms (3 UAVs, open scenario, lockstep) with real signals.
 
 Each figure is the wall time from the signal to what a user sees in the run record or the
 process table: the `lost` event of a SIGKILLed or SIGSTOPped agent, the first new tick of a
-world resumed from its checkpoint, every child gone after the supervisor is SIGKILLed.
+world resumed from its checkpoint, every child gone after the supervisor is SIGKILLed. Stalls
+(the world frozen 2 s, the router frozen 3 s, the world frozen for good) are timed from the
+SIGCONT (or the SIGSTOP) to the first new tick in the record, and each such run is flown to its
+end and compared with the in-process evaluator: `identical` counts records equal to the last bit.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from swarm import scenario
 from swarm.errors import SwarmError
+from swarm.evaluator import EvalOptions, simulate
 from swarm.record import read_ticks, write_json
 from swarm.runs import proc_state
 from tools.common import free_port, stats, stop_group
@@ -68,10 +73,45 @@ def _pid(run_dir: Path, name: str) -> int:
     return next(p["pid"] for p in table["processes"] if p["name"] == name)
 
 
-def measure(work: Path, trials: int) -> dict:
+STALLS = ("world_sigstop_2s_to_next_tick_s", "router_sigstop_3s_to_next_tick_s", "world_frozen_to_resumed_tick_s")
+
+
+def _identical(run_dir: Path) -> bool:
+    """The record equals the in-process evaluator's (3 UAVs, open, straight), position for position."""
+    untouched = simulate(scenario.load("open", 3), EvalOptions(planner="straight"))
+    return [[u.pos for u in r.uav] for r in read_ticks(run_dir)] == [[u.pos for u in r.uav] for r in untouched]
+
+
+def _stall(work: Path, name: str, target: str, stop_s: float | None) -> tuple[float | None, bool]:
+    """Freeze `target` (world or supervisor, the router's process) for `stop_s` seconds (None: for
+    good); seconds from the SIGCONT (or the SIGSTOP) to the next new tick, and whether the run,
+    flown to its end, equals the untouched one."""
+    p, d = _start(work, name, "--until-done", "--restart", "on-failure")
+    try:
+        pid = p.pid if target == "supervisor" else _pid(d, target)
+        rows = _rows(d)
+        os.killpg(pid, signal.SIGSTOP)
+        if stop_s is not None:
+            time.sleep(stop_s)
+            rows = max(rows, _rows(d))
+            os.killpg(pid, signal.SIGCONT)
+        took = _until(lambda: _rows(d) > rows + 1, 60)
+        p.wait(300)
+        return took, p.returncode == 0 and _identical(d)
+    finally:
+        stop_group(p)
+
+
+def measure(work: Path, trials: int) -> tuple[dict, dict]:
     out: dict[str, list[float]] = {"agent_sigkill_to_lost_s": [], "agent_sigstop_to_lost_s": [],
-                                   "world_sigkill_to_resumed_tick_s": [], "supervisor_sigkill_to_no_child_s": []}
+                                   "world_sigkill_to_resumed_tick_s": [], "supervisor_sigkill_to_no_child_s": [],
+                                   **{k: [] for k in STALLS}}
+    identical = {k: 0 for k in STALLS}
     for k in range(trials):
+        for key, target, stop_s in zip(STALLS, ("world", "supervisor", "world"), (2.0, 3.0, None)):
+            took, same = _stall(work, f"{key.split('_')[0]}{k}{stop_s}", target, stop_s)
+            out[key].append(took)
+            identical[key] += same
         p, d = _start(work, f"kill{k}", "--until-done")
         try:
             os.killpg(_pid(d, "uav-1"), signal.SIGKILL)
@@ -101,26 +141,31 @@ def measure(work: Path, trials: int) -> dict:
                 _until(lambda cs=children: all(proc_state(c) in ("gone", "zombie") for c in cs), 20, 0.02))
         finally:
             stop_group(p)
-    return out
+    return out, identical
 
 
 def run(json_path: Path | None, trials: int = 3) -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-faults-") as tmp:
-        raw = measure(Path(tmp), trials)
+        raw, identical = measure(Path(tmp), trials)
     r = {k: {**stats([x * 1e3 for x in v if x is not None]), "missed": sum(x is None for x in v)}
          for k, v in raw.items()}
+    for k, same in identical.items():
+        r[k]["identical"] = same
     t = Table(title=f"swarm bench faults: 3 UAVs, lockstep, {trials} trials each [ms]")
-    for col in ("fault -> what the user sees", "p50 [ms]", "max [ms]", "missed [trials]"):
+    for col in ("fault -> what the user sees", "p50 [ms]", "max [ms]", "missed [trials]", "identical [trials]"):
         t.add_column(col)
     labels = {"agent_sigkill_to_lost_s": "agent SIGKILL -> lost event",
               "agent_sigstop_to_lost_s": "agent SIGSTOP -> lost event (lease 1 s)",
               "world_sigkill_to_resumed_tick_s": "world SIGKILL -> resumed world's tick",
-              "supervisor_sigkill_to_no_child_s": "supervisor SIGKILL -> no child left"}
+              "supervisor_sigkill_to_no_child_s": "supervisor SIGKILL -> no child left",
+              "world_sigstop_2s_to_next_tick_s": "world SIGSTOP 2 s, SIGCONT -> next tick",
+              "router_sigstop_3s_to_next_tick_s": "router (swarm up) SIGSTOP 3 s, SIGCONT -> next tick",
+              "world_frozen_to_resumed_tick_s": "world SIGSTOP for good -> resumed world's tick"}
     for key, label in labels.items():
         vals = [x * 1e3 for x in raw[key] if x is not None]
         t.add_row(label, f"{r[key]['p50']:.0f}" if vals else "-", f"{max(vals):.0f}" if vals else "-",
-                  str(r[key]["missed"]))
+                  str(r[key]["missed"]), str(identical[key]) if key in identical else "-")
     console.print(t)
     if json_path is not None:
         write_json(json_path, r)

@@ -100,6 +100,7 @@ class WorldServer:
         self._republish = False  # a link or token came back: publish the current tick again
         self._resend: list[tuple[object, object]] = []  # (publisher, message) of the current tick
         self._prev_cmds: dict[int, Command] = {}  # the last tick's accepted commands
+        self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
         self.lost: set[int] = set()
         self.arrived: set[int] = set()
         self._pending_events: list[EventRow] = []
@@ -144,6 +145,7 @@ class WorldServer:
                     reason = None if self._cmds[cmd.uav_id] == cmd else "duplicate"
                 else:
                     self._cmds[cmd.uav_id] = cmd
+                    self._joining.discard(cmd.uav_id)
                     self._note_rtt(cmd)
                     self._cv.notify_all()
             else:
@@ -180,6 +182,8 @@ class WorldServer:
                     self._alive.add(uav)
                     self._last_answer[uav] = self._tick  # it answers from the next tick on
                     if uav in self.lost:
+                        # a woken agent takes the world's far-ahead ticks only once they move on
+                        self._joining.add(uav)
                         self.lost.discard(uav)
                         self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
             elif uav in self._alive and uav not in self._away:
@@ -289,7 +293,7 @@ class WorldServer:
                     self._tick = tick
                     self._prev_cmds, self._cmds = self._cmds, {}
                     # a UAV (re)joining during this tick missed its state: it answers from the next
-                    self._expected = self._alive - self.lost
+                    self._expected = self._alive - self.lost - self._joining
                     for i in self._expected:
                         self._last_answer.setdefault(i, tick - 1)
                     events = self._pending_events
