@@ -245,6 +245,26 @@ def world(
 
 @app.command()
 @user_errors
+def router(
+    run: RunOpt,
+    listen: Annotated[list[str] | None, typer.Option(help="endpoint to listen on (repeatable)")] = None,
+    auth_dir: Annotated[Path | None, typer.Option(
+        help="credentials folder with users.txt: authentication and access control on")] = None,
+    tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
+    tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+) -> None:
+    """The swarm's Zenoh router alone (python -m swarm.router); `swarm up` starts one."""
+    from swarm.router import RouterOptions, serve
+
+    _logging()
+    _watch_parent(exit_with_parent)
+    endpoints = tuple(listen or [DEFAULT_ENDPOINT])
+    raise typer.Exit(serve(RouterOptions(run, endpoints, auth_dir, _tls_files(endpoints, tls_cert, tls_key))))
+
+
+@app.command()
+@user_errors
 def agent(
     run: RunOpt,
     id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],

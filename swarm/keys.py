@@ -60,6 +60,7 @@ SCENARIO_TEMPLATE = "world/scenario"
 
 class Role(str, Enum):
     SUPERVISOR = "supervisor"
+    ROUTER = "router"
     WORLD = "world"
     UAV = "uav"
     OBSERVER = "observer"

@@ -37,6 +37,9 @@ CHILD_EXIT_S = 10.0  # after the world's end, how long agents get to exit by the
 # that sent none for this long is frozen and is killed (its restart policy may resume it).
 FROZEN_WORLD_S = 10.0
 OWN_STALL_S = 1.0  # a watch loop that overslept this much was frozen itself: no verdict on the world
+# A router process that has run this long, and that the supervisor's session has not reached
+# for this long, is frozen and is killed (it is restarted on failure).
+FROZEN_ROUTER_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,6 @@ class UpOptions:
     extra_specs: tuple[ProcSpec, ...] = ()
     chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
-    router_json5: tuple[tuple[str, str], ...] = ()
     # an observer started with the swarm (swarm/observer.py): local viewer, served, recorded
     observe: bool = False
     observe_serve: bool = False
@@ -90,6 +92,16 @@ def local_endpoint(listen: str) -> str:
     elif host in ("[::]",):
         host = "[::1]"
     return f"{proto}/{host}:{port}"
+
+
+def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
+    """The router's row: restarted on failure whatever --restart says (nothing works without it)."""
+    args = ["--run", o.run_id, "--exit-with-parent", *(a for ep in o.listen for a in ("--listen", ep))]
+    args += ["--auth-dir", str(files.folder)] if files is not None else []
+    if o.tls is not None:
+        args += ["--tls-cert", str(o.tls.certificate), "--tls-key", str(o.tls.private_key)]
+    return ProcSpec("router", "swarm.router", tuple(args), keys.Role.ROUTER, "0",
+                    restart=Restart.ON_FAILURE, max_restarts=max(3, o.max_restarts))
 
 
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
@@ -160,12 +172,10 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     created = prepare_run_dir(run_dir, o.overwrite, "--run-dir" if o.run_dir else "--run")
     t_wall0 = time.monotonic()
     files = auth_files(o, run_dir)
-    router_json5 = o.router_json5
     saved_env = os.environ.get(security.AUTH_FILE_ENV)
     try:
         if files is not None:
             security.ensure_credentials(files.folder)
-            router_json5 = (*security.router_json5(files, o.tls), *router_json5)
         elif security.reachable_from_elsewhere(o.listen):
             console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
                           "anyone who reaches it can send commands (drop --no-auth)")
@@ -174,7 +184,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
                           "machine can publish on the swarm's keys and steer the UAVs")
         if files is not None:  # the children (world, agents) authenticate as the swarm user
             os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
-        sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)
+        sup = Supervisor(o.run_id, run_dir, router_spec(o, files), local_endpoint(o.listen[0]), clock)
     except BaseException:
         _restore_env(saved_env)
         _discard(run_dir, created, keep_logs=False)
@@ -219,13 +229,13 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         console.print("interrupted: stopping every process")
     finally:
         try:
-            others = [n for n in sup.children if n not in {s.name for s in first}]
+            others = [n for n in sup.children if n not in {s.name for s in first} | {sup.router}]
             if started and not interrupted and end == _End():  # agents end by themselves after the world
                 sup.wait_exited(others, CHILD_EXIT_S)
             sup.stop(others)
             observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
-        finally:  # whatever failed above, the session closes: its threads would keep this process alive
-            sup.close()
+        finally:  # whatever failed above, the session closes (its threads would keep this process
+            sup.close()  # alive), then the router stops
             runs.unregister(o.run_id)
             _restore_env(saved_env)
             if not started and not interrupted:
@@ -315,14 +325,25 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
     last_print = -1.0
     chaos = ChaosSchedule(list(o.chaos), o.seed)
     world_pid, t_loop = None, clock.now_s()
+    router_pid, t_link = None, t_loop  # the router process we judge; when our link to it was last up
     while True:
         for line in sup.poll():
             console.print(line, highlight=False)
         now = clock.now_s()
+        stalled, linked = now - t_loop > OWN_STALL_S, sup.router_up()
+        router = sup.children[sup.router]
+        if router.pid != router_pid or linked or stalled:  # a new router is judged from its start
+            router_pid, t_link = router.pid, now
+        if router.state == "running" and now - t_link > FROZEN_ROUTER_S:
+            console.print(f"router (pid {router.pid}) unreachable for {FROZEN_ROUTER_S:.0f} s: frozen; killing it",
+                          highlight=False)
+            sup.signal(sup.router, signal.SIGKILL)
+            t_link = now
         world = sup.children["world"]
         with progress.lock:
-            if world.pid != world_pid or now - t_loop > OWN_STALL_S:  # a new world, or we were frozen
-                world_pid, progress.t_tick_s = world.pid, None  # judged from its first tick on
+            # a new world, our own stall or no router (no tick can reach us): judged afresh
+            if world.pid != world_pid or stalled or not linked:
+                world_pid, progress.t_tick_s = world.pid, None  # judged from its next tick on
             t_tick = progress.t_tick_s
         t_loop = now
         if world.state == "running" and t_tick is not None and now - t_tick > FROZEN_WORLD_S:

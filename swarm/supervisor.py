@@ -1,5 +1,6 @@
-"""The supervisor: hosts the Zenoh router, starts children from a process table, watches them,
-restarts them by policy and stops them all (SIGINT, grace, SIGTERM, SIGKILL, by process group).
+"""The supervisor: starts the Zenoh router (`swarm router`) and then children from a process
+table, watches them, restarts them by policy and stops them all (SIGINT, grace, SIGTERM,
+SIGKILL, by process group). Its own session is a client of that router, like every child's.
 
 Children are subprocesses (`python -m module args`), each in its own process group with its
 own log file; the supervisor never forks after opening Zenoh.
@@ -26,7 +27,7 @@ from swarm.runs import PROCESSES_FILE
 
 log = logging.getLogger("supervisor")
 
-ROUTER_LEASE_MS = 1000
+ROUTER_START_S = 60.0  # how long the router gets to accept the supervisor's session
 
 
 class Restart(str, Enum):
@@ -66,22 +67,39 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, run: str, run_dir: Path, listen: tuple[str, ...], clock: Clock,
-                 router_json5: tuple[tuple[str, str], ...] = ()):
+    def __init__(self, run: str, run_dir: Path, router: ProcSpec, connect: str, clock: Clock):
+        """Start the router from its row `router`, then open this supervisor's own session on
+        `connect` (raises, naming the router's last log line, if it never accepts it)."""
         self.run = run
         self.run_dir = run_dir
         self.clock = clock
-        # the lease the router announces: a frozen router is noticed by every client within about
-        # a second (they pause and reconnect) instead of Zenoh's default ten
-        self.bus = Bus(SessionConfig("router", listen=listen, lease_ms=ROUTER_LEASE_MS, extra_json5=router_json5),
-                       run, "supervisor")
-        self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.children: dict[str, Child] = {}
         self.restarts_enabled = True  # False once the run is over: nothing is restarted then
         self.record_error: RecordError | None = None  # the run folder refused a write: the run must end
         self._alive: set[tuple[keys.Role, str]] = set()
         self._cv = threading.Condition()
+        self.router = router.name
+        self.spawn(router)
+        try:
+            self.bus = self._connect(connect)
+        except BaseException:
+            self.stop()
+            raise
+        self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.bus.watch_alive(self._on_alive)
+
+    def _connect(self, connect: str) -> Bus:
+        deadline = self.clock.now_s() + ROUTER_START_S
+        while True:
+            try:
+                return Bus(SessionConfig("client", connect=(connect,), lease_ms=1000), self.run, "supervisor")
+            except SwarmError:
+                child = self.children[self.router]
+                if child.proc.poll() is not None:  # it said why (a port in use, a bad endpoint)
+                    raise SwarmError(self.log_tail(self.router).removeprefix("error: ")) from None
+                if self.clock.now_s() > deadline:
+                    raise
+                self.clock.sleep_s(0.1)
 
     def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
         with self._cv:
@@ -230,5 +248,11 @@ class Supervisor:
         except RecordError as exc:  # the caller ends the run and reports it; stopping goes on
             self.record_error = self.record_error or exc
 
+    def router_up(self) -> bool:
+        """Whether this supervisor's session has the router now."""
+        return self.bus.connected_to_router()
+
     def close(self) -> None:
+        """Close this session, then stop the router: last, so the others could still talk."""
         self.bus.close()
+        self.stop([self.router])

@@ -135,7 +135,7 @@ def test_children_exit_by_themselves_when_the_supervisor_is_killed(procs, endpoi
     up = procs.swarm("up", "--n", "3", "--run-dir", str(d), "--listen", endpoint, log=tmp_path / "up.log")
     assert wait_until(lambda: _rows_so_far(d) > 5, 60), (tmp_path / "up.log").read_text()
     children = [p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"][1:]]
-    assert len(children) == 4
+    assert len(children) == 5  # the router, the world and three agents
     os.kill(up.pid, signal.SIGKILL)  # the supervisor alone, not its group
     t0 = time.monotonic()
     gone = wait_until(lambda: not any(pid_alive(p) for p in children), 15)

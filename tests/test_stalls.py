@@ -1,6 +1,7 @@
-"""Stalls: the router (the `swarm up` supervisor), the world or an observer frozen (SIGSTOP) for
-seconds, past the Zenoh lease of 1 s, then woken. The lockstep record is the untouched run's to
-the last bit, and no UAV is reported lost, restarted or silent for it."""
+"""Stalls: the router (`swarm router`, a child of `swarm up`), the world or an observer frozen
+(SIGSTOP) for seconds, past the Zenoh lease of 1 s, then woken; a router frozen for good, which
+`swarm up` kills and starts again. The lockstep record is the untouched run's to the last bit,
+and no UAV is reported lost, restarted or silent for it."""
 
 from __future__ import annotations
 
@@ -31,9 +32,19 @@ def _same_as_untouched(s, swarm_evaluator) -> None:
 def test_a_router_frozen_for_three_seconds_leaves_the_run_unchanged(swarm, swarm_evaluator):
     s = swarm(n=3, scenario="open", planner="oapf")
     s.wait_tick(40, timeout=120)
-    _freeze(s, "supervisor", 3.0)                      # the router lives in `swarm up`
+    _freeze(s, "router", 3.0)
     _same_as_untouched(s, swarm_evaluator)
     assert "router link lost" in s.log("world") and "router link back" in s.log("world")
+
+
+def test_a_router_frozen_for_good_is_killed_restarted_and_the_run_unchanged(swarm, swarm_evaluator):
+    s = swarm(n=3, scenario="open", planner="oapf")
+    s.wait_tick(40, timeout=120)
+    old = s.kill("router", signal="STOP")              # never woken: swarm up must notice
+    _same_as_untouched(s, swarm_evaluator)
+    assert "unreachable for 5 s: frozen; killing it" in s.log("supervisor")
+    router = next(p for p in s.summary()["processes"] if p["name"] == "router")
+    assert router["restarts"] == 1 and router["pid"] != old
 
 
 def test_a_frozen_observer_leaves_the_run_unchanged(swarm, swarm_evaluator, tmp_path):

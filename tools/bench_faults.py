@@ -4,7 +4,7 @@ swarms (3 UAVs, open scenario, lockstep) with real signals.
 Each figure is the wall time from the signal to what a user sees in the run record or the
 process table: the `lost` event of a SIGKILLed or SIGSTOPped agent, the first new tick of a
 world resumed from its checkpoint, every child gone after the supervisor is SIGKILLed. Stalls
-(the world frozen 2 s, the router frozen 3 s, the world frozen for good) are timed from the
+(the world frozen 2 s, the router frozen 3 s, the world or the router frozen for good) are timed from the
 SIGCONT (or the SIGSTOP) to the first new tick in the record, and each such run is flown to its
 end and compared with the in-process evaluator: `identical` counts records equal to the last bit.
 """
@@ -73,7 +73,8 @@ def _pid(run_dir: Path, name: str) -> int:
     return next(p["pid"] for p in table["processes"] if p["name"] == name)
 
 
-STALLS = ("world_sigstop_2s_to_next_tick_s", "router_sigstop_3s_to_next_tick_s", "world_frozen_to_resumed_tick_s")
+STALLS = ("world_sigstop_2s_to_next_tick_s", "router_sigstop_3s_to_next_tick_s", "world_frozen_to_resumed_tick_s",
+          "router_frozen_to_next_tick_s")
 
 
 def _identical(run_dir: Path) -> bool:
@@ -83,12 +84,12 @@ def _identical(run_dir: Path) -> bool:
 
 
 def _stall(work: Path, name: str, target: str, stop_s: float | None) -> tuple[float | None, bool]:
-    """Freeze `target` (world or supervisor, the router's process) for `stop_s` seconds (None: for
-    good); seconds from the SIGCONT (or the SIGSTOP) to the next new tick, and whether the run,
-    flown to its end, equals the untouched one."""
+    """Freeze `target` (world or router) for `stop_s` seconds (None: for good); seconds from the
+    SIGCONT (or the SIGSTOP) to the next new tick, and whether the run, flown to its end, equals
+    the untouched one."""
     p, d = _start(work, name, "--until-done", "--restart", "on-failure")
     try:
-        pid = p.pid if target == "supervisor" else _pid(d, target)
+        pid = _pid(d, target)
         rows = _rows(d)
         os.killpg(pid, signal.SIGSTOP)
         if stop_s is not None:
@@ -108,7 +109,7 @@ def measure(work: Path, trials: int) -> tuple[dict, dict]:
                                    **{k: [] for k in STALLS}}
     identical = {k: 0 for k in STALLS}
     for k in range(trials):
-        for key, target, stop_s in zip(STALLS, ("world", "supervisor", "world"), (2.0, 3.0, None)):
+        for key, target, stop_s in zip(STALLS, ("world", "router", "world", "router"), (2.0, 3.0, None, None)):
             took, same = _stall(work, f"{key.split('_')[0]}{k}{stop_s}", target, stop_s)
             out[key].append(took)
             identical[key] += same
@@ -160,8 +161,9 @@ def run(json_path: Path | None, trials: int = 3) -> dict:
               "world_sigkill_to_resumed_tick_s": "world SIGKILL -> resumed world's tick",
               "supervisor_sigkill_to_no_child_s": "supervisor SIGKILL -> no child left",
               "world_sigstop_2s_to_next_tick_s": "world SIGSTOP 2 s, SIGCONT -> next tick",
-              "router_sigstop_3s_to_next_tick_s": "router (swarm up) SIGSTOP 3 s, SIGCONT -> next tick",
-              "world_frozen_to_resumed_tick_s": "world SIGSTOP for good -> resumed world's tick"}
+              "router_sigstop_3s_to_next_tick_s": "router SIGSTOP 3 s, SIGCONT -> next tick",
+              "world_frozen_to_resumed_tick_s": "world SIGSTOP for good -> resumed world's tick",
+              "router_frozen_to_next_tick_s": "router SIGSTOP for good -> tick via the restarted router"}
     for key, label in labels.items():
         vals = [x * 1e3 for x in raw[key] if x is not None]
         t.add_row(label, f"{r[key]['p50']:.0f}" if vals else "-", f"{max(vals):.0f}" if vals else "-",
