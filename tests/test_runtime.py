@@ -32,9 +32,9 @@ def test_swarm_up_flies_the_open_scenario_with_real_processes(procs, endpoint, t
     assert s["arrived"] == [0, 1, 2, 3, 4]
     assert s["collisions"] == {"obstacle": 0, "uav": 0}
     names = [p["name"] for p in s["processes"]]
-    assert names == ["supervisor", "world", "uav-0", "uav-1", "uav-2", "uav-3", "uav-4"]
+    assert names == ["supervisor", "router", "world", "uav-0", "uav-1", "uav-2", "uav-3", "uav-4"]
     pids = [p["pid"] for p in s["processes"]]
-    assert len(set(pids)) == 7
+    assert len(set(pids)) == 8
     assert all(not pid_alive(p) for p in pids[1:]), "a child outlived swarm up"
     assert all(p["exit_code"] == 0 for p in s["processes"][1:]), s["processes"]
     for key in ("run_id", "scenario", "planner", "clock", "n", "min_separation_m", "min_clearance_m",
