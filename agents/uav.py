@@ -20,6 +20,7 @@ It never reads another UAV's ground truth from the world. `python -m agents.uav 
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ class AgentOptions:
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
 
 
+STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the end of a run
 MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
 
 
@@ -65,6 +67,7 @@ class _Inbox:
         self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
         self.over = False  # the world said the run has ended
+        self.nbr_samples = 0  # neighbour states received (fan-in, for `swarm bench scale`)
         self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
 
     def _own_tick(self) -> int | None:
@@ -119,6 +122,7 @@ class _Inbox:
 
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
+            self.nbr_samples += 1
             per = self.nbr.setdefault(msg.uav_id, {})
             per[msg.header.tick] = msg
             own = self._own_tick()
@@ -164,7 +168,8 @@ class Agent:
             return
         wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
-            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour, cx=c[0], cy=c[1])
+            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
+                                                    remote_only=True, cx=c[0], cy=c[1])
             self._cell_since[c] = self._steps
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
@@ -298,6 +303,7 @@ class Agent:
             self.step(state, cam)
 
     def close(self) -> None:
+        log.info("%s %s", STATS_PREFIX, json.dumps({"steps": self._steps, "nbr_samples": self.inbox.nbr_samples}))
         if self.bus.rejections.total:
             log.info("refused %d messages: %s", self.bus.rejections.total, self.bus.rejections.snapshot())
         self.bus.close()

@@ -1,6 +1,7 @@
-"""The supervisor: starts the Zenoh router (`swarm router`) and then children from a process
-table, watches them, restarts them by policy and stops them all (SIGINT, grace, SIGTERM,
-SIGKILL, by process group). Its own session is a client of that router, like every child's.
+"""The supervisor: starts the Zenoh router (`swarm router`, for `swarm up`; `swarm join` hosts
+its router in this process instead) and then children from a process table, watches them,
+restarts them by policy and stops them all (SIGINT, grace, SIGTERM, SIGKILL, by process group).
+With a router process its own session is a client of that router, like every child's.
 
 Children are subprocesses (`python -m module args`), each in its own process group with its
 own log file; the supervisor never forks after opening Zenoh.
@@ -28,6 +29,7 @@ from swarm.runs import PROCESSES_FILE
 log = logging.getLogger("supervisor")
 
 ROUTER_START_S = 60.0  # how long the router gets to accept the supervisor's session
+ROUTER_LEASE_MS = 1000  # announced by a router in this process: clients notice its freeze within a second
 
 
 class Restart(str, Enum):
@@ -67,9 +69,11 @@ class Child:
 
 
 class Supervisor:
-    def __init__(self, run: str, run_dir: Path, router: ProcSpec, connect: str, clock: Clock):
-        """Start the router from its row `router`, then open this supervisor's own session on
-        `connect` (raises, naming the router's last log line, if it never accepts it)."""
+    def __init__(self, run: str, run_dir: Path, listen: tuple[str, ...], clock: Clock,
+                 router_json5: tuple[tuple[str, str], ...] = (), router: ProcSpec | None = None):
+        """With `router`, start the router from that row, then open this supervisor's session
+        as its client on `listen[0]` (raises, naming the router's last log line, if it never
+        accepts it); without, open a router session here on `listen` with `router_json5`."""
         self.run = run
         self.run_dir = run_dir
         self.clock = clock
@@ -78,13 +82,17 @@ class Supervisor:
         self.record_error: RecordError | None = None  # the run folder refused a write: the run must end
         self._alive: set[tuple[keys.Role, str]] = set()
         self._cv = threading.Condition()
-        self.router = router.name
-        self.spawn(router)
-        try:
-            self.bus = self._connect(connect)
-        except BaseException:
-            self.stop()
-            raise
+        self.router = router.name if router is not None else None
+        if router is None:
+            self.bus = Bus(SessionConfig("router", listen=listen, lease_ms=ROUTER_LEASE_MS,
+                                         extra_json5=router_json5), run, "supervisor")
+        else:
+            self.spawn(router)
+            try:
+                self.bus = self._connect(listen[0])
+            except BaseException:
+                self.stop()
+                raise
         self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.bus.watch_alive(self._on_alive)
 
@@ -253,6 +261,7 @@ class Supervisor:
         return self.bus.connected_to_router()
 
     def close(self) -> None:
-        """Close this session, then stop the router: last, so the others could still talk."""
+        """Close this session, then stop the router process: last, so the others could still talk."""
         self.bus.close()
-        self.stop([self.router])
+        if self.router is not None:
+            self.stop([self.router])

@@ -19,7 +19,7 @@ import pytest
 from conftest import ROOT, free_port, wait_until
 
 from swarm import metrics, security
-from swarm.errors import ConfigError
+from swarm.errors import ConfigError, ExitCode
 from swarm.messages import Header, UavState
 from swarm.record import read_ticks
 
@@ -28,6 +28,7 @@ observer = pytest.importorskip("swarm.observer")
 
 N = 3
 RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm up` says so
 
 
 # --- reading recordings -------------------------------------------------------------------
@@ -45,6 +46,26 @@ def read_rrd(path: Path) -> tuple[Counter, Counter, dict[str, set[str]], dict[st
         if "tick" in batch.schema.names:
             ticks.setdefault(ch.entity_path, []).extend(batch.column("tick").to_pylist())
     return rows, static, timelines, ticks
+
+
+def text_rows(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
+    """(tick, text) of every temporal row of `entity`, in tick order."""
+    out = []
+    for ch in rr_chunk.RrdReader(path).stream():
+        if ch.entity_path == entity and not ch.is_static:
+            b = ch.to_record_batch()
+            out += zip(b.column("tick").to_pylist(), (t[0] for t in b.column(column).to_pylist()))
+    return sorted(out, key=lambda row: row[0])
+
+
+def event_rows(path: Path) -> list[tuple[int, str]]:
+    return text_rows(path, "/events", "TextLog:text")
+
+
+def verify_rrd(path: Path) -> subprocess.CompletedProcess:
+    """`rerun rrd verify` (footer included) on `path`."""
+    return subprocess.run([observer.rerun_executable(), "rrd", "verify", str(path)], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, **observer.RERUN_PRIVACY_ENV})
 
 
 def picks(times: list[float], hz: float) -> int:
@@ -100,14 +121,50 @@ def test_tick_metrics_match_the_batch_metrics():
     assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
 
 
+def test_clearance_and_speed_per_tick():
+    from swarm.scenario import Obstacle
+
+    ob = Obstacle("cylinder", 10.0, 0.0, 8.0, radius_m=1.5)
+    tm = observer.TickMetrics((ob,))
+    a = UavState(Header("r", "world", 0, 0, 0.0), 0, (6.0, 0.0, 3.0), (1.2, 1.6, 0.0), 0.0, (0.0, 0.0), (45.0, 0.0))
+    b = UavState(Header("r", "world", 0, 0, 0.0), 1, (10.0, 4.0, 3.0), (0.0, 0.0, 0.0), 0.0, (0.0, 4.0), (45.0, 4.0))
+    out = tm.update({0: a, 1: b})
+    assert out["min_clearance_m"] == pytest.approx(2.5)  # uav 1: 4 m from the axis, radius 1.5
+    assert tm.speed_mps == {0: pytest.approx(2.0), 1: 0.0}
+    assert "min_clearance_m" not in observer.TickMetrics().update({0: a})  # no obstacles known
+
+
+def test_summary_says_setup_result_and_colours():
+    info = observer.RunInfo("r1", scenario="paper", n_obstacles=5, planner="oapf", ids=(0, 1),
+                            meta={"planner": "tapf", "n": 2, "clock": "lockstep", "seed": 3,
+                                  "planner_sets": ["k_rep=300"], "world_sets": ["v_max_mps=1.5"]})
+    text = observer.summary_markdown(info)
+    assert "running" in text and "tapf" in text and "`k_rep=300`, `v_max_mps=1.5`" in text
+    assert "uav 0 blue, uav 1 orange" in text and "paper (5 obstacles)" in text and "safety" not in text
+    info.result = {"tick": 240, "t_sim": 24.0, "arrived": (0, 1), "lost": (), "collisions": 0,
+                   "min_separation_m": 2.5, "min_clearance_m": 1.25}
+    assert "success at tick 240" in observer.summary_markdown(info)
+    info.result = {**info.result, "lost": (1,)}
+    assert "failure" in observer.summary_markdown(info)
+
+
+def test_eye_frames_the_scene_from_above_and_south():
+    bounds = observer.scene_bounds([(0.0, 0.0), (45.0, 4.0)])
+    assert bounds == (0.0, 0.0, 45.0, 4.0)
+    eye, target = observer.eye_for(bounds, 3.0)
+    assert target == (22.5, 2.0, 0.0) and eye[1] < 0.0 and eye[2] > 3.0
+    r = observer.ring(1.0, 2.0, 3.0, 0.5)
+    assert np.allclose(np.hypot(r[:, 0] - 1.0, r[:, 1] - 2.0), 0.5) and np.allclose(r[0], r[-1])
+
+
 def test_options_need_a_sink():
     with pytest.raises(ConfigError, match="sink"):
         observer.ObserveOptions(run="r")
 
 
 def test_default_blueprint_builds():
-    bp = observer.default_blueprint((0, 1, 2))
-    assert bp is not None
+    assert observer.default_blueprint((0, 1, 2)) is not None
+    assert observer.default_blueprint((0, 1, 2), ((0.0, -20.0, 15.0), (20.0, 0.0, 0.0))) is not None
 
 
 # --- security (plain data) ------------------------------------------------------------------
@@ -122,7 +179,8 @@ def test_credentials_are_private_and_reused(tmp_path):
     again = security.ensure_credentials(tmp_path / "auth")
     assert security.read_credentials(again.credentials("observer")) == cred
     assert files.dictionary.read_text().splitlines() == [
-        f"swarm:{security.read_credentials(files.credentials('swarm')).password}", f"observer:{cred.password}"]
+        f"swarm:{security.read_credentials(files.credentials('swarm')).password}", f"observer:{cred.password}",
+        f"agent:{security.read_credentials(files.credentials('agent')).password}"]
     (tmp_path / "bad.cred").write_text("no colon here\n")
     with pytest.raises(ConfigError, match="user:password"):
         security.read_credentials(tmp_path / "bad.cred")
@@ -157,7 +215,7 @@ def up(procs, run_dir: Path, endpoint: str, *extra: str, n: int = N, run: str | 
     if run:
         args += ["--run", run]
     out = procs.run(*args)
-    assert out.returncode == 0, out.stdout[-3000:]
+    assert out.returncode == COLLIDED, out.stdout[-3000:]
     return out
 
 
@@ -178,7 +236,8 @@ def reference(tmp_path_factory):
 @pytest.mark.slow
 def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
     rrd = tmp_path / "run.rrd"
-    up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    out = up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    assert f"rerun {rrd.resolve()}" in out.stdout.replace("\n", ""), out.stdout[-2000:]  # how to open it
     ticks = read_ticks(tmp_path / "run")
     published = ticks[:-1]  # the last row is the final state, recorded but not published
     times = [r.t_sim for r in published]
@@ -186,7 +245,7 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
 
     for i in range(N):
         base = f"/world/uav/{i}"
-        assert rows[base] == len(published), base  # one position per published tick
+        assert rows[base] == rows[f"{base}/body"] == len(published), base  # one pose per published tick
         assert sorted(tick_values[base]) == [r.tick for r in published]  # stamped with the message's tick
         # debug travels on the info lane, which Zenoh may thin under load: at most one per tick
         assert 0 < rows[f"{base}/forces"] <= len(published)
@@ -194,17 +253,36 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
         assert rows[f"{base}/trail"] == picks(times, 1.0) - 1  # a line needs two samples
         assert static[f"{base}/target"] == 1 and static[f"{base}/camera"] == 1  # slot, pinhole
         assert rows[f"/metrics/risk/{i}"] == rows[f"{base}/forces"]
-    for series in ("/metrics/min_separation_m", "/metrics/formation_error_m", "/metrics/path_length_m",
-                   "/metrics/heading_changes"):
+    for series in ("/metrics/min_separation_m", "/metrics/min_clearance_m", "/metrics/formation_error_m",
+                   "/metrics/path_length_m", "/metrics/heading_changes", "/metrics/speed_mps",
+                   "/metrics/limits/separation_m"):
         assert rows[series] == len(published), series
     assert static["/world/obstacles/cylinders"] == 1
     assert static["/world"] >= 2  # view coordinates, annotation context
     events = [e for r in ticks for e in r.events]
     assert any(e.kind == "collision" for e in events)  # straight through the paper's obstacles
-    assert 0 < rows["/events"] <= len(events) + 1  # the world's events and "finished" (info lane)
+    summaries = text_rows(rrd, "/summary", "TextDocument:text")
+    assert len(summaries) == 2 and "**result:** running" in summaries[0][1]
+    last = summaries[-1][1]  # from the run meta swarm up serves, and the world's final status
+    assert "**result:** failure" in last and "**planner** straight" in last and f"**UAVs** {N}" in last, last
+    logged = event_rows(rrd)
+    assert logged[0][1].startswith("start: ")
+    collisions = [(t, text) for t, text in logged if ": collision" in text]
+    assert 0 < len(collisions) <= len([e for e in events if e.kind == "collision"])
+    # a step's outcome is stamped with the tick it leads to: the record's row holding it, + 1
+    in_record = {f"uav {e.uav_id}: collision ({e.detail}) @ {r.tick + 1}" for r in ticks for e in r.events
+                 if e.kind == "collision"}
+    for t, text in collisions:
+        assert f"{text} @ {t}" in in_record
     # simulated time only: no wall-clock timeline anywhere
     assert set().union(*timelines.values()) == {"tick", "sim_time"}
     assert rr_chunk.RrdReader(rrd).blueprints(), "the default blueprint is in the file"
+    # stopped by the supervisor at the end, the observer still finished its file and exited 0
+    res = verify_rrd(rrd)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert not rrd.with_name(rrd.name + ".compacting").exists()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"] if p["name"] == "observer"] == [0]
     # the observer changed nothing: same trajectories as without it
     traj = trajectories(tmp_path / "run")
     assert traj.keys() == reference.keys()
@@ -227,12 +305,53 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
                       60), (tmp_path / "observer.log").read_text()
     os.killpg(obs.pid, signal.SIGKILL)
     obs.wait(10)
-    assert swarm.wait(240) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["arrived"] == list(range(N))
     traj = trajectories(tmp_path / "run")
     for i in reference:
         np.testing.assert_array_equal(traj[i], reference[i])
+
+
+@pytest.mark.slow
+def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
+    """Two observers started before the swarm: one gets SIGTERM while it still waits for the
+    router; the other SIGINT once it holds part of the run, then SIGINT and SIGTERM every few
+    ms until it exits (through its compaction). Each file passes `rerun rrd verify`, no
+    `.compacting` file stays, and both exit 0. (Without --until-done an observer outlives the
+    run, so the signals never race with the run's end.)"""
+    run = "stop-anytime"
+    early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
+    obs = {rrd: procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--run", run,
+                             "--save", str(rrd), "--wait", "120"], log=rrd.with_suffix(".log"))
+           for rrd in (early, storm)}
+    assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()  # the sinks open first
+    obs[early].send_signal(signal.SIGTERM)
+    assert obs[early].wait(60) == 0, early.with_suffix(".log").read_text()
+    swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
+                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
+    assert wait_until(lambda: storm.exists() and storm.stat().st_size > 100_000, 180), \
+        storm.with_suffix(".log").read_text() + (tmp_path / "up.log").read_text()[-2000:]
+    p = obs[storm]
+    p.send_signal(signal.SIGINT)
+    during_compaction = 0
+    while p.poll() is None:
+        during_compaction += storm.with_name(storm.name + ".compacting").exists()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                p.send_signal(sig)
+            except ProcessLookupError:
+                break
+            wait_until(lambda: p.poll() is not None, 0.003, step_s=0.001)
+    for rrd, proc in obs.items():
+        assert proc.wait(30) == 0, rrd.with_suffix(".log").read_text()
+        res = verify_rrd(rrd)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert not rrd.with_name(rrd.name + ".compacting").exists()
+    assert during_compaction > 0, "no signal reached the observer while it compacted: the test missed its moment"
+    rows = read_rrd(storm)[0]
+    assert all(rows[f"/world/uav/{i}"] > 0 for i in range(N)), rows
+    assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
 
 
 @pytest.mark.slow
