@@ -41,7 +41,7 @@ def test_leaving_the_block_by_an_exception_stops_every_process_and_frees_the_por
     with pytest.raises(KeyError), s:
         s.wait_tick(5, timeout=120)
         table = s.ps()
-        assert [p["name"] for p in table] == ["supervisor", "world", "uav-0", "uav-1"]
+        assert [p["name"] for p in table] == ["supervisor", "router", "world", "uav-0", "uav-1"]
         assert all(p["state"] == "running" for p in table)
         pids = [p["pid"] for p in table]
         raise KeyError("the test failed here")
