@@ -34,12 +34,13 @@ _PRIORITY = {
     Prio.FRAME: zenoh.Priority.DATA,
     Prio.INFO: zenoh.Priority.DATA_LOW,
 }
-# Control and frames block rather than drop (a frame an agent misses costs a barrier timeout
-# before the world sends the tick again; DROP lost frames of a 64 KB camera message on a loaded
-# machine every few ticks); info may be dropped. A frozen subscriber is cut off by its lease.
+# Control traffic blocks rather than drop. Frames and info may be dropped where a queue is full,
+# so a subscriber that stops reading (a frozen or slow observer) never holds the router and the
+# world back (with BLOCK, a frozen observer made the world lose its router link); a frame an
+# agent misses is sent again with its tick 0.5 s later (world/server.py).
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
-    Prio.FRAME: zenoh.CongestionControl.BLOCK,
+    Prio.FRAME: zenoh.CongestionControl.DROP,
     Prio.INFO: zenoh.CongestionControl.DROP,
 }
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}

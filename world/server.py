@@ -2,9 +2,9 @@
 
 Lockstep (default): for tick k it publishes the tick, then every UAV's state and camera, then
 waits for a command stamped k from every live UAV (a liveliness token and not lost), however
-long, then steps. A UAV that has not answered within the barrier timeout is reported `silent`
-and the tick is published again (agents that answered re-send their command), so a command lost
-in flight costs one timeout, never a divergence. Realtime: it steps at a fixed rate with each
+long, then steps. A tick not answered by all within 0.5 s is published again, every 0.5 s
+(agents that answered re-send their command), so a sample lost in flight costs time, never a
+divergence; a UAV that has not answered within the barrier timeout is reported `silent`. Realtime: it steps at a fixed rate with each
 UAV's newest command; a command older than `stale_ticks` makes that UAV brake and hold.
 
 Its own router link is told from an agent's death: every token vanishes with the link (the
@@ -75,6 +75,8 @@ class WorldOptions:
     settle_s: float = 3.0  # a token vanishing this close to a link loss, return or stall went with the link
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
+    republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
+    republish_after_s: float = 0.5  # lockstep: a tick still unanswered this long is sent again
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -97,7 +99,9 @@ class WorldServer:
         self._away: dict[int, float] = {}  # gone with a link loss: waited for until this time [s]
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
-        self._republish = False  # a link or token came back: publish the current tick again
+        # a link or token came back: publish the current tick again at this time [s], once the
+        # returning clients have declared their subscriptions again
+        self._republish_at: float | None = None
         self._resend: list[tuple[object, object]] = []  # (publisher, message) of the current tick
         self._prev_cmds: dict[int, Command] = {}  # the last tick's accepted commands
         self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
@@ -177,7 +181,7 @@ class WorldServer:
             if alive:
                 self._gone.pop(uav, None)
                 if self._away.pop(uav, None) is not None or uav in self._alive:
-                    self._republish = True  # back after a link loss: it may have missed the tick
+                    self._republish_soon()  # back after a link loss: it may have missed the tick
                 else:
                     self._alive.add(uav)
                     self._last_answer[uav] = self._tick  # it answers from the next tick on
@@ -199,12 +203,17 @@ class WorldServer:
             self._link_event_s = now
             for uav in self._away:  # waited for from the link's return on
                 self._away[uav] = now + self.o.rejoin_s if up else math.inf
-            self._republish = self._republish or up
+            if up:
+                self._republish_soon()
             self._cv.notify_all()
         if up:
             log.info("router link back; publishing tick %d again", self._tick)
         else:
             log.warning("router link lost at tick %d; waiting for it (no UAV is marked lost for it)", self._tick)
+
+    def _republish_soon(self) -> None:
+        """(With the lock held.) Publish the tick again `republish_delay_s` from now."""
+        self._republish_at = self.clock.now_s() + self.o.republish_delay_s
 
     def _judge_tokens(self) -> None:
         """Decide vanished tokens (call with the lock held): a token gone without a link event
@@ -289,7 +298,7 @@ class WorldServer:
                 t0 = self.clock.now_s()
                 with self._cv:
                     self._judge_tokens()
-                    self._republish = False  # the tick is published now
+                    self._republish_at = None  # the tick is published now
                     self._tick = tick
                     self._prev_cmds, self._cmds = self._cmds, {}
                     # a UAV (re)joining during this tick missed its state: it answers from the next
@@ -402,7 +411,7 @@ class WorldServer:
         # Wait for every expected UAV whose token lives, however long. Silence is counted from
         # the tick's start or the last link event; the link down, it is not counted at all.
         silent: list[EventRow] = []
-        t_mark = self.clock.now_s()
+        t_mark = t_sent = self.clock.now_s()
         slice_s = 0.1
         while True:
             with self._cv:
@@ -416,7 +425,8 @@ class WorldServer:
                     self._silent -= set(self._cmds)
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
                 t_mark = now if self._link_down else max(t_mark, self._link_event_s)
-                again = self._republish and not self._link_down
+                again = not self._link_down and (now - t_sent >= self.o.republish_after_s or (
+                    self._republish_at is not None and now >= self._republish_at))
                 loud: list[int] = []
                 if now - t_mark >= self.o.barrier_timeout_s:
                     loud = [i for i in waiting if i not in self._away and i not in self._silent]
@@ -426,14 +436,14 @@ class WorldServer:
                                     "publishing the tick again", tick, loud, self.o.barrier_timeout_s)
                     again, t_mark = True, now
                 if again:
-                    self._republish = False
+                    self._republish_at, t_sent = None, now
                 else:
                     t0 = self.clock.now_s()
                     self._cv.wait(min(slice_s, max(0.0, t_mark + self.o.barrier_timeout_s - now)))
                     if self.clock.now_s() - t0 > slice_s + self.o.stall_s:  # this process was frozen
                         log.warning("tick %d: this world was stalled for %.1f s", tick, self.clock.now_s() - t0)
                         self._link_event_s = self.clock.now_s()
-                        self._republish = True
+                        self._republish_soon()
             for i in loud:
                 silent.append(EventRow(EventKind.SILENT.value, i, f"no command for tick {tick} "
                                        f"within {self.o.barrier_timeout_s:.1f} s"))
