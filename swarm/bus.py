@@ -34,12 +34,16 @@ _PRIORITY = {
     Prio.FRAME: zenoh.Priority.DATA,
     Prio.INFO: zenoh.Priority.DATA_LOW,
 }
-# Control and frames must not be dropped in lockstep (a lost frame stalls a tick); info may be.
+# Control traffic blocks rather than drop. Frames and info may be dropped where a queue is full,
+# so a subscriber that stops reading (a frozen or slow observer) never holds the router and the
+# world back (with BLOCK, a frozen observer made the world lose its router link); a frame an
+# agent misses is sent again with its tick 0.5 s later (world/server.py).
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
-    Prio.FRAME: zenoh.CongestionControl.BLOCK,
+    Prio.FRAME: zenoh.CongestionControl.DROP,
     Prio.INFO: zenoh.CongestionControl.DROP,
 }
+_RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,8 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     if cfg.lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
+    if cfg.mode == "client":  # a lost router link is retried every 0.1-1 s, not 1-4 s
+        conf.insert_json5("connect/retry", json.dumps(_RECONNECT))
     cred = _credentials(cfg)
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
@@ -109,8 +115,8 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         if "Unable to connect" in text:
             raise BusError(
                 f"no Zenoh router answers at {', '.join(cfg.connect)}; start `swarm up` first "
-                "or pass --connect with the router's endpoint (a router open to other machines "
-                "also wants credentials: --auth-file)"
+                "or pass --connect with the router's endpoint (a `swarm up` router also wants the "
+                "run's credentials: --auth-file runs/<run>/auth/observer.cred, or $SWARM_AUTH_FILE)"
             ) from None
         raise BusError(f"cannot open a Zenoh session ({_short(exc)})") from None
 
@@ -221,6 +227,11 @@ class Bus:
         pub = Publisher(self, topic, keys.key(topic, self.run, **fields))
         self._closables.append(pub)
         return pub
+
+    def put(self, topic: Topic, msg: Any, **fields: object) -> None:
+        """One sample on `topic` without a declared publisher (a re-send on a key left behind)."""
+        self.session.put(keys.key(topic, self.run, **fields), codec.encode(msg),
+                         priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio])
 
     def raw_publisher(self, key_expr: str) -> Any:
         """A publisher of undecoded bytes on the control lane (benchmarks, fault injection)."""

@@ -161,8 +161,8 @@ def up(
         help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
     record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
     auth: Annotated[bool | None, typer.Option(
-        "--auth/--no-auth", help="Zenoh user/password and access control (default: on when a "
-        "--listen endpoint is reachable from other machines)")] = None,
+        "--auth/--no-auth", help="Zenoh user/password and access control, per-run credentials in "
+        "<run dir>/auth (default: on, on loopback too; --no-auth warns)")] = None,
     auth_dir: Annotated[Path | None, typer.Option(
         help="credentials folder, reused if present (default <run dir>/auth)")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
@@ -303,6 +303,26 @@ def world(
         start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
     raise typer.Exit(serve(opts))
+
+
+@app.command()
+@user_errors
+def router(
+    run: RunOpt,
+    listen: Annotated[list[str] | None, typer.Option(help="endpoint to listen on (repeatable)")] = None,
+    auth_dir: Annotated[Path | None, typer.Option(
+        help="credentials folder with users.txt: authentication and access control on")] = None,
+    tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
+    tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+) -> None:
+    """The swarm's Zenoh router alone (python -m swarm.router); `swarm up` starts one."""
+    from swarm.router import RouterOptions, serve
+
+    _logging()
+    _watch_parent(exit_with_parent)
+    endpoints = tuple(listen or [DEFAULT_ENDPOINT])
+    raise typer.Exit(serve(RouterOptions(run, endpoints, auth_dir, _tls_files(endpoints, tls_cert, tls_key))))
 
 
 @app.command()

@@ -61,6 +61,7 @@ META_TEMPLATE = "run/meta"
 
 class Role(str, Enum):
     SUPERVISOR = "supervisor"
+    ROUTER = "router"
     WORLD = "world"
     UAV = "uav"
     OBSERVER = "observer"

@@ -7,6 +7,7 @@ import json
 import logging
 import os
 import shutil
+import signal
 import socket
 import threading
 import time
@@ -23,6 +24,7 @@ from swarm.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.chaos import ChaosRule, ChaosSchedule
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams, apply_overrides
+from swarm.errors import RecordError
 from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
@@ -32,6 +34,13 @@ log = logging.getLogger("swarm")
 
 OBSERVER_GRACE_S = 60.0  # an observer stopped at the end still writes and compacts its .rrd
 CHILD_EXIT_S = 10.0  # after the world's end, how long agents get to exit by themselves
+# A live world sends a tick message at least every barrier timeout (2 s), waiting or not: one
+# that sent none for this long is frozen and is killed (its restart policy may resume it).
+FROZEN_WORLD_S = 10.0
+OWN_STALL_S = 1.0  # a watch loop that overslept this much was frozen itself: no verdict on the world
+# A router process that has run this long, and that the supervisor's session has not reached
+# for this long, is frozen and is killed (it is restarted on failure).
+FROZEN_ROUTER_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -56,13 +65,12 @@ class UpOptions:
     extra_specs: tuple[ProcSpec, ...] = ()
     chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
-    router_json5: tuple[tuple[str, str], ...] = ()
     # an observer started with the swarm (swarm/observer.py): local viewer, served, recorded
     observe: bool = False
     observe_serve: bool = False
     record: Path | None = None
-    # router authentication and access control (swarm/security.py); None: on when any listen
-    # endpoint is reachable from other machines
+    # router authentication and access control (swarm/security.py); None: on (also on loopback:
+    # any local process could otherwise publish commands)
     auth: bool | None = None
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
@@ -80,7 +88,7 @@ class UpOptions:
 
     @property
     def auth_on(self) -> bool:
-        return security.reachable_from_elsewhere(self.listen) if self.auth is None else self.auth
+        return True if self.auth is None else self.auth
 
 
 def new_run_id(scenario_name: str) -> str:
@@ -96,6 +104,16 @@ def local_endpoint(listen: str) -> str:
     elif host in ("[::]",):
         host = "[::1]"
     return f"{proto}/{host}:{port}"
+
+
+def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
+    """The router's row: restarted on failure whatever --restart says (nothing works without it)."""
+    args = ["--run", o.run_id, "--exit-with-parent", *(a for ep in o.listen for a in ("--listen", ep))]
+    args += ["--auth-dir", str(files.folder)] if files is not None else []
+    if o.tls is not None:
+        args += ["--tls-cert", str(o.tls.certificate), "--tls-key", str(o.tls.private_key)]
+    return ProcSpec("router", "swarm.router", tuple(args), keys.Role.ROUTER, "0",
+                    restart=Restart.ON_FAILURE, max_restarts=max(3, o.max_restarts))
 
 
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
@@ -141,10 +159,12 @@ def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
 class _Progress:
     """The world's latest status and simulated time, kept by bus callbacks."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Clock) -> None:
         self.lock = threading.Lock()
+        self.clock = clock
         self.status: Status | None = None
         self.t_sim_s = 0.0
+        self.t_tick_s: float | None = None  # when the last tick message came [s, wall]
 
     def on_status(self, msg: Status) -> None:
         with self.lock:
@@ -153,6 +173,7 @@ class _Progress:
     def on_tick(self, msg: Tick) -> None:
         with self.lock:
             self.t_sim_s = msg.header.t_sim
+            self.t_tick_s = self.clock.now_s()
 
 
 def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
@@ -165,40 +186,41 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     created = prepare_run_dir(run_dir, o.overwrite, "--run-dir" if o.run_dir else "--run")
     t_wall0 = time.monotonic()
     files = auth_files(o, run_dir)
-    router_json5 = o.router_json5
     saved_env = os.environ.get(security.AUTH_FILE_ENV)
     try:
         if files is not None:
             security.ensure_credentials(files.folder)
-            router_json5 = (*security.router_json5(files, o.tls), *router_json5)
         elif security.reachable_from_elsewhere(o.listen):
             console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
                           "anyone who reaches it can send commands (drop --no-auth)")
+        else:
+            console.print("[bold yellow]warning:[/] authentication is off (--no-auth): any process on this "
+                          "machine can publish on the swarm's keys and steer the UAVs")
         if files is not None:  # the children (world, agents) authenticate as the swarm user
             os.environ[security.AUTH_FILE_ENV] = str(files.credentials(security.SWARM_USER))
-        sup = Supervisor(o.run_id, run_dir, o.listen, clock, router_json5)
+        sup = Supervisor(o.run_id, run_dir, (local_endpoint(o.listen[0]),), clock, router=router_spec(o, files))
     except BaseException:
         _restore_env(saved_env)
         _discard(run_dir, created, keep_logs=False)
         raise
-    meta = {
-        "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
-        "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
-        "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
-        "world_params": dataclasses.asdict(o.world_params),
-    }
-    write_json(run_dir / META_FILE, meta)
-    sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
-    progress = _Progress()
-    sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
-    sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
-    runs.register(o.run_id, run_dir)
+    progress = _Progress(clock)
     table = process_table(o, run_dir, local_endpoint(o.listen[0]))
     # an observer subscribes before the world starts, so a recording holds every tick
     first = [s for s in table if s.role is keys.Role.OBSERVER]
     interrupted, started = False, False
     end = _End()
     try:
+        meta = {
+            "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
+            "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
+            "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
+            "world_params": dataclasses.asdict(o.world_params),
+        }
+        write_json(run_dir / META_FILE, meta)
+        sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
+        sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
+        sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
+        runs.register(o.run_id, run_dir)
         for spec in first:
             sup.spawn(spec)
         sup.wait_alive(first, timeout_s=60.0)
@@ -227,21 +249,32 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         interrupted = True
         console.print("interrupted: stopping every process")
     finally:
-        others = [n for n in sup.children if n not in {s.name for s in first}]
-        if started and not interrupted and end == _End():  # agents end by themselves after the world
-            sup.wait_exited(others, CHILD_EXIT_S)
-        sup.stop(others)
-        observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
-        sup.close()
-        runs.unregister(o.run_id)
-        _restore_env(saved_env)
-        if not started and not interrupted:
-            _discard(run_dir, created, keep_logs=True)
-    if end.failure is not None:
-        console.print(f"[bold red]error:[/] {end.failure}", highlight=False, soft_wrap=True)
+        try:
+            others = [n for n in sup.children if n not in {s.name for s in first} | {sup.router}]
+            if started and not interrupted and end == _End():  # agents end by themselves after the world
+                sup.wait_exited(others, CHILD_EXIT_S)
+            sup.stop(others)
+            observer_codes = _stop_observers(sup, [s.name for s in first], wait=started and not interrupted)
+        finally:  # whatever failed above, the session closes (its threads would keep this process
+            sup.close()  # alive), then the router stops
+            runs.unregister(o.run_id)
+            _restore_env(saved_env)
+            if not started and not interrupted:
+                _discard(run_dir, created, keep_logs=True)
+    # a folder that refused a write is the cause, whatever else failed with it
+    failure = str(sup.record_error) if sup.record_error is not None else end.failure
     summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
-                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=end.failure)
-    write_json(run_dir / SUMMARY_FILE, summary)
+                            interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure,
+                            rejected=sup.bus.rejections.snapshot())
+    try:
+        write_json(run_dir / SUMMARY_FILE, summary)
+    except RecordError as exc:  # the likely cause of a world that failed too
+        failure = str(exc)
+        summary = build_summary(o, run_dir, sup.processes(), time.monotonic() - t_wall0,
+                                interrupted=interrupted, timed_out_s=end.timed_out_s, failure=failure,
+                                rejected=sup.bus.rejections.snapshot())
+    if failure is not None:
+        console.print(f"[bold red]error:[/] {failure}", highlight=False, soft_wrap=True)
     print_summary(console, summary, run_dir)
     _report_recording(console, o, observer_codes, run_dir)
     return summary
@@ -312,9 +345,36 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
            t0: float) -> _End:
     last_print = -1.0
     chaos = ChaosSchedule(list(o.chaos), o.seed)
+    world_pid, t_loop = None, clock.now_s()
+    router_pid, t_link = None, t_loop  # the router process we judge; when our link to it was last up
     while True:
         for line in sup.poll():
             console.print(line, highlight=False)
+        now = clock.now_s()
+        stalled, linked = now - t_loop > OWN_STALL_S, sup.router_up()
+        router = sup.children[sup.router]
+        if router.pid != router_pid or linked or stalled:  # a new router is judged from its start
+            router_pid, t_link = router.pid, now
+        if router.state == "running" and now - t_link > FROZEN_ROUTER_S:
+            console.print(f"router (pid {router.pid}) unreachable for {FROZEN_ROUTER_S:.0f} s: frozen; killing it",
+                          highlight=False)
+            sup.signal(sup.router, signal.SIGKILL)
+            t_link = now
+        world = sup.children["world"]
+        with progress.lock:
+            # a new world, our own stall or no router (no tick can reach us): judged afresh
+            if world.pid != world_pid or stalled or not linked:
+                world_pid, progress.t_tick_s = world.pid, None  # judged from its next tick on
+            t_tick = progress.t_tick_s
+        t_loop = now
+        if world.state == "running" and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
+            console.print(f"world (pid {world.pid}) sent no tick for {FROZEN_WORLD_S:.0f} s: frozen; killing it",
+                          highlight=False)
+            sup.signal("world", signal.SIGKILL)
+            with progress.lock:
+                progress.t_tick_s = None
+        if sup.record_error is not None:  # nothing more could be recorded: stop the run now
+            return _End(failure=str(sup.record_error))
         with progress.lock:
             t_sim, st = progress.t_sim_s, progress.status
         if st is not None and st.done:
@@ -323,7 +383,6 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         for name, rule in chaos.due(t_sim, running):
             console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
             sup.signal(name, rule.sig)
-        world = sup.children["world"]
         if world.state == "exited":
             if world.exit_codes[-1] != 0:
                 return _End(failure=f"the world server failed (exit {world.exit_codes[-1]}); "
@@ -345,8 +404,9 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
 
 def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: float, *,
                   interrupted: bool = False, timed_out_s: float | None = None,
-                  failure: str | None = None) -> dict:
-    """summary.json of a `swarm up` run: formation figures use the run's own --set values."""
+                  failure: str | None = None, rejected: dict[str, int] | None = None) -> dict:
+    """summary.json of a `swarm up` run: formation figures use the run's own --set values;
+    `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
     pp = apply_overrides(PlannerParams(), o.planner_sets)
     head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.safety,
             "clock": o.clock, "n": o.n, "seed": o.seed}
@@ -355,6 +415,10 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
                       interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     s["processes"] = [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],
                        "restarts": p["restarts"]} for p in processes]
+    s["rejected_by_supervisor"] = dict(rejected or {})
+    s["rejected_messages"] += sum(s["rejected_by_supervisor"].values())
+    for reason, count in s["rejected_by_supervisor"].items():
+        s["rejected_by_reason"][reason] = s["rejected_by_reason"].get(reason, 0) + count
     return s
 
 

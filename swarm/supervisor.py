@@ -1,5 +1,7 @@
-"""The supervisor: hosts the Zenoh router, starts children from a process table, watches them,
+"""The supervisor: starts the Zenoh router (`swarm router`, for `swarm up`; `swarm join` hosts
+its router in this process instead) and then children from a process table, watches them,
 restarts them by policy and stops them all (SIGINT, grace, SIGTERM, SIGKILL, by process group).
+With a router process its own session is a client of that router, like every child's.
 
 Children are subprocesses (`python -m module args`), each in its own process group with its
 own log file; the supervisor never forks after opening Zenoh.
@@ -20,11 +22,14 @@ from pathlib import Path
 from swarm import keys
 from swarm.bus import Bus, SessionConfig
 from swarm.clock import Clock
-from swarm.errors import SwarmError
+from swarm.errors import RecordError, SwarmError
 from swarm.record import write_json
 from swarm.runs import PROCESSES_FILE
 
 log = logging.getLogger("supervisor")
+
+ROUTER_START_S = 60.0  # how long the router gets to accept the supervisor's session
+ROUTER_LEASE_MS = 1000  # announced by a router in this process: clients notice its freeze within a second
 
 
 class Restart(str, Enum):
@@ -65,17 +70,44 @@ class Child:
 
 class Supervisor:
     def __init__(self, run: str, run_dir: Path, listen: tuple[str, ...], clock: Clock,
-                 router_json5: tuple[tuple[str, str], ...] = ()):
+                 router_json5: tuple[tuple[str, str], ...] = (), router: ProcSpec | None = None):
+        """With `router`, start the router from that row, then open this supervisor's session
+        as its client on `listen[0]` (raises, naming the router's last log line, if it never
+        accepts it); without, open a router session here on `listen` with `router_json5`."""
         self.run = run
         self.run_dir = run_dir
         self.clock = clock
-        self.bus = Bus(SessionConfig("router", listen=listen, extra_json5=router_json5), run, "supervisor")
-        self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.children: dict[str, Child] = {}
         self.restarts_enabled = True  # False once the run is over: nothing is restarted then
+        self.record_error: RecordError | None = None  # the run folder refused a write: the run must end
         self._alive: set[tuple[keys.Role, str]] = set()
         self._cv = threading.Condition()
+        self.router = router.name if router is not None else None
+        if router is None:
+            self.bus = Bus(SessionConfig("router", listen=listen, lease_ms=ROUTER_LEASE_MS,
+                                         extra_json5=router_json5), run, "supervisor")
+        else:
+            self.spawn(router)
+            try:
+                self.bus = self._connect(listen[0])
+            except BaseException:
+                self.stop()
+                raise
+        self.bus.declare_alive(keys.Role.SUPERVISOR, os.getpid())
         self.bus.watch_alive(self._on_alive)
+
+    def _connect(self, connect: str) -> Bus:
+        deadline = self.clock.now_s() + ROUTER_START_S
+        while True:
+            try:
+                return Bus(SessionConfig("client", connect=(connect,), lease_ms=1000), self.run, "supervisor")
+            except SwarmError:
+                child = self.children[self.router]
+                if child.proc.poll() is not None:  # it said why (a port in use, a bad endpoint)
+                    raise SwarmError(self.log_tail(self.router).removeprefix("error: ")) from None
+                if self.clock.now_s() > deadline:
+                    raise
+                self.clock.sleep_s(0.1)
 
     def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
         with self._cv:
@@ -218,8 +250,18 @@ class Supervisor:
         return rows
 
     def _write_table(self) -> None:
-        write_json(self.run_dir / PROCESSES_FILE, {"run_id": self.run, "supervisor_pid": os.getpid(),
-                                                   "processes": self.processes()})
+        try:
+            write_json(self.run_dir / PROCESSES_FILE, {"run_id": self.run, "supervisor_pid": os.getpid(),
+                                                       "processes": self.processes()})
+        except RecordError as exc:  # the caller ends the run and reports it; stopping goes on
+            self.record_error = self.record_error or exc
+
+    def router_up(self) -> bool:
+        """Whether this supervisor's session has the router now."""
+        return self.bus.connected_to_router()
 
     def close(self) -> None:
+        """Close this session, then stop the router process: last, so the others could still talk."""
         self.bus.close()
+        if self.router is not None:
+            self.stop([self.router])

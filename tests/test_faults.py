@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive, wait_until
 
+from swarm import scenario
+from swarm.evaluator import EvalOptions, simulate
 from swarm.record import read_ticks
 from swarm.runs import proc_state
 
@@ -130,7 +132,7 @@ def test_children_exit_by_themselves_when_the_supervisor_is_killed(procs, endpoi
     up = procs.swarm("up", "--n", "3", "--run-dir", str(d), "--listen", endpoint, log=tmp_path / "up.log")
     assert wait_until(lambda: _rows_so_far(d) > 5, 60), (tmp_path / "up.log").read_text()
     children = [p["pid"] for p in json.loads((d / "processes.json").read_text())["processes"][1:]]
-    assert len(children) == 4
+    assert len(children) == 5  # the router, the world and three agents
     os.kill(up.pid, signal.SIGKILL)  # the supervisor alone, not its group
     t0 = time.monotonic()
     gone = wait_until(lambda: not any(pid_alive(p) for p in children), 15)
@@ -138,9 +140,12 @@ def test_children_exit_by_themselves_when_the_supervisor_is_killed(procs, endpoi
     assert time.monotonic() - t0 < 10
 
 
-def _inject(procs, run: str, endpoint: str, key: str, uav: int, rate: float, duration: float):
+def _inject(procs, run: str, endpoint: str, key: str, uav: int, rate: float, duration: float, cred: Path):
+    """An injector logged in with the run's own credentials: the worst case, past the router's
+    access control (without them it is refused, tests/test_auth.py)."""
     return procs.start([sys.executable, "-m", "tools.inject", "--run", run, "--connect", endpoint,
-                        "--key", key, "--id", str(uav), "--rate", str(rate), "--duration", str(duration)])
+                        "--key", key, "--id", str(uav), "--rate", str(rate), "--duration", str(duration)],
+                       env={"SWARM_AUTH_FILE": str(cred)})
 
 
 def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endpoint, tmp_path):
@@ -148,8 +153,9 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
     up = procs.swarm("up", "--n", "3", "--until-done", "--run-dir", str(d), "--listen", endpoint,
                      "--run", "fuzzed", log=tmp_path / "up.log")
     assert wait_until(lambda: _rows_so_far(d) > 3, 60), (tmp_path / "up.log").read_text()
-    injectors = [_inject(procs, "fuzzed", endpoint, "cmd", 0, 10000, 2.0)]  # a 10 kHz flood
-    injectors += [_inject(procs, "fuzzed", endpoint, key, 1, 300, 2.0) for key in ("state", "camera", "nbr", "tick")]
+    cred = d / "auth" / "swarm.cred"
+    injectors = [_inject(procs, "fuzzed", endpoint, "cmd", 0, 10000, 2.0, cred)]  # a 10 kHz flood
+    injectors += [_inject(procs, "fuzzed", endpoint, key, 1, 300, 2.0, cred) for key in ("state", "camera", "nbr", "tick")]
     for p in injectors:
         assert p.wait(60) == 0, p.stdout.read().decode()
     assert up.wait(180) == 0, (tmp_path / "up.log").read_text()
@@ -164,6 +170,9 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
     for r in read_ticks(d):
         for u in r.uav:
             assert u.cmd != (2.0, 2.0) or u.id != 0
+    # lockstep stays exact under the flood: the record is the untouched run's to the last bit
+    untouched = simulate(scenario.load("paper", 3), EvalOptions(planner="oapf"))
+    assert [[u.pos for u in r.uav] for r in read_ticks(d)] == [[u.pos for u in r.uav] for r in untouched]
     # logged once per key and reason, not per sample
     log = (d / "logs" / "world.log").read_text()
     assert log.count("rejected message on swarm/fuzzed/uav/0/cmd: not_msgpack") == 1
