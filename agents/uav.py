@@ -67,7 +67,7 @@ class _Inbox:
         self.tick: Tick | None = None
         self.nbr: dict[int, dict[int, NeighbourState]] = {}
         self.over = False  # the world said the run has ended
-        self.nbr_samples = 0  # neighbour states received (fan-in, for `swarm bench scale`)
+        self.nbr_samples = 0  # distinct neighbour states received, re-sends not counted (fan-in, `swarm bench scale`)
         self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
 
     def _own_tick(self) -> int | None:
@@ -122,8 +122,8 @@ class _Inbox:
 
     def on_nbr(self, msg: NeighbourState) -> None:
         with self.cv:
-            self.nbr_samples += 1
             per = self.nbr.setdefault(msg.uav_id, {})
+            self.nbr_samples += msg.header.tick not in per
             per[msg.header.tick] = msg
             own = self._own_tick()
             for old in [t for t in per if own is not None and t < own - 2]:
