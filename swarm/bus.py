@@ -34,13 +34,12 @@ _PRIORITY = {
     Prio.FRAME: zenoh.Priority.DATA,
     Prio.INFO: zenoh.Priority.DATA_LOW,
 }
-# Control traffic blocks rather than drop. Frames and info may be dropped where a queue is full,
-# so a subscriber that stops reading (a frozen or slow observer) never holds the router and the
-# world back (with BLOCK, a frozen observer made the world lose its router link); a frame an
-# agent misses is sent again with its tick 0.5 s later (world/server.py).
+# Control and frames block rather than drop: agents and observers get every frame (with DROP a
+# loaded machine lost 64 KB frames, and observers' recordings missed them); info may be dropped.
+# A frozen subscriber holds the router back until its 1 s lease runs out (docs/faults.md).
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
-    Prio.FRAME: zenoh.CongestionControl.DROP,
+    Prio.FRAME: zenoh.CongestionControl.BLOCK,
     Prio.INFO: zenoh.CongestionControl.DROP,
 }
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}

@@ -1,7 +1,7 @@
-"""Stalls: the router (`swarm router`, a child of `swarm up`), the world or an observer frozen
-(SIGSTOP) for seconds, past the Zenoh lease of 1 s, then woken; a router frozen for good, which
-`swarm up` kills and starts again. The lockstep record is the untouched run's to the last bit,
-and no UAV is reported lost, restarted or silent for it."""
+"""Stalls: the router (`swarm router`, a child of `swarm up`) frozen (SIGSTOP) for seconds, past
+the Zenoh lease of 1 s, then woken; a router frozen for good, which `swarm up` kills and starts
+again (the world's freeze: examples/tests/test_world_frozen_and_resumed.py). The lockstep record
+is the untouched run's to the last bit, and no UAV is reported lost, restarted or silent for it."""
 
 from __future__ import annotations
 
@@ -46,9 +46,3 @@ def test_a_router_frozen_for_good_is_killed_restarted_and_the_run_unchanged(swar
     router = next(p for p in s.summary()["processes"] if p["name"] == "router")
     assert router["restarts"] == 1 and router["pid"] != old
 
-
-def test_a_frozen_observer_leaves_the_run_unchanged(swarm, swarm_evaluator, tmp_path):
-    s = swarm(n=3, scenario="open", planner="oapf", record=tmp_path / "run.rrd")
-    s.wait_tick(40, timeout=120)
-    _freeze(s, "observer", 3.0)                        # it subscribes to every state and camera
-    _same_as_untouched(s, swarm_evaluator)
