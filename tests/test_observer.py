@@ -328,8 +328,9 @@ def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
     assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()  # the sinks open first
     obs[early].send_signal(signal.SIGTERM)
     assert obs[early].wait(60) == 0, early.with_suffix(".log").read_text()
+    # observers started before the run have no credentials yet: this run goes without
     swarm = procs.swarm("up", "--n", str(N), *RUN_ARGS, "--run-dir", str(tmp_path / "run"),
-                        "--listen", endpoint, "--run", run, log=tmp_path / "up.log")
+                        "--listen", endpoint, "--run", run, "--no-auth", log=tmp_path / "up.log")
     assert wait_until(lambda: storm.exists() and storm.stat().st_size > 100_000, 180), \
         storm.with_suffix(".log").read_text() + (tmp_path / "up.log").read_text()[-2000:]
     p = obs[storm]
@@ -366,7 +367,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
                        "swarm.observer", "--connect", endpoint, "--run", "nohost", "--save", str(tmp_path / "x.rrd"),
                        "--serve", "--port", str(free_port()), "--until-done", "--wait", "60"],
                       log=tmp_path / "observer.log", env={"HOME": str(home)})
-    up(procs, tmp_path / "run", endpoint, n=1, run="nohost")
+    up(procs, tmp_path / "run", endpoint, "--no-auth", n=1, run="nohost")  # the observer came first: no login
     assert obs.wait(60) == 0, (tmp_path / "observer.log").read_text()
     inet = [ln for ln in trace.read_text().splitlines() if "AF_INET" in ln]
     port = endpoint.rsplit(":", 1)[1]

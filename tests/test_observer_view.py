@@ -163,7 +163,7 @@ def test_a_viewer_that_connects_before_the_run_waits_for_it(procs, endpoint, tmp
     assert wait_until(lambda: f"rerun {url}" in log.read_text() or obs.poll() is not None, 60), log.read_text()
     viewer.open(url)  # no router, no world yet
     out = procs.run("up", "--n", "1", "--until-done", "--run", "early", "--run-dir", str(tmp_path / "run"),
-                    "--listen", endpoint)
+                    "--listen", endpoint, "--no-auth")  # the viewer's observer came first: no login
     assert out.returncode == 0, out.stdout[-3000:]
     assert obs.wait(60) == 0, log.read_text()
 

@@ -2,9 +2,9 @@
 
 Lockstep (default): for tick k it publishes the tick, then every UAV's state and camera, then
 waits for a command stamped k from every live UAV (a liveliness token and not lost), however
-long, then steps. A tick not answered by all within 0.5 s is published again, every 0.5 s
-(agents that answered re-send their command), so a sample lost in flight costs time, never a
-divergence; a UAV that has not answered within the barrier timeout is reported `silent`. Realtime: it steps at a fixed rate with each
+long, then steps. A UAV that has not answered within the barrier timeout is reported `silent`
+and the tick is published again, every barrier timeout (agents that answered re-send their
+command), so a sample lost in flight costs time, never a divergence. Realtime: it steps at a fixed rate with each
 UAV's newest command; a command older than `stale_ticks` makes that UAV brake and hold.
 
 Its own router link is told from an agent's death: every token vanishes with the link (the
@@ -76,7 +76,6 @@ class WorldOptions:
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
-    republish_after_s: float = 0.5  # lockstep: a tick still unanswered this long is sent again
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -411,7 +410,7 @@ class WorldServer:
         # Wait for every expected UAV whose token lives, however long. Silence is counted from
         # the tick's start or the last link event; the link down, it is not counted at all.
         silent: list[EventRow] = []
-        t_mark = t_sent = self.clock.now_s()
+        t_mark = self.clock.now_s()
         slice_s = 0.1
         while True:
             with self._cv:
@@ -425,8 +424,8 @@ class WorldServer:
                     self._silent -= set(self._cmds)
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
                 t_mark = now if self._link_down else max(t_mark, self._link_event_s)
-                again = not self._link_down and (now - t_sent >= self.o.republish_after_s or (
-                    self._republish_at is not None and now >= self._republish_at))
+                again = (not self._link_down and self._republish_at is not None
+                         and now >= self._republish_at)
                 loud: list[int] = []
                 if now - t_mark >= self.o.barrier_timeout_s:
                     loud = [i for i in waiting if i not in self._away and i not in self._silent]
@@ -436,7 +435,7 @@ class WorldServer:
                                     "publishing the tick again", tick, loud, self.o.barrier_timeout_s)
                     again, t_mark = True, now
                 if again:
-                    self._republish_at, t_sent = None, now
+                    self._republish_at = None
                 else:
                     t0 = self.clock.now_s()
                     self._cv.wait(min(slice_s, max(0.0, t_mark + self.o.barrier_timeout_s - now)))
