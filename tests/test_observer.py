@@ -27,7 +27,7 @@ rr_chunk = pytest.importorskip("rerun.chunk")
 observer = pytest.importorskip("swarm.observer")
 
 N = 3
-RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+RUN_ARGS = ("--until-done", "--planner", "straight", "--safety", "off", "--scenario", "paper")
 COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm up` says so
 
 

@@ -24,7 +24,7 @@ from swarm.record import read_ticks
 pytestmark = pytest.mark.slow
 
 N = 2
-RUN_ARGS = ("--until-done", "--planner", "straight", "--scenario", "paper")
+RUN_ARGS = ("--until-done", "--planner", "straight", "--safety", "off", "--scenario", "paper")
 COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm up` says so
 
 # Publishes, for every state of UAV 0 it sees, a command for that tick heading north, stamped
