@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -222,7 +221,7 @@ def test_flat_wall_falls_back_to_bounding_box():
     assert o.nearest_m == pytest.approx(4.0, abs=1e-3)
 
 
-def test_perceive_is_deterministic_and_fast():
+def test_perceive_is_deterministic():
     cyls = [Cyl(14, -2, 1.0), Cyl(13, 0, 0.5, label=SEG_OBSTACLE_BASE + 1),
             Cyl(15, -5, 1.2, label=SEG_OBSTACLE_BASE + 2)]
     cam = render(cyls, yaw=0.3)
@@ -230,8 +229,7 @@ def test_perceive_is_deterministic_and_fast():
     assert len(a) == 3
     for oa, ob in zip(a, b, strict=True):
         assert oa.centre_xy.tobytes() == ob.centre_xy.tobytes() and oa.radius_m == ob.radius_m
-    seconds = min(timeit.repeat(lambda: perceive(cam, P, frozenset()), number=20, repeat=5)) / 20
-    assert seconds < 5e-3  # about 0.3-0.6 ms on a small VM; generous for loaded CI machines
+    # its speed is a benchmark's business (`swarm bench agent`), not a timed assertion here
 
 
 # --- obstacle memory --------------------------------------------------------------------------
