@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -110,3 +111,42 @@ def wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
             return True
         time.sleep(step_s)
     return pred()
+
+
+def _sh(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(args, capture_output=True, text=True, timeout=30)
+
+
+def netns_pair(sides: tuple[str, str], prefix: str, subnet: int, extra_steps=lambda side, ns, veth: ()):
+    """Two network namespaces joined by a veth pair, standing for two hosts: yields ({side: ns},
+    {side: address}) with 10.<subnet>.X.1 and .2/30; `extra_steps(side, ns, veth)` adds commands
+    per side (a lossy filter). Skips where namespaces cannot be made; deletes both afterwards."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2 (`ip`)")
+    tag = f"{os.getpid() % 100000}"
+    ns = {s: f"{prefix}{s}{tag}" for s in sides}
+    x = os.getpid() % 250
+    addr = {s: f"10.{subnet}.{x}.{k + 1}" for k, s in enumerate(sides)}
+    veth = {s: f"v{prefix}{s}{tag}"[:15] for s in sides}
+    made = []
+    try:
+        for side in sides:
+            res = _sh("ip", "netns", "add", ns[side])
+            if res.returncode != 0:
+                pytest.skip(f"cannot create a network namespace here: {res.stderr.strip()}")
+            made.append(ns[side])
+        steps = [("ip", "link", "add", veth[sides[0]], "type", "veth", "peer", "name", veth[sides[1]])]
+        for side in sides:
+            steps += [("ip", "link", "set", veth[side], "netns", ns[side]),
+                      ("ip", "-n", ns[side], "addr", "add", f"{addr[side]}/30", "dev", veth[side]),
+                      ("ip", "-n", ns[side], "link", "set", veth[side], "up"),
+                      ("ip", "-n", ns[side], "link", "set", "lo", "up"),
+                      *extra_steps(side, ns[side], veth[side])]
+        for step in steps:
+            res = _sh(*step)
+            if res.returncode != 0:
+                pytest.skip(f"cannot set up the veth link ({' '.join(step)}): {res.stderr.strip()}")
+        yield ns, addr
+    finally:
+        for name in made:  # deleting a namespace deletes its end of the veth pair
+            _sh("ip", "netns", "del", name)

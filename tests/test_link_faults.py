@@ -7,14 +7,12 @@ cannot be made (they need root)."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
 import sys
 import time
 
 import pytest
-from conftest import free_port
+from conftest import free_port, netns_pair
 
 from swarm import scenario
 from swarm.evaluator import EvalOptions, simulate
@@ -27,44 +25,16 @@ DELAY_MS = 20
 DROP_2_PERCENT = "5,32 0 0 4294963256,148 0 0 50,21 0 1 0,6 0 0 2,6 0 0 0"
 
 
-def _sh(*cmd: str) -> subprocess.CompletedProcess:
-    return subprocess.run(cmd, capture_output=True, text=True)
-
 
 @pytest.fixture
 def lossy_link():
     """Namespaces `r` (router, world) and `a` (agents), 10.232.X.1/30 <-> .2, 2 % loss each way."""
-    if os.geteuid() != 0 or shutil.which("ip") is None or shutil.which("tc") is None:
-        pytest.skip("needs root, `ip` and `tc` for network namespaces and a lossy link")
-    tag = f"{os.getpid() % 100000}"
-    ns = {"r": f"lkr{tag}", "a": f"lka{tag}"}
-    x = os.getpid() % 250
-    addr = {"r": f"10.232.{x}.1", "a": f"10.232.{x}.2"}
-    made = []
-    try:
-        for side in ns:
-            res = _sh("ip", "netns", "add", ns[side])
-            if res.returncode != 0:
-                pytest.skip(f"cannot create a network namespace here: {res.stderr.strip()}")
-            made.append(ns[side])
-        veth = {"r": f"lr{tag}", "a": f"la{tag}"}
-        steps = [("ip", "link", "add", veth["r"], "type", "veth", "peer", "name", veth["a"])]
-        for side in ns:
-            steps += [("ip", "link", "set", veth[side], "netns", ns[side]),
-                      ("ip", "-n", ns[side], "addr", "add", f"{addr[side]}/30", "dev", veth[side]),
-                      ("ip", "-n", ns[side], "link", "set", veth[side], "up"),
-                      ("ip", "-n", ns[side], "link", "set", "lo", "up"),
-                      ("ip", "netns", "exec", ns[side], "tc", "qdisc", "add", "dev", veth[side], "clsact"),
-                      ("ip", "netns", "exec", ns[side], "tc", "filter", "add", "dev", veth[side], "ingress",
-                       "bpf", "da", "bytecode", DROP_2_PERCENT)]
-        for step in steps:
-            res = _sh(*step)
-            if res.returncode != 0:
-                pytest.skip(f"cannot set up the lossy link ({' '.join(step)}): {res.stderr.strip()}")
-        yield ns, addr
-    finally:
-        for name in made:
-            _sh("ip", "netns", "del", name)
+    if shutil.which("tc") is None:
+        pytest.skip("needs `tc` for a lossy link")
+    yield from netns_pair(("r", "a"), "lk", 232, lambda side, ns, veth: (
+        ("ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", veth, "clsact"),
+        ("ip", "netns", "exec", ns, "tc", "filter", "add", "dev", veth, "ingress", "bpf", "da", "bytecode",
+         DROP_2_PERCENT)))
 
 
 def _fly(procs, tmp_path, ns, addr, clock: str) -> tuple[int, str]:

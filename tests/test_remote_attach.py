@@ -6,7 +6,6 @@ over a veth link, records the run, and serves it to a Rerun viewer in the first 
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Procs, free_port, wait_until
+from conftest import Procs, free_port, netns_pair, wait_until
 
 from swarm import metrics, security
 from swarm.errors import ExitCode
@@ -117,43 +116,11 @@ def test_swarm_credentials_can_command(procs, tmp_path, reference):
 
 # --- another machine: two network namespaces joined by a veth pair ------------------------------
 
-def _sh(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(args, capture_output=True, text=True, timeout=30)
-
 
 @pytest.fixture
 def two_hosts():
     """Namespaces `r` (router side) and `o` (observer side), 10.231.X.1/30 <-> 10.231.X.2/30."""
-    if os.geteuid() != 0:
-        pytest.skip("network namespaces need root")
-    if shutil.which("ip") is None:
-        pytest.skip("iproute2 (`ip`) is not installed")
-    tag = f"{os.getpid() % 100000}"
-    ns = {"r": f"swr{tag}", "o": f"swo{tag}"}
-    x = os.getpid() % 250
-    addr = {"r": f"10.231.{x}.1", "o": f"10.231.{x}.2"}
-    made = []
-    try:
-        for side in ("r", "o"):
-            res = _sh("ip", "netns", "add", ns[side])
-            if res.returncode != 0:
-                pytest.skip(f"cannot create a network namespace here: {res.stderr.strip()}")
-            made.append(ns[side])
-        veth = {"r": f"vr{tag}", "o": f"vo{tag}"}
-        steps = [("ip", "link", "add", veth["r"], "type", "veth", "peer", "name", veth["o"])]
-        for side in ("r", "o"):
-            steps += [("ip", "link", "set", veth[side], "netns", ns[side]),
-                      ("ip", "-n", ns[side], "addr", "add", f"{addr[side]}/30", "dev", veth[side]),
-                      ("ip", "-n", ns[side], "link", "set", veth[side], "up"),
-                      ("ip", "-n", ns[side], "link", "set", "lo", "up")]
-        for step in steps:
-            res = _sh(*step)
-            if res.returncode != 0:
-                pytest.skip(f"cannot set up the veth link ({' '.join(step)}): {res.stderr.strip()}")
-        yield ns, addr
-    finally:
-        for name in made:  # deleting a namespace deletes its end of the veth pair
-            _sh("ip", "netns", "del", name)
+    yield from netns_pair(("r", "o"), "sw", 231)
 
 
 def in_ns(ns: str, *cmd: str, private_shm: bool = False) -> list[str]:
