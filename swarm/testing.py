@@ -166,7 +166,7 @@ class Swarm:
                     break
                 except subprocess.TimeoutExpired:
                     continue
-        self._note_pids()
+        self.ps()  # notes every child pid
         for pid in sorted(self._pids):  # children live in process groups of their own
             if self._ours(pid):
                 try:
@@ -291,7 +291,7 @@ class Swarm:
         return self._final_summary()
 
     def _final_summary(self) -> dict:
-        self._note_pids()
+        self.ps()  # notes every child pid
         s = self.summary()
         if s is None:
             raise RunError(f"run {self.run_id} ended with exit code {self.returncode} and no summary: "
@@ -376,9 +376,6 @@ class Swarm:
         except OSError:
             return 0
 
-    def _note_pids(self) -> None:
-        self.ps()
-
     def _last_line(self) -> str:
         lines = [line for line in self.log("supervisor").splitlines() if line.strip()]
         return lines[-1][:300] if lines else "(no output)"
@@ -395,7 +392,7 @@ class Swarm:
             if time.monotonic() > deadline:
                 raise WaitTimeout(f"no {what} in run {self.run_id} within {timeout:.0f} s (at tick "
                                   f"{self._rows() - 1}); see {self.run_dir / 'logs'}")
-            self._note_pids()
+            self.ps()  # notes every child pid
             time.sleep(POLL_S)
 
 
