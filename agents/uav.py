@@ -15,8 +15,8 @@ state supersedes it, or the run ends; the limits below only log. A state for a t
 answered (the world published the tick again: something was lost in flight, or a resumed world
 replays it) is answered with the cached neighbour states and command, never re-planned.
 
-It never reads another UAV's ground truth from the world. `python -m agents.uav --help`
-(or `swarm agent`) lists the options.
+It never reads another UAV's ground truth from the world. `swarm agent --help` lists the
+options (the supervisor starts it as `python -m swarm agent`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from agents.params import PlannerParams
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.clock import Clock, Stopwatch, WallClock
-from swarm.lifecycle import run_command, run_until_stopped
+from swarm.lifecycle import run_until_stopped
 from swarm.messages import Camera, Command, Header, NeighbourState, Status, Tick, UavMode, UavState
 
 log = logging.getLogger("agent")
@@ -314,10 +314,3 @@ class Agent:
 def serve(opts: AgentOptions, clock: Clock | None = None) -> int:
     return run_until_stopped(Agent(opts, clock or WallClock()))
 
-
-def main(argv: list[str] | None = None) -> None:
-    run_command("agent", argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -278,7 +278,7 @@ def world(
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
-    """The world server alone (python -m world.server).
+    """The world server alone (python -m swarm world).
 
     PyBullet world, cameras, clock and run record; writes summary.json at the end."""
     from swarm import scenario as scenarios
@@ -316,7 +316,7 @@ def router(
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
-    """The swarm's Zenoh router alone (python -m swarm.router); `swarm up` starts one."""
+    """The swarm's Zenoh router alone (python -m swarm router); `swarm up` starts one."""
     from swarm.router import RouterOptions, serve
 
     _logging()
@@ -336,7 +336,7 @@ def agent(
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
     safety: SafetyOpt = "cbf",
 ) -> None:
-    """One UAV agent alone (python -m agents.uav).
+    """One UAV agent alone (python -m swarm agent).
 
     Perception, neighbours, planner and safety filter; exits when its run ends."""
     from agents.core import check_safety

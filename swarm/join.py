@@ -164,7 +164,7 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
         if taken:
             raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
                              "choose other ids with --agents")
-        specs = [ProcSpec(f"uav-{i}", "agents.uav",
+        specs = [ProcSpec(f"uav-{i}", "agent",
                           ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i),
                            "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s))),
                           keys.Role.UAV, str(i)) for i in o.agents]

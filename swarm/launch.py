@@ -112,7 +112,7 @@ def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
     args += ["--auth-dir", str(files.folder)] if files is not None else []
     if o.tls is not None:
         args += ["--tls-cert", str(o.tls.certificate), "--tls-key", str(o.tls.private_key)]
-    return ProcSpec("router", "swarm.router", tuple(args), keys.Role.ROUTER, "0",
+    return ProcSpec("router", "router", tuple(args), keys.Role.ROUTER, "0",
                     restart=Restart.ON_FAILURE, max_restarts=max(3, o.max_restarts))
 
 
@@ -123,12 +123,12 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
                   "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s),
                   *(a for s in o.world_sets for a in ("--set", s)))
-    table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
+    table = [ProcSpec("world", "world", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
     for i in o.agent_ids:
         args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
                 *(a for s in o.planner_sets for a in ("--set", s)))
-        table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
+        table.append(ProcSpec(f"uav-{i}", "agent", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
     table.extend(observer_specs(o, run_dir, connect))
     table.extend(o.extra_specs)
@@ -153,7 +153,7 @@ def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     files = auth_files(o, run_dir)
     if files is not None:
         args += ["--auth-file", str(files.credentials(security.OBSERVER_USER))]
-    return [ProcSpec("observer", "swarm.observer", tuple(args), keys.Role.OBSERVER, "0")]
+    return [ProcSpec("observer", "observe", tuple(args), keys.Role.OBSERVER, "0")]
 
 
 class _Progress:

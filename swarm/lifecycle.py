@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 from typing import Protocol
@@ -45,16 +44,3 @@ def run_until_stopped(component: Component) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         component.close()
 
-
-def run_command(name: str, argv: list[str] | None) -> None:
-    """`python -m MODULE args` is `swarm NAME args`: one definition of the options.
-
-    SIGINT is the supervisor's clean stop. A shell starts background jobs (`swarm up ... &` in
-    a script) with SIGINT ignored, every descendant inherits that, and Python then installs no
-    KeyboardInterrupt handler: the child would only die at the SIGTERM that follows, without
-    closing. So a child always takes SIGINT as KeyboardInterrupt."""
-    from swarm.cli import main
-
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-
-    main([name, *(sys.argv[1:] if argv is None else argv)])

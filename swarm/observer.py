@@ -1,6 +1,6 @@
 """The observer: the whole swarm in Rerun, live, saved to an .rrd, or served to a viewer elsewhere.
 
-`python -m swarm.observer --help` (or `swarm observe`) lists the options; `observe(opts)` is the
+`swarm observe --help` lists the options; `observe(opts)` is the
 typed entry. The only module that imports Rerun.
 
 It only reads: Zenoh callbacks decode (`Bus.subscribe`) and store (a bounded FIFO for small
@@ -1009,12 +1009,3 @@ def compact_rrd(path: Path) -> bool:
     os.replace(tmp, path)
     return True
 
-
-def main(argv: list[str] | None = None) -> None:
-    from swarm.cli import app  # one definition of the options: `swarm observe`
-
-    app(["observe", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    main()

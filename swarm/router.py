@@ -2,8 +2,8 @@
 
 `swarm up` starts it first and restarts it when it fails; every other process (the supervisor
 included) is a client that reconnects to it and declares again what it had. It announces a 1 s
-lease, so its clients notice a frozen router within about a second. `python -m swarm.router
---help` (or `swarm router`) lists the options.
+lease, so its clients notice a frozen router within about a second. `swarm router
+--help` lists the options.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from swarm import keys, security
 from swarm.bus import Bus, SessionConfig
-from swarm.lifecycle import run_command, run_until_stopped
+from swarm.lifecycle import run_until_stopped
 
 log = logging.getLogger("router")
 
@@ -55,10 +55,3 @@ class Router:
 def serve(opts: RouterOptions) -> int:
     return run_until_stopped(Router(opts))
 
-
-def main(argv: list[str] | None = None) -> None:
-    run_command("router", argv)
-
-
-if __name__ == "__main__":
-    main()

@@ -43,7 +43,7 @@ class ProcSpec:
     """One row of the process table."""
 
     name: str
-    module: str
+    command: str  # the `swarm` command that runs it: python -m swarm COMMAND ARGS
     args: tuple[str, ...]
     role: keys.Role
     ident: str  # its liveliness id
@@ -125,7 +125,7 @@ class Supervisor:
         args = (*spec.args, *spec.restart_args) if restarted else spec.args
         with open(log_path, "ab") as logf:
             proc = subprocess.Popen(
-                [sys.executable, "-m", spec.module, *args],
+                [sys.executable, "-m", "swarm", spec.command, *args],
                 stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
                 start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )

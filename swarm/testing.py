@@ -9,7 +9,7 @@
         summary = s.wait_done(timeout=300)    # summary.json, once the run has ended
     assert summary["success"]
 
-The supervisor is a subprocess (`python -m swarm.cli up ...`), never a fork; every keyword is a
+The supervisor is a subprocess (`python -m swarm up ...`), never a fork; every keyword is a
 `swarm up` option (`set={"k_rep": 300}` for `--set`). Everything the test sees comes from the
 run folder the world writes (ticks.jsonl, processes.json, summary.json) and from signals: the
 test process never opens Zenoh (`inject` publishes from a short-lived subprocess). Leaving the
@@ -111,7 +111,7 @@ class Swarm:
         self.endpoint = listen or free_endpoint()
         self.n = n
         self.options = {"n": n, "scenario": str(scenario), "planner": planner, **options}
-        self._args = [sys.executable, "-m", "swarm.cli", "up", *up_args(self.options),
+        self._args = [sys.executable, "-m", "swarm", "up", *up_args(self.options),
                       "--run", self.run_id, "--run-dir", str(self.run_dir), "--listen", self.endpoint]
         self._env = {**os.environ, "PYTHONUNBUFFERED": "1",
                      "SWARM_STATE_DIR": str(self._tmp / "state"), **(env or {})}

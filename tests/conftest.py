@@ -59,11 +59,11 @@ class Procs:
         return p
 
     def swarm(self, *args: str, log: Path | None = None) -> subprocess.Popen:
-        return self.start([sys.executable, "-m", "swarm.cli", *args], log=log)
+        return self.start([sys.executable, "-m", "swarm", *args], log=log)
 
     def run(self, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
         """Run `swarm ARGS` to its end; stop its whole group if it outlives `timeout`."""
-        p = self.start([sys.executable, "-m", "swarm.cli", *args])
+        p = self.start([sys.executable, "-m", "swarm", *args])
         try:
             out, _ = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:

@@ -49,14 +49,14 @@ def _fly(procs, tmp_path, ns, addr, clock: str) -> tuple[int, str]:
     def ns_exec(side, *cmd):
         return ["ip", "netns", "exec", ns[side], py, "-m", *cmd]
 
-    procs.start(ns_exec("r", "swarm.router", "--run", run, "--listen", router), log=tmp_path / f"router-{clock}.log")
+    procs.start(ns_exec("r", "swarm", "router", "--run", run, "--listen", router), log=tmp_path / f"router-{clock}.log")
     procs.start(ns_exec("a", "tools.relay", "--listen", f"127.0.0.1:{relay_port}", "--to", f"{addr['r']}:7447",
                         "--delay-ms", str(DELAY_MS)), log=tmp_path / f"relay-{clock}.log")
     time.sleep(2.0)  # the router listens and the relay accepts before anyone dials
-    world = procs.start(ns_exec("r", "world.server", "--run", run, "--connect", router, "--scenario", "open",
+    world = procs.start(ns_exec("r", "swarm", "world", "--run", run, "--connect", router, "--scenario", "open",
                                 "--n", "3", "--clock", clock, "--run-dir", str(d)), log=tmp_path / f"world-{clock}.log")
     for i in range(3):
-        procs.start(ns_exec("a", "agents.uav", "--run", run, "--id", str(i), "--connect", f"tcp/127.0.0.1:{relay_port}",
+        procs.start(ns_exec("a", "swarm", "agent", "--run", run, "--id", str(i), "--connect", f"tcp/127.0.0.1:{relay_port}",
                             "--planner", "oapf"), log=tmp_path / f"uav-{i}-{clock}.log")
     code = world.wait(400)
     return code, (tmp_path / f"world-{clock}.log").read_text()

@@ -64,7 +64,7 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
                               addr["r"], "7447", str(DELAY_MS)), log=tmp_path / "relay.log")
     assert wait_until(lambda: "ready" in (tmp_path / "relay.log").read_text() or relay.poll() is not None, 30)
 
-    up = procs.start(in_ns(ns["r"], py, "-m", "swarm.cli", "up", "--n", str(N), "--agents", HERE, "--until-done",
+    up = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), "--agents", HERE, "--until-done",
                            "--planner", PLANNER, "--scenario", "open", "--run", run, "--listen", router,
                            "--run-dir", str(tmp_path / "a"), "--join-timeout", "120"),
                      log=tmp_path / "a.log", env=env)
@@ -78,17 +78,17 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     # a wrong login is refused with one line; the right one joins and ends with the run
     bad = tmp_path / "bad.cred"
     bad.write_text("agent:wrong\n")
-    refused = procs.start(in_ns(ns["o"], py, "-m", "swarm.cli", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+    refused = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
                                 "--run", run, "--agents", THERE, "--auth-file", str(bad), "--join-timeout", "5",
                                 "--run-dir", str(tmp_path / "refused")), log=tmp_path / "refused.log", env=env)
     assert refused.wait(60) == 1
     assert "error: cannot join run twohosts" in (tmp_path / "refused.log").read_text()
-    beyond = procs.start(in_ns(ns["o"], py, "-m", "swarm.cli", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+    beyond = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
                                "--run", run, "--agents", "3-6", "--auth-file", str(cred), "--join-timeout", "20",
                                "--run-dir", str(tmp_path / "beyond")), log=tmp_path / "beyond.log", env=env)
     assert beyond.wait(60) == 1
     assert f"error: --agents 3-6: run {run} has {N} UAVs" in (tmp_path / "beyond.log").read_text()
-    join = procs.start(in_ns(ns["o"], py, "-m", "swarm.cli", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+    join = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
                              "--run", run, "--agents", THERE, "--auth-file", str(cred), "--planner", PLANNER,
                              "--run-dir", str(tmp_path / "b"), private_shm=True),
                        log=tmp_path / "b.log", env=env)

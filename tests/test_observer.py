@@ -298,7 +298,7 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
     ticks_file = tmp_path / "run" / "ticks.jsonl"
     assert wait_until(lambda: ticks_file.exists() and len(ticks_file.read_text().splitlines()) >= 20, 120), \
         (tmp_path / "up.log").read_text()[-2000:]
-    obs = procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--save",
+    obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--save",
                        str(tmp_path / "late.rrd"), "--auth-file", str(tmp_path / "run" / "auth" / "observer.cred")],
                       log=tmp_path / "observer.log")  # finds the run itself
     assert wait_until(lambda: (tmp_path / "late.rrd").exists() and (tmp_path / "late.rrd").stat().st_size > 20_000,
@@ -322,7 +322,7 @@ def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
     run, so the signals never race with the run's end.)"""
     run = "stop-anytime"
     early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
-    obs = {rrd: procs.start([sys.executable, "-m", "swarm.observer", "--connect", endpoint, "--run", run,
+    obs = {rrd: procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--run", run,
                              "--save", str(rrd), "--wait", "120"], log=rrd.with_suffix(".log"))
            for rrd in (early, storm)}
     assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()  # the sinks open first
@@ -364,7 +364,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
     home = tmp_path / "home"
     home.mkdir()
     obs = procs.start(["strace", "-f", "-qq", "-e", "trace=connect", "-o", str(trace), sys.executable, "-m",
-                       "swarm.observer", "--connect", endpoint, "--run", "nohost", "--save", str(tmp_path / "x.rrd"),
+                       "swarm", "observe", "--connect", endpoint, "--run", "nohost", "--save", str(tmp_path / "x.rrd"),
                        "--serve", "--port", str(free_port()), "--until-done", "--wait", "60"],
                       log=tmp_path / "observer.log", env={"HOME": str(home)})
     up(procs, tmp_path / "run", endpoint, "--no-auth", n=1, run="nohost")  # the observer came first: no login

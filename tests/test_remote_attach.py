@@ -153,14 +153,14 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     env = {"HOME": str(home)}
 
     # no credentials: refused at the door
-    refused = procs.start(in_ns(ns["o"], py, "-m", "swarm.observer", "--connect", router, "--run", run,
+    refused = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
                                 "--save", str(tmp_path / "refused.rrd"), "--wait", "0"), log=tmp_path / "refused.log")
 
-    obs = procs.start(in_ns(ns["o"], py, "-m", "swarm.observer", "--connect", router, "--run", run,
+    obs = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
                             "--auth-file", str(files.credentials("observer")), "--save", str(tmp_path / "remote.rrd"),
                             "--serve", "--bind", addr["o"], "--port", "9876", "--until-done", "--wait", "120",
                             private_shm=True), log=tmp_path / "observer.log", env=env)
-    swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm.cli", "up", "--n", str(N), *RUN_ARGS, "--run", run,
+    swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), *RUN_ARGS, "--run", run,
                               "--run-dir", str(tmp_path / "run"), "--listen", router,
                               "--auth-dir", str(tmp_path / "auth")), log=tmp_path / "up.log", env=env)
     assert wait_until(lambda: "serving run" in (tmp_path / "observer.log").read_text() or obs.poll() is not None,
@@ -216,7 +216,7 @@ def test_observer_attaches_over_tls(procs, tmp_path):
     ca, cert, key = _certificates(tmp_path / "tls")
     files = security.ensure_credentials(tmp_path / "auth")
     local, tls = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
-    obs = procs.start([sys.executable, "-m", "swarm.observer", "--connect", tls, "--run", "tls",
+    obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", tls, "--run", "tls",
                        "--auth-file", str(files.credentials("observer")), "--tls-ca", str(ca),
                        "--save", str(tmp_path / "tls.rrd"), "--until-done", "--wait", "120"],
                       log=tmp_path / "observer.log")

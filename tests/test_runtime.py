@@ -81,7 +81,7 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
                      "--run-dir", str(alpha), "--listen", endpoint, "--set", "time_limit_factor=6", "--no-until-done",
                      log=tmp_path / "alpha.log")
     assert wait_until(lambda: (alpha / "ticks.jsonl").exists(), 60), (tmp_path / "alpha.log").read_text()
-    cli = [sys.executable, "-m", "swarm.cli"]
+    cli = [sys.executable, "-m", "swarm"]
     login = {"SWARM_AUTH_FILE": str(alpha / "auth" / "swarm.cred")}  # the router wants alpha's credentials
     world = procs.start([*cli, "world", "--run", "beta", "--connect", endpoint, "--scenario", "open", "--n", "1",
                          "--run-dir", str(beta)], log=tmp_path / "beta-world.log", env=login)

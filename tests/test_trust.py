@@ -52,7 +52,7 @@ def test_a_run_id_used_before_is_refused_too(procs, endpoint, tmp_path):
     (tmp_path / "runs" / "r1" / "ticks.jsonl").write_text("")
     import sys
 
-    out = procs.start([sys.executable, "-m", "swarm.cli", "up", *OPEN_1, "--run", "r1", "--listen", endpoint],
+    out = procs.start([sys.executable, "-m", "swarm", "up", *OPEN_1, "--run", "r1", "--listen", endpoint],
                       cwd=tmp_path)
     assert out.wait(60) == 1
     assert b"already holds a run record" in out.stdout.read()

@@ -58,7 +58,7 @@ def _has_event(run_dir: Path, kind: str, uav: int) -> bool:
 
 def _start(work: Path, name: str, *extra: str, safety: str = "cbf") -> tuple[subprocess.Popen, Path]:
     run_dir = work / name
-    p = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", "--n", "3", "--scenario", "open",
+    p = subprocess.Popen([sys.executable, "-m", "swarm", "up", "--n", "3", "--scenario", "open",
                           "--planner", "straight", "--safety", safety, "--run-dir", str(run_dir), "--listen",
                           f"tcp/127.0.0.1:{free_port()}", "--run", name, *extra],
                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)

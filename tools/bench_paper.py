@@ -84,7 +84,7 @@ def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
     end); returns its run record."""
     sc = scenarios.load(SCENARIO, n)
     limit = max_ticks_for(sc, WorldParams())
-    args = [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done",
+    args = [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done",
             "--planner", method, "--safety", safety, "--scenario", SCENARIO, "--run-dir", str(run_dir),
             "--listen", _free_endpoint(), "--timeout", str(timeout_s)]
     log_path = run_dir.parent / f"{run_dir.name}.log"

@@ -46,7 +46,7 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
     run_id = f"bench-{os.getpid()}"
     run_dir = work_dir / run_id
     up = subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done", "--planner", planner,
+        [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done", "--planner", planner,
          "--safety", safety, "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
          "--render-workers", str(render_workers)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)

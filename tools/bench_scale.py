@@ -170,7 +170,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
     run_dir = work_dir / run_id
     t0 = time.monotonic()
     up = subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli", "up", "--n", str(n), "--until-done", "--planner", planner,
+        [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done", "--planner", planner,
          "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
          "--render-workers", render_workers, "--timeout", "1800"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)

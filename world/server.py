@@ -12,7 +12,7 @@ world's own token too), and a process frozen past its lease sees them go and com
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
 
-`python -m world.server --help` (or `swarm world`) lists the options.
+`swarm world --help` lists the options (the supervisor starts it as `python -m swarm world`).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
 from swarm.errors import ConfigError, RecordError
-from swarm.lifecycle import run_command, run_until_stopped
+from swarm.lifecycle import run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import (
     SUMMARY_FILE,
@@ -533,10 +533,3 @@ class WorldServer:
 def serve(opts: WorldOptions, clock: Clock | None = None) -> int:
     return run_until_stopped(WorldServer(opts, clock or WallClock()))
 
-
-def main(argv: list[str] | None = None) -> None:
-    run_command("world", argv)
-
-
-if __name__ == "__main__":
-    main()
