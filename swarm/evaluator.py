@@ -12,9 +12,10 @@ same record. Per tick k:
    of tick k-1 of every other UAV (agents.core.neighbour_msg; nothing at tick 0), exactly what a
    live agent publishes before its command; arrived agents keep stepping and publishing, as in
    the distributed system, but the world holds them;
-4. the commands of the UAVs that are not held are applied with WorldSim.step; a UAV reported
-   within eps_goal of its target becomes arrived and is held from then on;
-5. row k holds the snapshot, the commands and the events of the step.
+4. the commands of the UAVs that are not held are applied with WorldEngine.step (world/engine.py,
+   the server's own tick); a UAV within eps_goal of its target becomes arrived and is held from
+   then on;
+5. row k (WorldEngine.row) holds the snapshot, the commands and the events of the step.
 
 The loop ends when `until_done` and no UAV is flying, or at max_ticks = ceil(time_limit_factor *
 nominal time / dt); a final row holds the final state with no commands.
@@ -34,11 +35,11 @@ from agents.params import PlannerParams
 from swarm import metrics
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
-from swarm.messages import EventKind, Header, NeighbourState, UavMode
-from swarm.record import EventRow, TickRow, UavRow
+from swarm.messages import Header, NeighbourState
+from swarm.record import TickRow
 from swarm.scenario import Scenario
+from world.engine import WorldEngine, max_ticks_for
 from world.frames import camera_msg, state_msg
-from world.sim import WorldSim
 
 ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 
@@ -60,12 +61,6 @@ class Evaluation:
     summary: dict  # metrics.summarise of the rows (the metric fields of summary.json)
 
 
-def max_ticks_for(scenario: Scenario, world_params: WorldParams) -> int:
-    """The world server's default tick limit: time_limit_factor x nominal time [ticks]."""
-    limit_s = world_params.time_limit_factor * scenario.nominal_time_s(world_params.v_max_mps)
-    return math.ceil(limit_s / world_params.dt_s)
-
-
 def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
              progress: ProgressFn | None = None) -> list[TickRow]:
     """Step the whole swarm in this process; returns the run record (as ticks.jsonl would hold it)."""
@@ -77,15 +72,14 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
     ids = list(range(scenario.n))
     cores = {i: AgentCore(i, opts.planner, pp, opts.safety) for i in ids}
     max_ticks = opts.max_ticks if opts.max_ticks is not None else max_ticks_for(scenario, wp)
-    arrived: set[int] = set()
     heard: dict[int, NeighbourState] = {}  # neighbour states of the previous tick, by sender
     rows: list[TickRow] = []
     seq = 0
-    with WorldSim(scenario, wp) as sim:
+    with WorldEngine(scenario, wp) as world:
         tick = 0
         while True:
             t_sim = tick * wp.dt_s
-            snapshot = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
+            snapshot = world.snapshot()
             cmds: dict[int, tuple[float, float]] = {}
             flags: dict[int, int] = {}
             published: dict[int, NeighbourState] = {}
@@ -94,7 +88,7 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 seq += 1
                 hdr = Header(opts.run, "world", seq, tick, t_sim)
                 state = state_msg(hdr, i, kin, mode, scenario)
-                cam = camera_msg(hdr, i, sim.render(i))
+                cam = camera_msg(hdr, i, world.sim.render(i))
                 agent_hdr = Header(opts.run, f"uav-{i}", tick + 1, tick, t_sim)
                 published[i] = neighbour_msg(agent_hdr, state)
                 received = {j: m for j, m in heard.items() if j != i}
@@ -102,26 +96,15 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 cmds[i], flags[i] = res.vel_cmd_xy, res.filter_flags
             heard = published
 
-            held = frozenset(arrived)
-            report = sim.step({i: c for i, c in cmds.items() if i not in held}, held)
-            events = []
-            for kind, a, b in report.new_collisions:
-                detail = f"uav {a}-{b}" if kind == "uav" else f"obstacle {b}"
-                events.append(EventRow(EventKind.COLLISION.value, a, detail))
-            for i in report.arrived:
-                if i not in arrived and i not in held:
-                    arrived.add(i)
-                    events.append(EventRow(EventKind.ARRIVAL.value, i, f"tick {tick + 1}"))
-            rows.append(_row(tick, wp.dt_s, snapshot, cmds, events, flags))
+            events = world.step(tick, cmds)
+            rows.append(world.row(tick, snapshot, cmds, flags, events))
 
             tick += 1
             if progress is not None:
                 progress(tick, max_ticks)
-            flying = [i for i in ids if i not in arrived]
-            if (opts.until_done and not flying) or tick >= max_ticks:
+            if world.done(tick, max_ticks, opts.until_done):
                 break
-        final = {i: (sim.kin(i), UavMode.ARRIVED if i in arrived else UavMode.FLYING) for i in ids}
-        rows.append(_row(tick, wp.dt_s, final, {}, [], {}))
+        rows.append(world.row(tick, world.snapshot(), {}, {}, []))
     return rows
 
 
@@ -137,9 +120,3 @@ def summarise(rows: list[TickRow], scenario: Scenario, opts: EvalOptions) -> dic
     return metrics.summarise(rows, scenario, opts.world_params.dt_s, d_m=pp.d_m,
                              phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m)
 
-
-def _row(tick: int, dt_s: float, snapshot, cmds: dict[int, tuple[float, float]],
-         events: list[EventRow], flags: dict[int, int]) -> TickRow:
-    uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value, flags.get(i, 0))
-                 for i, (kin, mode) in snapshot.items())
-    return TickRow(tick, tick * dt_s, uavs, tuple(events))

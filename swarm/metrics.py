@@ -28,7 +28,8 @@ import numpy as np
 
 from agents.params import PlannerParams
 from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED
-from swarm.record import TickRow
+from swarm.messages import EventKind
+from swarm.record import CollisionWith, TickRow
 from swarm.scenario import Obstacle, Scenario
 
 HEADING_CHANGE_DEG = 5.0
@@ -173,11 +174,11 @@ def filter_counts(rows: Sequence[TickRow], flag: int) -> dict:
 
 
 def collision_counts(rows: Sequence[TickRow]) -> dict[str, int]:
-    counts = {"obstacle": 0, "uav": 0}
+    counts = {kind.value: 0 for kind in CollisionWith}
     for row in rows:
         for e in row.events:
-            if e.kind == "collision":
-                counts["uav" if e.detail.startswith("uav") else "obstacle"] += 1
+            if e.kind == EventKind.COLLISION:
+                counts[e.other.value] += 1
     return counts
 
 

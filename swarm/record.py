@@ -7,6 +7,10 @@ tick k (null where none arrived), each UAV's mode, and the events of the step k 
     {"tick": k, "t_sim": s, "uav": [{"id", "pos": [x, y], "vel": [vx, vy], "yaw", "cmd", "mode", "filter"}],
      "events": [{"kind", "uav_id", "detail"}]}
 
+A collision event also names the other party: "other" ("obstacle" or "uav") and "other_id" (the
+obstacle's index or the other UAV's id); records written before these fields read them from
+"detail" ("obstacle B" or "uav A-B").
+
 "filter" is the safety filter's flags on that command (Command.filter_flags: bit 1 changed it,
 bit 2 infeasible); rows of records without it read as 0.
 
@@ -20,9 +24,11 @@ import os
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 
 from swarm.errors import ConfigError, RecordError
+from swarm.messages import EventKind
 
 TICKS_FILE = "ticks.jsonl"
 META_FILE = "meta.json"
@@ -40,11 +46,36 @@ class UavRow:
     filter: int = 0  # safety filter flags of `cmd` (agents/safety.py)
 
 
+class CollisionWith(str, Enum):
+    """What a UAV collided with."""
+
+    OBSTACLE = "obstacle"
+    UAV = "uav"
+
+
 @dataclass(frozen=True)
 class EventRow:
-    kind: str
+    kind: EventKind
     uav_id: int
     detail: str
+    other: CollisionWith | None = None  # a collision's other party
+    other_id: int = -1  # its obstacle index or UAV id
+
+    def to_dict(self) -> dict:
+        d = {"kind": self.kind.value, "uav_id": self.uav_id, "detail": self.detail}
+        if self.other is not None:
+            d |= {"other": self.other.value, "other_id": self.other_id}
+        return d
+
+    @staticmethod
+    def from_dict(e: dict) -> EventRow:
+        kind = EventKind(e["kind"])
+        if "other" in e:
+            return EventRow(kind, e["uav_id"], e["detail"], CollisionWith(e["other"]), e["other_id"])
+        if kind is EventKind.COLLISION:  # a record from before the structured fields
+            what, _, who = e["detail"].partition(" ")
+            return EventRow(kind, e["uav_id"], e["detail"], CollisionWith(what), int(who.rpartition("-")[2]))
+        return EventRow(kind, e["uav_id"], e["detail"])
 
 
 @dataclass(frozen=True)
@@ -61,7 +92,7 @@ class TickRow:
             "uav": [{"id": u.id, "pos": list(u.pos), "vel": list(u.vel), "yaw": u.yaw,
                      "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode, "filter": u.filter}
                     for u in self.uav],
-            "events": [{"kind": e.kind, "uav_id": e.uav_id, "detail": e.detail} for e in self.events],
+            "events": [e.to_dict() for e in self.events],
         }, separators=(",", ":"))
 
     @staticmethod
@@ -72,7 +103,7 @@ class TickRow:
             tuple(UavRow(u["id"], tuple(u["pos"]), tuple(u["vel"]), u["yaw"],
                          None if u["cmd"] is None else tuple(u["cmd"]), u["mode"], u.get("filter", 0))
                   for u in d["uav"]),
-            tuple(EventRow(e["kind"], e["uav_id"], e["detail"]) for e in d["events"]),
+            tuple(EventRow.from_dict(e) for e in d["events"]),
         )
 
 

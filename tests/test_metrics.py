@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from swarm import metrics
-from swarm.record import EventRow, TickRow, UavRow
+from swarm.messages import EventKind
+from swarm.record import CollisionWith, EventRow, TickRow, UavRow
 from swarm.scenario import Obstacle, parse
 
 SQ3 = math.sqrt(3.0)
@@ -178,8 +179,9 @@ def test_one_uav_has_no_formation():
 def test_summary_counts_collision_events_and_success_needs_no_collision():
     sc = parse(TRIANGLE_TOML, "test")
     rows = tri_rows([(0, 0), (1, 0), (2, 0)], events=[
-        (1, EventRow("collision", 0, "obstacle 0")), (1, EventRow("collision", 1, "uav 1-2")),
-        (2, EventRow("collision", 2, "obstacle 0"))])
+        (1, EventRow(EventKind.COLLISION, 0, "obstacle 0", CollisionWith.OBSTACLE, 0)),
+        (1, EventRow(EventKind.COLLISION, 1, "uav 1-2", CollisionWith.UAV, 2)),
+        (2, EventRow(EventKind.COLLISION, 2, "obstacle 0", CollisionWith.OBSTACLE, 0))])
     rows[-1] = TickRow(rows[-1].tick, rows[-1].t_sim,
                        tuple(UavRow(u.id, u.pos, u.vel, u.yaw, None, "arrived") for u in rows[-1].uav), rows[-1].events)
     s = metrics.summarise(rows, sc, 0.1)

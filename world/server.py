@@ -34,19 +34,18 @@ from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import (
     SUMMARY_FILE,
+    CollisionWith,
     EventRow,
     RecordWriter,
-    TickRow,
-    UavRow,
     truncate_after,
     write_json,
 )
 from swarm.scenario import Scenario, to_toml
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from world.engine import Snapshot, WorldEngine, max_ticks_for
 from world.frames import camera_msg, state_msg
-from world.kinematics import Kin
 from world.render_pool import RenderPool
-from world.sim import Frame, WorldSim
+from world.sim import Frame
 
 log = logging.getLogger("world")
 
@@ -106,11 +105,7 @@ class WorldServer:
         self._prev_cmds: dict[int, Command] = {}  # the last tick's accepted commands
         self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
         self.lost: set[int] = set()
-        self.arrived: set[int] = set()
         self._pending_events: list[EventRow] = []
-        self.collisions = {"obstacle": 0, "uav": 0}
-        self.min_sep = math.inf
-        self.min_clear = math.inf
         self._t_state_pub: dict[int, float] = {}
         self._last_answer: dict[int, int] = {}  # last tick each UAV commanded (or joined at)
         self._expected: set[int] = set()  # the UAVs tick k waits for: live when it was published
@@ -120,7 +115,7 @@ class WorldServer:
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
-        self.sim = WorldSim(self.sc, self.p)
+        self.world = WorldEngine(self.sc, self.p)  # the tick's logic; this class adds messaging and timing
         self.pool = RenderPool(self.sc, self.p, opts.render_workers) if opts.render_workers > 0 else None
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
         self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
@@ -189,7 +184,7 @@ class WorldServer:
                         # a woken agent takes the world's far-ahead ticks only once they move on
                         self._joining.add(uav)
                         self.lost.discard(uav)
-                        self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back"))
+                        self._pending_events.append(EventRow(EventKind.RESTARTED, uav, "agent back"))
             elif uav in self._alive and uav not in self._away:
                 self._gone.setdefault(uav, self.clock.now_s())
             self._cv.notify_all()
@@ -237,30 +232,24 @@ class WorldServer:
         self._alive.discard(uav)
         if self._tick >= 0 and uav not in self.lost:
             self.lost.add(uav)
-            self._pending_events.append(EventRow(EventKind.LOST.value, uav, why))
+            self._pending_events.append(EventRow(EventKind.LOST, uav, why))
 
     # --- helpers -------------------------------------------------------------------------
     def _header(self, tick: int) -> Header:
         return Header(self.o.run, "world", self.bus.next_seq(), tick, tick * self.p.dt_s)
 
-    def _mode(self, uav: int) -> UavMode:
-        if uav in self.lost:
-            return UavMode.LOST
-        if uav in self.arrived:
-            return UavMode.ARRIVED
-        return UavMode.FLYING
-
     def _publish_event(self, tick: int, ev: EventRow) -> None:
-        self._pub_event.put(Event(self._header(tick), ev.kind, ev.uav_id, ev.detail))
+        self._pub_event.put(Event(self._header(tick), ev.kind.value, ev.uav_id, ev.detail))
 
     def _status(self, tick: int, done: bool) -> Status:
         with self._cv:
             live = tuple(sorted(self._alive - self.lost))
+        w = self.world
         return Status(
-            self._header(tick), live, tuple(sorted(self.lost)), tuple(sorted(self.arrived)),
-            self.collisions["obstacle"], self.collisions["uav"],
-            self.min_sep if math.isfinite(self.min_sep) else 0.0,
-            self.min_clear if math.isfinite(self.min_clear) else 0.0,
+            self._header(tick), live, tuple(sorted(self.lost)), tuple(sorted(w.arrived)),
+            w.collisions[CollisionWith.OBSTACLE.value], w.collisions[CollisionWith.UAV.value],
+            w.min_sep_m if math.isfinite(w.min_sep_m) else 0.0,
+            w.min_clear_m if math.isfinite(w.min_clear_m) else 0.0,
             self.bus.rejections.total + sum(self._agent_rejected.values()), done,
         )
 
@@ -287,8 +276,7 @@ class WorldServer:
                 log.info("resumed from checkpoint at tick %d", start_tick)
         writer = RecordWriter(rec_dir)
         self.wait_for_agents()
-        limit_s = self.p.time_limit_factor * self.sc.nominal_time_s(self.p.v_max_mps)
-        max_ticks = self.o.max_ticks if self.o.max_ticks is not None else math.ceil(limit_s / self.p.dt_s)
+        max_ticks = self.o.max_ticks if self.o.max_ticks is not None else max_ticks_for(self.sc, self.p)
         tick = start_tick
         t_next = t_start = self.clock.now_s()
         finished = False
@@ -314,12 +302,14 @@ class WorldServer:
                 cmds, silent = self._collect(tick, t_next + self.p.dt_s)
                 events += silent
                 t_phys = self.clock.now_s()
-                step_events = self._step(tick, cmds)
+                with self._cv:
+                    lost = frozenset(self.lost)
+                step_events = self.world.step(tick, cmds, lost)
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
-                writer.append(self._row(tick, snapshot, cmds, events + step_events))
+                writer.append(self.world.row(tick, snapshot, cmds, self._cmd_filter, events + step_events))
                 for ev in step_events:
                     self._publish_event(tick, ev)
-                save_checkpoint(rec_dir, self._checkpoint(tick + 1))
+                save_checkpoint(rec_dir, self.world.checkpoint(tick + 1, self.lost, self._nbr_cells))
                 self.timing["render_ms"].append(render_ms)
                 self.timing["publish_ms"].append(publish_ms)
                 self.timing["physics_ms"].append(physics_ms)
@@ -327,15 +317,14 @@ class WorldServer:
                 self.timing["tick_ms"].append((self.clock.now_s() - t0) * 1e3)
                 tick += 1
                 t_next += self.p.dt_s
-                flying = [i for i in self.ids if i not in self.lost and i not in self.arrived]
-                done = (self.o.until_done and not flying) or tick >= max_ticks
+                done = self.world.done(tick, max_ticks, self.o.until_done, self.lost)
                 if tick % 5 == 0 or done:
                     self._pub_status.put(self._status(tick, done))
                 if done:
                     break
             # the final state as the last row, so every UAV's last move is in the record
-            writer.append(self._row(tick, self._snapshot(), {}, []))
-            self._publish_event(tick, EventRow(EventKind.FINISHED.value, -1, f"{tick} ticks"))
+            writer.append(self.world.row(tick, self.world.snapshot(self.lost), {}, {}, []))
+            self._publish_event(tick, EventRow(EventKind.FINISHED, -1, f"{tick} ticks"))
             self._pub_status.put(self._status(tick, True))
             finished = True
         except RecordError:
@@ -347,20 +336,17 @@ class WorldServer:
                 self._write_files(tick, finished, self.clock.now_s() - t_start)
         return 0
 
-    def _snapshot(self) -> dict[int, tuple[Kin, UavMode]]:
-        return {i: (self.sim.kin(i), self._mode(i)) for i in self.ids}
-
-    def _frames(self, snapshot: dict[int, tuple[Kin, UavMode]]) -> Iterator[tuple[int, Frame, float]]:
+    def _frames(self, snapshot: Snapshot) -> Iterator[tuple[int, Frame, float]]:
         ids = [i for i in self.ids if snapshot[i][1] is not UavMode.LOST]
         if self.pool is not None:
             yield from self.pool.render({i: kin for i, (kin, _) in snapshot.items()}, ids)
             return
         for i in ids:
             t0 = self.clock.now_s()
-            frame = self.sim.render(i)
+            frame = self.world.sim.render(i)
             yield i, frame, (self.clock.now_s() - t0) * 1e3
 
-    def _publish_tick(self, tick: int) -> tuple[float, float, dict[int, tuple[Kin, UavMode]]]:
+    def _publish_tick(self, tick: int) -> tuple[float, float, Snapshot]:
         """Publish the tick (with the neighbour-cell directory of the last commands), then each
         UAV's state and frame as soon as its frame is drawn, so agent i computes while UAV i+1
         is rendered; returns (render ms summed over frames,
@@ -368,7 +354,7 @@ class WorldServer:
         t0 = self.clock.now_s()
         self._pub_tick.put(self._tick_msg(tick))
         self._resend = []
-        snapshot = self._snapshot()
+        snapshot = self.world.snapshot(self.lost)
         frames = self._frames(snapshot)
         render_ms = 0.0
         for i in self.ids:
@@ -446,7 +432,7 @@ class WorldServer:
                         self._link_event_s = self.clock.now_s()
                         self._republish_soon()
             for i in loud:
-                silent.append(EventRow(EventKind.SILENT.value, i, f"no command for tick {tick} "
+                silent.append(EventRow(EventKind.SILENT, i, f"no command for tick {tick} "
                                        f"within {self.o.barrier_timeout_s:.1f} s"))
                 self._publish_event(tick, silent[-1])
             if again:
@@ -461,7 +447,7 @@ class WorldServer:
                 missed = tick - self._last_answer.get(i, tick)
                 if missed >= ticks and i not in self._silent:
                     self._silent.add(i)
-                    out.append(EventRow(EventKind.SILENT.value, i, f"no command for {missed} ticks"))
+                    out.append(EventRow(EventKind.SILENT, i, f"no command for {missed} ticks"))
                 elif missed < ticks:
                     self._silent.discard(i)
         for ev in out:
@@ -469,42 +455,10 @@ class WorldServer:
             self._publish_event(tick, ev)
         return out
 
-    def _step(self, tick: int, cmds: dict[int, tuple[float, float]]) -> list[EventRow]:
-        with self._cv:
-            held = frozenset(self.lost | self.arrived)
-        report = self.sim.step({i: c for i, c in cmds.items() if i not in held}, held)
-        events = []
-        for kind, a, b in report.new_collisions:
-            self.collisions[kind] += 1
-            detail = f"uav {a}-{b}" if kind == "uav" else f"obstacle {b}"
-            events.append(EventRow(EventKind.COLLISION.value, a, detail))
-        for i in report.arrived:
-            if i not in self.arrived and i not in held:
-                self.arrived.add(i)
-                events.append(EventRow(EventKind.ARRIVAL.value, i, f"tick {tick + 1}"))
-        self.min_sep = min(self.min_sep, report.min_separation_m)
-        self.min_clear = min(self.min_clear, report.min_clearance_m)
-        return events
-
-    def _row(self, tick: int, snapshot: dict[int, tuple[Kin, UavMode]],
-             cmds: dict[int, tuple[float, float]], events: list[EventRow]) -> TickRow:
-        uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value,
-                            self._cmd_filter.get(i, 0) if i in cmds else 0)
-                     for i, (kin, mode) in snapshot.items())
-        return TickRow(tick, tick * self.p.dt_s, uavs, tuple(events))
-
-    def _checkpoint(self, next_tick: int) -> Checkpoint:
-        return Checkpoint(next_tick, {i: self.sim.kin(i) for i in self.ids}, sorted(self.arrived),
-                          sorted(self.lost), dict(self.collisions), self._nbr_cells)
-
     def _restore(self, ckpt: Checkpoint) -> int:
-        for i, kin in ckpt.kin.items():
-            self.sim.set_kin(i, kin)
-        self.sim.reset_contacts()  # contacts at the checkpoint were counted before the crash
-        self.arrived = set(ckpt.arrived)
+        self.world.restore(ckpt)
         with self._cv:  # lost before the crash, unless its agent is back already
             self.lost = set(ckpt.lost) - self._alive
-        self.collisions = dict(ckpt.collisions)
         self._nbr_cells = ckpt.nbr_cells  # the resumed tick tells agents whom to wait for, as before
         return ckpt.next_tick
 
@@ -516,7 +470,7 @@ class WorldServer:
             "rejected_by_world": self.bus.rejections.total,
             "rejected_by_agents": {str(k): v for k, v in sorted(self._agent_rejected.items())},
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
-            "min_clearance_m": self.min_clear if math.isfinite(self.min_clear) else None,
+            "min_clearance_m": self.world.min_clear_m if math.isfinite(self.world.min_clear_m) else None,
         })
         head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None,
                 "clock": self.o.clock.value, "n": self.sc.n}
@@ -527,7 +481,7 @@ class WorldServer:
         self.bus.close()
         if self.pool is not None:
             self.pool.close()
-        self.sim.close()
+        self.world.close()
 
 
 def serve(opts: WorldOptions, clock: Clock | None = None) -> int:
