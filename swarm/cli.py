@@ -283,6 +283,7 @@ def world(
     PyBullet world, cameras, clock and run record; writes summary.json at the end."""
     from swarm import scenario as scenarios
     from swarm.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
+    from world.barrier import BarrierTimes
     from world.server import ClockMode, WorldOptions, serve
 
     _logging()
@@ -299,7 +300,7 @@ def world(
     opts = WorldOptions(
         run=run, scenario=sc, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
-        params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
+        params=apply_overrides(WorldParams(), set_ or []), barrier=BarrierTimes(barrier_timeout_s=barrier_timeout),
         start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
     raise typer.Exit(serve(opts))

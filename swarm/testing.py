@@ -234,7 +234,7 @@ class Swarm:
             return []
 
     def events(self) -> list[Event]:
-        return [Event(r.tick, e.kind, e.uav_id, e.detail) for r in self.ticks() for e in r.events]
+        return [Event(r.tick, e.kind.value, e.uav_id, e.detail) for r in self.ticks() for e in r.events]
 
     def log(self, name: str) -> str:
         """The log of one process (supervisor, world, uav-K, observer)."""

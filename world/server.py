@@ -12,14 +12,15 @@ world's own token too), and a process frozen past its lease sees them go and com
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
 
-`python -m world.server --help` (or `swarm world`) lists the options.
+The barrier (admission, waiting, silence, vanished tokens) is world/barrier.py, the tick's
+logic (step, events, record row, checkpoint) world/engine.py; this module adds the messaging and
+the timing. `python -m world.server --help` (or `swarm world`) lists the options.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import Enum
@@ -29,7 +30,7 @@ from swarm import keys, summary
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
-from swarm.errors import ConfigError, RecordError
+from swarm.errors import RecordError
 from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.record import (
@@ -41,6 +42,7 @@ from swarm.record import (
     write_json,
 )
 from swarm.scenario import Scenario, to_toml
+from world.barrier import Barrier, BarrierTimes
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.engine import Snapshot, WorldEngine, max_ticks_for
 from world.frames import camera_msg, state_msg
@@ -66,15 +68,9 @@ class WorldOptions:
     clock: ClockMode = ClockMode.LOCKSTEP
     until_done: bool = True
     params: WorldParams = field(default_factory=WorldParams)
-    barrier_timeout_s: float = 2.0  # lockstep: a UAV without a command this long is silent; tick re-sent
+    barrier: BarrierTimes = field(default_factory=BarrierTimes)  # silence, token and stall timing
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
-    stale_ticks: int = 3  # realtime: a command older than this many ticks means brake
     silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
-    confirm_s: float = 0.5  # a vanished token is judged this long after, with the link events around it
-    settle_s: float = 3.0  # a token vanishing this close to a link loss, return or stall went with the link
-    rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
-    stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
-    republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -88,33 +84,15 @@ class WorldServer:
         self.p = opts.params
         self.sc = opts.scenario
         self.ids = list(range(self.sc.n))
-        self._cv = threading.Condition()
-        self._tick = -1
-        self._cmds: dict[int, Command] = {}  # lockstep: commands stamped with the current tick
         self._cmd_filter: dict[int, int] = {}  # safety filter flags of the commands _collect returned
-        self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
-        self._alive: set[int] = set()
-        self._gone: dict[int, float] = {}  # UAV tokens that vanished [s], not yet judged
-        self._away: dict[int, float] = {}  # gone with a link loss: waited for until this time [s]
-        self._link_down = False
-        self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
-        # a link or token came back: publish the current tick again at this time [s], once the
-        # returning clients have declared their subscriptions again
-        self._republish_at: float | None = None
         self._resend: list[tuple[object, object]] = []  # (publisher, message) of the current tick
-        self._prev_cmds: dict[int, Command] = {}  # the last tick's accepted commands
-        self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
-        self.lost: set[int] = set()
-        self._pending_events: list[EventRow] = []
         self._t_state_pub: dict[int, float] = {}
-        self._last_answer: dict[int, int] = {}  # last tick each UAV commanded (or joined at)
-        self._expected: set[int] = set()  # the UAVs tick k waits for: live when it was published
-        self._silent: set[int] = set()
         self._nbr_cells: tuple[tuple[int, int, int], ...] = ()  # from the last tick's commands
         self._agent_rejected: dict[int, int] = {}
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
+        self.barrier = Barrier(self.ids, clock, opts.barrier, opts.clock is ClockMode.LOCKSTEP, self._note_rtt)
         self.world = WorldEngine(self.sc, self.p)  # the tick's logic; this class adds messaging and timing
         self.pool = RenderPool(self.sc, self.p, opts.render_workers) if opts.render_workers > 0 else None
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
@@ -129,110 +107,29 @@ class WorldServer:
 
     # --- callbacks (Zenoh threads: short) ------------------------------------------------
     def _on_cmd(self, cmd: Command) -> None:
-        reason = None
-        with self._cv:
-            if cmd.uav_id not in self.ids:
-                reason = "unknown_uav"
-            elif cmd.header.sender != f"uav-{cmd.uav_id}":
-                reason = "wrong_sender"
-            elif self.o.clock is ClockMode.LOCKSTEP:
-                if cmd.header.tick > self._tick:
-                    reason = "future_tick"
-                elif cmd.header.tick < self._tick:  # an agent's re-send of the last tick is no fault
-                    reason = None if self._prev_cmds.get(cmd.uav_id) == cmd else "stale_tick"
-                elif cmd.uav_id in self._cmds:
-                    reason = None if self._cmds[cmd.uav_id] == cmd else "duplicate"
-                else:
-                    self._cmds[cmd.uav_id] = cmd
-                    self._joining.discard(cmd.uav_id)
-                    self._note_rtt(cmd)
-                    self._cv.notify_all()
-            else:
-                if cmd.header.tick > self._tick:
-                    reason = "future_tick"
-                elif cmd.uav_id not in self._latest or cmd.header.tick > self._latest[cmd.uav_id].header.tick:
-                    self._latest[cmd.uav_id] = cmd
-                    self._note_rtt(cmd)
+        reason = self.barrier.offer(cmd)
         if reason:
             self.bus.rejections.add(keys.key(keys.CMD, self.o.run, id=cmd.uav_id), reason,
                                     f"tick {cmd.header.tick} from {cmd.header.sender!r}")
 
-    def _note_rtt(self, cmd: Command) -> None:
-        """Called for each accepted command: round trip, silence tracking, agent's rejections."""
-        self._last_answer[cmd.uav_id] = cmd.header.tick
+    def _note_rtt(self, cmd: Command, tick: int) -> None:
+        """Called for each admitted command (tick: the open one): round trip, agent's rejections."""
         self._agent_rejected[cmd.uav_id] = cmd.rejected
         t_pub = self._t_state_pub.get(cmd.uav_id)
-        if t_pub is not None and cmd.header.tick == self._tick:
+        if t_pub is not None and cmd.header.tick == tick:
             self.rtt_ms.append((self.clock.now_s() - t_pub) * 1e3 - cmd.compute_ms)
 
     def _on_alive(self, role: keys.Role, ident: str, alive: bool) -> None:
         if role is keys.Role.WORLD:  # our own token (one world per run) goes and comes with the link
-            self._on_link(alive)
+            changed = self.barrier.on_link(alive)
+            if changed and alive:
+                log.info("router link back; publishing tick %d again", self.barrier.tick)
+            elif changed:
+                log.warning("router link lost at tick %d; waiting for it (no UAV is marked lost for it)",
+                            self.barrier.tick)
             return
-        if role is not keys.Role.UAV or not ident.isdigit() or int(ident) not in self.ids:
-            return
-        uav = int(ident)
-        with self._cv:
-            if alive:
-                self._gone.pop(uav, None)
-                if self._away.pop(uav, None) is not None or uav in self._alive:
-                    self._republish_soon()  # back after a link loss: it may have missed the tick
-                else:
-                    self._alive.add(uav)
-                    self._last_answer[uav] = self._tick  # it answers from the next tick on
-                    if uav in self.lost:
-                        # a woken agent takes the world's far-ahead ticks only once they move on
-                        self._joining.add(uav)
-                        self.lost.discard(uav)
-                        self._pending_events.append(EventRow(EventKind.RESTARTED, uav, "agent back"))
-            elif uav in self._alive and uav not in self._away:
-                self._gone.setdefault(uav, self.clock.now_s())
-            self._cv.notify_all()
-
-    def _on_link(self, up: bool) -> None:
-        with self._cv:
-            if up != self._link_down:  # not a change (the token's first sighting)
-                return
-            now = self.clock.now_s()
-            self._link_down = not up
-            self._link_event_s = now
-            for uav in self._away:  # waited for from the link's return on
-                self._away[uav] = now + self.o.rejoin_s if up else math.inf
-            if up:
-                self._republish_soon()
-            self._cv.notify_all()
-        if up:
-            log.info("router link back; publishing tick %d again", self._tick)
-        else:
-            log.warning("router link lost at tick %d; waiting for it (no UAV is marked lost for it)", self._tick)
-
-    def _republish_soon(self) -> None:
-        """(With the lock held.) Publish the tick again `republish_delay_s` from now."""
-        self._republish_at = self.clock.now_s() + self.o.republish_delay_s
-
-    def _judge_tokens(self) -> None:
-        """Decide vanished tokens (call with the lock held): a token gone without a link event
-        around it is a lost UAV; one gone with the link is away until `rejoin_s` after its return."""
-        now = self.clock.now_s()
-        for uav, t_gone in list(self._gone.items()):
-            if now - t_gone < self.o.confirm_s:
-                continue
-            del self._gone[uav]
-            if self._link_down or self._link_event_s >= t_gone - self.o.settle_s:
-                self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.o.rejoin_s
-                log.info("UAV %d's token went with the router link; waiting for it", uav)
-            else:
-                self._mark_lost(uav, "liveliness token gone")
-        for uav, until in list(self._away.items()):
-            if now >= until:
-                del self._away[uav]
-                self._mark_lost(uav, f"token not back within {self.o.rejoin_s:.0f} s of the link's return")
-
-    def _mark_lost(self, uav: int, why: str) -> None:
-        self._alive.discard(uav)
-        if self._tick >= 0 and uav not in self.lost:
-            self.lost.add(uav)
-            self._pending_events.append(EventRow(EventKind.LOST, uav, why))
+        if role is keys.Role.UAV and ident.isdigit() and int(ident) in self.ids:
+            self.barrier.on_token(int(ident), alive)
 
     # --- helpers -------------------------------------------------------------------------
     def _header(self, tick: int) -> Header:
@@ -242,27 +139,14 @@ class WorldServer:
         self._pub_event.put(Event(self._header(tick), ev.kind.value, ev.uav_id, ev.detail))
 
     def _status(self, tick: int, done: bool) -> Status:
-        with self._cv:
-            live = tuple(sorted(self._alive - self.lost))
         w = self.world
         return Status(
-            self._header(tick), live, tuple(sorted(self.lost)), tuple(sorted(w.arrived)),
+            self._header(tick), self.barrier.live(), tuple(sorted(self.barrier.lost())), tuple(sorted(w.arrived)),
             w.collisions[CollisionWith.OBSTACLE.value], w.collisions[CollisionWith.UAV.value],
             w.min_sep_m if math.isfinite(w.min_sep_m) else 0.0,
             w.min_clear_m if math.isfinite(w.min_clear_m) else 0.0,
             self.bus.rejections.total + sum(self._agent_rejected.values()), done,
         )
-
-    def wait_for_agents(self) -> None:
-        deadline = self.clock.now_s() + self.o.start_timeout_s
-        with self._cv:
-            while set(self.ids) - self.lost - self._alive:
-                left = deadline - self.clock.now_s()
-                if left <= 0:
-                    missing = sorted(set(self.ids) - self.lost - self._alive)
-                    raise ConfigError(f"agents {missing} did not come alive within {self.o.start_timeout_s:.0f} s; "
-                                      "start them (swarm agent --id K) or check their logs")
-                self._cv.wait(min(left, 0.2))
 
     # --- the loop ------------------------------------------------------------------------
     def run(self) -> int:
@@ -275,7 +159,7 @@ class WorldServer:
                 truncate_after(rec_dir, start_tick - 1)
                 log.info("resumed from checkpoint at tick %d", start_tick)
         writer = RecordWriter(rec_dir)
-        self.wait_for_agents()
+        self.barrier.wait_for_agents(self.o.start_timeout_s)
         max_ticks = self.o.max_ticks if self.o.max_ticks is not None else max_ticks_for(self.sc, self.p)
         tick = start_tick
         t_next = t_start = self.clock.now_s()
@@ -284,17 +168,7 @@ class WorldServer:
         try:
             while True:
                 t0 = self.clock.now_s()
-                with self._cv:
-                    self._judge_tokens()
-                    self._republish_at = None  # the tick is published now
-                    self._tick = tick
-                    self._prev_cmds, self._cmds = self._cmds, {}
-                    # a UAV (re)joining during this tick missed its state: it answers from the next
-                    self._expected = self._alive - self.lost - self._joining
-                    for i in self._expected:
-                        self._last_answer.setdefault(i, tick - 1)
-                    events = self._pending_events
-                    self._pending_events = []
+                events = self.barrier.open_tick(tick)
                 for ev in events:
                     self._publish_event(tick, ev)
                 render_ms, publish_ms, snapshot = self._publish_tick(tick)
@@ -302,14 +176,12 @@ class WorldServer:
                 cmds, silent = self._collect(tick, t_next + self.p.dt_s)
                 events += silent
                 t_phys = self.clock.now_s()
-                with self._cv:
-                    lost = frozenset(self.lost)
-                step_events = self.world.step(tick, cmds, lost)
+                step_events = self.world.step(tick, cmds, self.barrier.lost())
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
                 writer.append(self.world.row(tick, snapshot, cmds, self._cmd_filter, events + step_events))
                 for ev in step_events:
                     self._publish_event(tick, ev)
-                save_checkpoint(rec_dir, self.world.checkpoint(tick + 1, self.lost, self._nbr_cells))
+                save_checkpoint(rec_dir, self.world.checkpoint(tick + 1, self.barrier.lost(), self._nbr_cells))
                 self.timing["render_ms"].append(render_ms)
                 self.timing["publish_ms"].append(publish_ms)
                 self.timing["physics_ms"].append(physics_ms)
@@ -317,13 +189,13 @@ class WorldServer:
                 self.timing["tick_ms"].append((self.clock.now_s() - t0) * 1e3)
                 tick += 1
                 t_next += self.p.dt_s
-                done = self.world.done(tick, max_ticks, self.o.until_done, self.lost)
+                done = self.world.done(tick, max_ticks, self.o.until_done, self.barrier.lost())
                 if tick % 5 == 0 or done:
                     self._pub_status.put(self._status(tick, done))
                 if done:
                     break
             # the final state as the last row, so every UAV's last move is in the record
-            writer.append(self.world.row(tick, self.world.snapshot(self.lost), {}, {}, []))
+            writer.append(self.world.row(tick, self.world.snapshot(self.barrier.lost()), {}, {}, []))
             self._publish_event(tick, EventRow(EventKind.FINISHED, -1, f"{tick} ticks"))
             self._pub_status.put(self._status(tick, True))
             finished = True
@@ -354,7 +226,7 @@ class WorldServer:
         t0 = self.clock.now_s()
         self._pub_tick.put(self._tick_msg(tick))
         self._resend = []
-        snapshot = self.world.snapshot(self.lost)
+        snapshot = self.world.snapshot(self.barrier.lost())
         frames = self._frames(snapshot)
         render_ms = 0.0
         for i in self.ids:
@@ -364,8 +236,7 @@ class WorldServer:
             if mode is not UavMode.LOST:
                 _, frame, ms = next(frames)
                 render_ms += ms
-            with self._cv:
-                self._t_state_pub[i] = self.clock.now_s()
+            self._t_state_pub[i] = self.clock.now_s()
             sent = [(self._pub_state[i], state_msg(hdr, i, kin, mode, self.sc))]
             if frame is not None:
                 sent.append((self._pub_cam[i], camera_msg(hdr, i, frame)))
@@ -376,9 +247,7 @@ class WorldServer:
         return render_ms, total_ms - render_ms, snapshot
 
     def _tick_msg(self, tick: int) -> Tick:
-        with self._cv:
-            live = tuple(sorted(self._alive - self.lost))
-        return Tick(self._header(tick), self.p.dt_s, live, self._nbr_cells)
+        return Tick(self._header(tick), self.p.dt_s, self.barrier.live(), self._nbr_cells)
 
     def _publish_again(self, tick: int) -> None:
         """The current tick once more, as first sent (the tick message with today's live set)."""
@@ -389,67 +258,29 @@ class WorldServer:
     def _collect(self, tick: int, realtime_deadline_s: float) -> tuple[dict[int, tuple[float, float]], list[EventRow]]:
         if self.o.clock is ClockMode.REALTIME:
             self.clock.sleep_s(realtime_deadline_s - self.clock.now_s())
-            with self._cv:
-                self._judge_tokens()
-                used = {i: c for i, c in self._latest.items() if tick - c.header.tick <= self.o.stale_ticks}
-                self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
+            used = self.barrier.latest(tick)
+            self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
             return {i: c.vel_cmd_xy for i, c in used.items()}, self._silence(tick)
-        # Wait for every expected UAV whose token lives, however long. Silence is counted from
-        # the tick's start or the last link event; the link down, it is not counted at all.
         silent: list[EventRow] = []
-        t_mark = self.clock.now_s()
-        slice_s = 0.1
-        while True:
-            with self._cv:
-                self._judge_tokens()
-                waiting = [i for i in sorted(self._expected) if i in self._alive and i not in self.lost
-                           and i not in self._cmds]
-                now = self.clock.now_s()
-                if not waiting:
-                    self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in self._cmds.items()
-                                                   if c.nbr_cell is not None))
-                    self._silent -= set(self._cmds)
-                    self._cmd_filter = {i: c.filter_flags for i, c in self._cmds.items()}
-                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
-                t_mark = now if self._link_down else max(t_mark, self._link_event_s)
-                again = (not self._link_down and self._republish_at is not None
-                         and now >= self._republish_at)
-                loud: list[int] = []
-                if now - t_mark >= self.o.barrier_timeout_s:
-                    loud = [i for i in waiting if i not in self._away and i not in self._silent]
-                    self._silent.update(loud)
-                    if loud:
-                        log.warning("tick %d: no command from %s within %.1f s; waiting for them and "
-                                    "publishing the tick again", tick, loud, self.o.barrier_timeout_s)
-                    again, t_mark = True, now
-                if again:
-                    self._republish_at = None
-                else:
-                    t0 = self.clock.now_s()
-                    self._cv.wait(min(slice_s, max(0.0, t_mark + self.o.barrier_timeout_s - now)))
-                    if self.clock.now_s() - t0 > slice_s + self.o.stall_s:  # this process was frozen
-                        log.warning("tick %d: this world was stalled for %.1f s", tick, self.clock.now_s() - t0)
-                        self._link_event_s = self.clock.now_s()
-                        self._republish_soon()
-            for i in loud:
-                silent.append(EventRow(EventKind.SILENT, i, f"no command for tick {tick} "
-                                       f"within {self.o.barrier_timeout_s:.1f} s"))
-                self._publish_event(tick, silent[-1])
-            if again:
+        while True:  # the barrier: every live UAV's command for this tick, however long
+            res = self.barrier.wait()
+            if res.commands is not None:
+                cmds = res.commands
+                self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in cmds.items() if c.nbr_cell is not None))
+                self._cmd_filter = {i: c.filter_flags for i, c in cmds.items()}
+                return {i: c.vel_cmd_xy for i, c in cmds.items()}, silent
+            if res.silent:
+                log.warning("tick %d: no command from %s within %.1f s; waiting for them and publishing the "
+                            "tick again", tick, [e.uav_id for e in res.silent], self.o.barrier.barrier_timeout_s)
+            for ev in res.silent:
+                silent.append(ev)
+                self._publish_event(tick, ev)
+            if res.again:
                 self._publish_again(tick)
 
     def _silence(self, tick: int) -> list[EventRow]:
         """Realtime: flag, once per episode, live UAVs that sent no command for `silent_after_s`."""
-        ticks = max(1, round(self.o.silent_after_s / self.p.dt_s))
-        out = []
-        with self._cv:
-            for i in sorted(self._expected & (self._alive - self.lost)):
-                missed = tick - self._last_answer.get(i, tick)
-                if missed >= ticks and i not in self._silent:
-                    self._silent.add(i)
-                    out.append(EventRow(EventKind.SILENT, i, f"no command for {missed} ticks"))
-                elif missed < ticks:
-                    self._silent.discard(i)
+        out = self.barrier.silence(tick, max(1, round(self.o.silent_after_s / self.p.dt_s)))
         for ev in out:
             log.warning("UAV %d is silent: %s", ev.uav_id, ev.detail)
             self._publish_event(tick, ev)
@@ -457,8 +288,7 @@ class WorldServer:
 
     def _restore(self, ckpt: Checkpoint) -> int:
         self.world.restore(ckpt)
-        with self._cv:  # lost before the crash, unless its agent is back already
-            self.lost = set(ckpt.lost) - self._alive
+        self.barrier.restore_lost(ckpt.lost)  # lost before the crash, unless its agent is back already
         self._nbr_cells = ckpt.nbr_cells  # the resumed tick tells agents whom to wait for, as before
         return ckpt.next_tick
 
@@ -469,7 +299,7 @@ class WorldServer:
             "ticks": ticks, "rejected_messages": self.bus.rejections.total + sum(self._agent_rejected.values()),
             "rejected_by_world": self.bus.rejections.total,
             "rejected_by_agents": {str(k): v for k, v in sorted(self._agent_rejected.items())},
-            "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.lost),
+            "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.barrier.lost()),
             "min_clearance_m": self.world.min_clear_m if math.isfinite(self.world.min_clear_m) else None,
         })
         head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None,

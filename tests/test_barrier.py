@@ -1,0 +1,263 @@
+"""The world's barrier (world/barrier.py) on a fake clock, without Zenoh: the cases the slow
+multi-process tests (test_faults, test_stalls, test_link_faults) exercise through real runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from swarm.errors import ConfigError
+from swarm.messages import Command, EventKind, Header
+from world.barrier import SLICE_S, Barrier, BarrierTimes
+
+T = BarrierTimes()  # barrier_timeout 2 s, confirm 0.5 s, settle 3 s, rejoin 10 s, republish delay 0.3 s
+
+
+class FakeClock:
+    def __init__(self, t: float = 100.0):
+        self.t = t
+
+    def now_s(self) -> float:
+        return self.t
+
+    def sleep_s(self, seconds: float) -> None:
+        self.t += max(0.0, seconds)
+
+
+def cmd(uav: int, tick: int, vx: float = 1.0, sender: str | None = None) -> Command:
+    return Command(Header("r", sender or f"uav-{uav}", tick + 1, tick, tick * 0.1), uav, (vx, 0.0))
+
+
+def barrier(n: int = 3, lockstep: bool = True, accepted: list | None = None):
+    clock = FakeClock()
+    b = Barrier(range(n), clock, T, lockstep,
+                on_accept=None if accepted is None else (lambda c, tick: accepted.append((c.uav_id, tick))))
+    for i in range(n):
+        b.on_token(i, True)
+    return b, clock
+
+
+def answer_all(b: Barrier, tick: int, uavs) -> None:
+    for i in uavs:
+        assert b.offer(cmd(i, tick)) is None
+
+
+def kinds(events) -> list[tuple[EventKind, int]]:
+    return [(e.kind, e.uav_id) for e in events]
+
+
+# --- admission ---------------------------------------------------------------------------
+
+def test_admission_refuses_unknown_spoofed_future_stale_and_conflicting_commands():
+    accepted: list = []
+    b, _ = barrier(accepted=accepted)
+    b.open_tick(0)
+    answer_all(b, 0, [0, 1, 2])
+    b.open_tick(1)
+    assert b.offer(cmd(7, 1)) == "unknown_uav"
+    assert b.offer(cmd(0, 1, sender="uav-1")) == "wrong_sender"
+    assert b.offer(cmd(0, 2)) == "future_tick"
+    assert b.offer(cmd(0, 0)) is None  # the agent's re-send of its tick-0 command: no fault
+    assert b.offer(cmd(0, 0, vx=0.5)) == "stale_tick"  # tick 0, but not what was admitted
+    assert b.offer(cmd(1, 1)) is None
+    assert b.offer(cmd(1, 1)) is None  # the same command again (a re-send): no fault
+    assert b.offer(cmd(1, 1, vx=-1.0)) == "duplicate"
+    assert accepted == [(0, 0), (1, 0), (2, 0), (1, 1)]  # each admitted once, with the open tick
+    assert b.poll().commands is None  # refused commands do not count: UAVs 0 and 2 still awaited
+
+
+def test_realtime_keeps_the_newest_command_and_drops_stale_ones():
+    b, _ = barrier(2, lockstep=False)
+    b.open_tick(5)
+    assert b.offer(cmd(0, 5, vx=1.0)) is None
+    assert b.offer(cmd(0, 3, vx=2.0)) is None  # older than the one kept: ignored, not a fault
+    assert b.offer(cmd(1, 2)) is None
+    assert b.offer(cmd(1, 6)) == "future_tick"
+    assert {i: c.vel_cmd_xy for i, c in b.latest(5).items()} == {0: (1.0, 0.0), 1: (1.0, 0.0)}
+    assert set(b.latest(6)) == {0}  # UAV 1's tick-2 command is 4 ticks old: stale, it brakes
+
+
+# --- waiting and silence -----------------------------------------------------------------
+
+def test_a_live_but_slow_agent_is_waited_for_however_long_reported_silent_once():
+    b, clock = barrier()
+    b.open_tick(0)
+    answer_all(b, 0, [0, 2])
+    first = b.poll()
+    assert first.commands is None and not first.silent and not first.again
+    clock.t += T.barrier_timeout_s - 0.01
+    assert b.poll() == first  # just before the timeout: nothing to do yet
+    clock.t += 0.02
+    loud = b.poll()
+    assert kinds(loud.silent) == [(EventKind.SILENT, 1)] and loud.again
+    republished = 0
+    for _ in range(300):  # 10 minutes later, still waited for; the tick re-sent every timeout
+        clock.t += 2.0
+        res = b.poll()
+        assert res.commands is None and not res.silent
+        republished += res.again
+    assert republished == 300
+    assert b.offer(cmd(1, 0)) is None
+    assert sorted(b.poll().commands) == [0, 1, 2]
+
+
+def test_silence_is_counted_from_the_first_wait_not_while_the_link_is_down():
+    b, clock = barrier(2)
+    b.open_tick(0)
+    assert b.poll().commands is None  # the wait starts here
+    b.on_link(False)
+    clock.t += 30.0
+    res = b.poll()
+    assert not res.silent and not res.again  # the link is down: nobody is silent, nothing is sent
+    assert b.on_link(True)
+    clock.t += T.republish_delay_s
+    res = b.poll()
+    assert res.again and not res.silent  # the tick again once the link is back
+    clock.t += T.barrier_timeout_s
+    assert kinds(b.poll().silent) == [(EventKind.SILENT, 0), (EventKind.SILENT, 1)]
+
+
+def test_a_waited_stall_of_this_process_republishes_the_tick(monkeypatch):
+    b, clock = barrier(1)
+    b.open_tick(0)
+    monkeypatch.setattr(b._cv, "wait", lambda timeout=None: setattr(clock, "t", clock.t + 5.0))
+    res = b.wait()  # the process is frozen for 5 s inside this wait
+    assert res.commands is None and not res.again
+    clock.t += T.republish_delay_s
+    res = b.poll()
+    assert res.again and not res.silent  # a stall is a link event: silence counts from it
+
+
+def test_wait_returns_at_once_when_every_command_is_in():
+    b, _ = barrier(2)
+    b.open_tick(0)
+    answer_all(b, 0, [0, 1])
+    res = b.wait()
+    assert sorted(res.commands) == [0, 1] and res.commands[0] == cmd(0, 0)
+
+
+def test_a_wait_with_nothing_to_do_lasts_at_most_a_slice(monkeypatch):
+    b, _ = barrier(1)
+    b.open_tick(0)
+    asked: list[float] = []
+    monkeypatch.setattr(b._cv, "wait", lambda timeout=None: asked.append(timeout))
+    b.wait()
+    assert asked == [SLICE_S]
+
+
+# --- vanished tokens ---------------------------------------------------------------------
+
+def test_a_vanished_token_is_lost_after_confirm_and_not_waited_for():
+    b, clock = barrier()
+    b.open_tick(0)
+    answer_all(b, 0, [0, 2])
+    clock.t += 5.0  # the link was fine for the settle time before
+    b.on_token(1, False)
+    clock.t += T.confirm_s - 0.01
+    assert b.poll().commands is None  # not judged yet
+    clock.t += 0.02
+    res = b.poll()
+    assert sorted(res.commands) == [0, 2]  # dropped: the tick goes on without it
+    assert b.lost() == {1} and b.live() == (0, 2)
+    assert kinds(b.open_tick(1)) == [(EventKind.LOST, 1)]
+    answer_all(b, 1, [0, 2])
+    assert sorted(b.poll().commands) == [0, 2]
+
+
+def test_a_token_gone_with_the_link_is_awaited_until_rejoin_s_after_the_link_returns():
+    b, clock = barrier(2)
+    b.open_tick(0)
+    answer_all(b, 0, [0])
+    clock.t += 5.0
+    b.on_link(False)
+    b.on_token(1, False)
+    clock.t += 60.0  # the link is down for a minute: UAV 1 is not judged lost
+    assert b.poll().commands is None and b.lost() == frozenset()
+    b.on_link(True)
+    clock.t += T.rejoin_s - 0.1
+    assert b.poll().commands is None and b.lost() == frozenset()
+    clock.t += 0.2  # not back within rejoin_s of the link's return: lost
+    assert sorted(b.poll().commands) == [0]
+    assert b.lost() == {1}
+    ev = b.open_tick(1)
+    assert kinds(ev) == [(EventKind.LOST, 1)] and "link's return" in ev[0].detail
+
+
+def test_a_token_back_after_the_link_is_not_lost_and_the_tick_is_sent_again():
+    b, clock = barrier(2)
+    b.open_tick(0)
+    answer_all(b, 0, [0])
+    clock.t += 5.0
+    b.on_token(1, False)
+    b.on_link(False)  # its token went with the link (within settle_s)
+    clock.t += 1.0
+    b.poll()
+    b.on_link(True)
+    clock.t += 1.0
+    b.on_token(1, True)
+    clock.t += T.rejoin_s  # past the rejoin time: it is back, so it is waited for, not lost
+    res = b.poll()
+    assert res.commands is None and res.again and b.lost() == frozenset()
+    assert b.offer(cmd(1, 0)) is None
+    assert sorted(b.poll().commands) == [0, 1]
+
+
+def test_a_lost_agent_that_comes_back_rejoins_once_it_answers():
+    b, clock = barrier(2)
+    b.open_tick(0)
+    clock.t += 5.0
+    b.on_token(1, False)
+    clock.t += T.confirm_s
+    answer_all(b, 0, [0])
+    assert sorted(b.poll().commands) == [0]
+    b.open_tick(1)
+    b.on_token(1, True)  # restarted during tick 1: it missed the tick's state
+    assert b.lost() == frozenset() and b.live() == (0, 1)
+    answer_all(b, 1, [0])
+    assert sorted(b.poll().commands) == [0]  # not waited for in the tick it came back in
+    assert kinds(b.open_tick(2)) == [(EventKind.RESTARTED, 1)]
+    answer_all(b, 2, [0])
+    assert sorted(b.poll().commands) == [0]  # still joining: it has not answered a tick yet
+    assert b.offer(cmd(1, 2)) is None
+    b.open_tick(3)
+    answer_all(b, 3, [0])
+    assert b.poll().commands is None  # it answered once: waited for from now on
+    answer_all(b, 3, [1])
+    assert sorted(b.poll().commands) == [0, 1]
+
+
+def test_a_resumed_run_keeps_its_lost_uavs_unless_their_agents_are_back():
+    b = Barrier(range(3), FakeClock(), T)
+    b.on_token(0, True)
+    b.on_token(1, True)  # UAV 2's agent has not come back
+    b.restore_lost([1, 2])
+    assert b.lost() == {2}  # UAV 1's token is alive: it is back
+    b.wait_for_agents(0.0)  # a lost UAV is not waited for at the start
+
+
+# --- start and realtime silence ----------------------------------------------------------
+
+def test_missing_agents_at_the_start_are_named():
+    b = Barrier(range(3), FakeClock(), T)
+    b.on_token(1, True)
+    with pytest.raises(ConfigError, match=r"agents \[0, 2\] did not come alive"):
+        b.wait_for_agents(0.0)
+    b.on_token(0, True)
+    b.on_token(2, True)
+    b.wait_for_agents(0.0)  # all there: returns at once
+
+
+def test_realtime_silence_is_reported_once_per_episode():
+    b, _ = barrier(2, lockstep=False)
+    b.open_tick(0)
+    answer_all(b, 0, [0, 1])
+    for tick in range(1, 12):
+        b.open_tick(tick)
+        assert b.offer(cmd(0, tick)) is None
+        out = b.silence(tick, after_ticks=10)
+        assert kinds(out) == ([(EventKind.SILENT, 1)] if tick == 10 else []), tick
+    assert b.offer(cmd(1, 11)) is None
+    b.open_tick(12)
+    assert b.silence(12, after_ticks=10) == []  # it answered: the episode is over
+    for tick in range(13, 23):
+        b.open_tick(tick)
+    assert kinds(b.silence(22, after_ticks=10)) == [(EventKind.SILENT, 0), (EventKind.SILENT, 1)]
