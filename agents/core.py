@@ -11,13 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.neighbours import select_neighbours
+from agents.neighbours import heard_radius_m
 from agents.params import PlannerParams
 from agents.perception import merge_memory, perceive
-from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState, PlanOutput
+from agents.planners import PLANNERS, PlannerState, PlanOutput
 from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED, SAFETY_MODES, cbf_filter
+from agents.types import MemObstacle, Neighbour, Own
 from swarm.errors import ConfigError
-from swarm.keys import heard_radius_m
 from swarm.messages import (
     MAX_UAVS,
     SEG_OBSTACLE_BASE,
@@ -124,20 +124,19 @@ class AgentCore:
                 del self._bodies[label]
 
     def plan(self, state: UavState, heard: dict[int, NeighbourState]) -> StepResult:
-        """The planner gets the heard neighbours within r (each planner keeps its own nearest:
-        k_nn for the APFs, orca_max_neighbours for ORCA); the filter (if on) guards against every
-        heard neighbour and every remembered obstacle."""
+        """The planner gets every heard neighbour and selects those within r itself (the k_nn
+        nearest for the APFs, all for ORCA), once; the filter (if on) guards against every heard
+        neighbour and every remembered obstacle."""
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
-        predicted = predict(heard, self.p.dt_s)
-        nbrs = select_neighbours(own.pos_xy, predicted, self.p.r_comm_m, len(predicted))
+        predicted = tuple(predict(heard, self.p.dt_s))
         memory = self.memory
-        out = self._plan(own, nbrs, memory, self.pstate, self.p)
+        out = self._plan(own, predicted, memory, self.pstate, self.p)
         self.pstate = out.state
         cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
         if self.safety == "off":
             return StepResult(cmd, out)
-        res = cbf_filter(own.pos_xy, own.vel_xy, np.array(cmd), tuple(predicted), memory, self.p)
+        res = cbf_filter(own.pos_xy, own.vel_xy, np.array(cmd), predicted, memory, self.p)
         self.filter_interventions += bool(res.flags & FLAG_INTERVENED)
         self.filter_infeasible += bool(res.flags & FLAG_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)

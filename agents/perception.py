@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from agents.params import PlannerParams
-from agents.planners import MemObstacle
+from agents.types import MemObstacle
 from swarm.messages import SEG_OBSTACLE_BASE, Camera
 
 _COLLINEAR_REL = 1e-12  # circle fit degenerate below this det / trace^2 of the point scatter

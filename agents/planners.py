@@ -21,38 +21,7 @@ import pyrvo
 
 from agents.neighbours import select_neighbours
 from agents.params import PlannerParams
-
-
-@dataclass(frozen=True)
-class Own:
-    uav_id: int
-    pos_xy: np.ndarray  # [m]
-    vel_xy: np.ndarray  # [m/s]
-    start_xy: np.ndarray  # mission start s [m]
-    target_xy: np.ndarray  # own formation slot t [m]
-
-
-@dataclass(frozen=True)
-class Neighbour:
-    uav_id: int
-    pos_xy: np.ndarray  # [m]
-    vel_xy: np.ndarray  # [m/s]
-
-
-@dataclass(frozen=True)
-class MemObstacle:
-    """A remembered obstacle: footprint centre and circumradius on the flight plane, and the
-    horizontal bounding box of what was seen, all in the world frame [m]."""
-
-    key: int  # stable identity within one agent's memory
-    centre_xy: np.ndarray
-    radius_m: float
-    box_min_xy: np.ndarray
-    box_max_xy: np.ndarray
-    # quality of the footprint estimate, used by perception.merge_memory to keep the better one:
-    # grade 0 bounding-box fallback, 1 circle fit to a view cut by the image side, 2 circle fit
-    estimate_grade: int = 0
-    estimate_px: int = 0  # pixels of the observation that gave the footprint
+from agents.types import MemObstacle, Neighbour, Own
 
 
 @dataclass(frozen=True)
@@ -458,8 +427,9 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     """ORCA through RVO2 (`pyrvo`): a fresh RVO2 problem per tick from what this agent knows.
 
     Agent 0 is this UAV (radius r_uav, its velocity, preferred velocity towards its slot capped
-    at v_lim = min(v_max, |t - p| / tau)); each heard neighbour is an agent at its predicted
-    position with its reported velocity as its velocity and preferred velocity; each remembered
+    at v_lim = min(v_max, |t - p| / tau)); each heard neighbour within r_comm is an agent (nearest
+    first) at its predicted position with its reported velocity as its velocity and preferred
+    velocity; each remembered
     obstacle is the polygon circumscribing its footprint (RVO2 keeps the UAV's radius from it).
     Neighbour distance r_comm, orca_max_neighbours, horizons orca_horizon_s (UAVs) and
     orca_horizon_obst_s (obstacles); RVO2 steps once with dt and agent 0's new velocity is the
@@ -470,7 +440,8 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     pref = saturate(to_goal, velocity_limit(own, params))
     sim = pyrvo.RVOSimulator(params.dt_s, params.r_comm_m, params.orca_max_neighbours, params.orca_horizon_s,
                              params.orca_horizon_obst_s, params.r_uav_m, params.v_max_mps)
-    others = tuple(nb for nb in neighbours if nb.uav_id != own.uav_id)
+    others = select_neighbours(own.pos_xy, [nb for nb in neighbours if nb.uav_id != own.uav_id],
+                               params.r_comm_m, len(neighbours))
     for pos, vel, pref_v in ((own.pos_xy, own.vel_xy, pref), *((nb.pos_xy, nb.vel_xy, nb.vel_xy) for nb in others)):
         i = sim.add_agent((float(pos[0]), float(pos[1])))
         sim.set_agent_velocity(i, (float(vel[0]), float(vel[1])))
@@ -481,7 +452,7 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
         sim.process_obstacles()
     sim.do_step()
     v = sim.get_agent_velocity(0)
-    ids = tuple(nb.uav_id for nb in select_neighbours(own.pos_xy, others, params.r_comm_m, params.orca_max_neighbours))
+    ids = tuple(nb.uav_id for nb in others[:params.orca_max_neighbours])
     return PlanOutput(np.array([float(v.x), float(v.y)]), state, f_att=pref, neighbours=ids)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 import quadprog
 
 from agents.params import PlannerParams
-from agents.planners import MemObstacle, Neighbour
+from agents.types import MemObstacle, Neighbour
 
 SAFETY_MODES = ("off", "cbf")
 POLYGON_SIDES = 32  # sides of the polygons inscribed in the speed and acceleration discs

@@ -27,6 +27,7 @@ import threading
 from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
+from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
 from agents.params import PlannerParams
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
@@ -150,7 +151,7 @@ class Agent:
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
         step_m = self.p.v_max_mps * self.p.dt_s
-        self._cell_side = keys.cell_side_m(keys.heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
+        self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
         self._cell_subs: dict[tuple[int, int], object] = {}
@@ -163,12 +164,12 @@ class Agent:
 
     def _update_cells(self, x: float, y: float) -> None:
         """Subscribe the 3 x 3 blocks of this tick's and the last tick's cells (see
-        keys.cell_side_m); publish on this tick's cell."""
-        cell = keys.cell_of(x, y, self._cell_side)
+        agents.neighbours.cell_side_m); publish on this tick's cell."""
+        cell = cell_of(x, y, self._cell_side)
         prev, self._prev_cell = self._prev_cell, cell
         if cell == self._cell and prev == cell:
             return
-        wanted = set(keys.cells_around(cell)) | set(keys.cells_around(prev or cell))
+        wanted = set(cells_around(cell)) | set(cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
             self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
                                                     remote_only=True, cx=c[0], cy=c[1])

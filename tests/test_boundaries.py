@@ -15,7 +15,7 @@ def test_ruff_finds_no_boundary_or_lint_violation():
 
 
 def test_pure_modules_import_no_transport_or_renderer():
-    code = ("import sys, agents.planners, agents.perception, agents.neighbours, swarm.metrics; "
+    code = ("import sys, agents.planners, agents.perception, agents.neighbours, agents.types, swarm.metrics; "
             "bad = {'zenoh', 'pybullet', 'rerun'} & set(sys.modules); print(sorted(bad))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

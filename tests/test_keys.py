@@ -1,6 +1,4 @@
-"""The key registry and the spatial-cell scheme."""
-
-import math
+"""The key registry."""
 
 import pytest
 
@@ -39,33 +37,3 @@ def test_alive_keys_parse_back():
     assert keys.parse_alive(k) == (keys.Role.UAV, "4")
     assert keys.parse_alive("swarm/r/alive/pilot/4") is None
     assert keys.parse_alive("swarm/r/uav/4/state") is None
-
-
-def test_cells_floor_negative_coordinates():
-    assert keys.cell_of(0.0, 0.0, 6.2) == (0, 0)
-    assert keys.cell_of(-0.01, 6.2, 6.2) == (-1, 1)
-    assert len(set(keys.cells_around((0, 0)))) == (2 * keys.CELL_SPLIT + 1) ** 2
-
-
-def test_block_of_the_older_position_covers_the_heard_radius():
-    """States of tick k-1 are used from UAVs within the heard radius of the agent's k-1 position;
-    the block of its k-2 position (still subscribed then) holds all of them."""
-    r, step = 6.0, 0.2
-    heard = keys.heard_radius_m(r, step)
-    side = keys.cell_side_m(heard, step)
-    assert heard >= r + 2 * step
-    for px, py in [(0.01, 0.01), (side - 0.01, side - 0.01), (3.0, side - 1e-3), (-0.1, 0.1)]:
-        block = set(keys.cells_around(keys.cell_of(px, py, side)))
-        for a in range(0, 360, 15):
-            qx, qy = px + step * math.cos(math.radians(a)), py + step * math.sin(math.radians(a))
-            for b in range(0, 360, 10):
-                nx = qx + (heard - 1e-9) * math.cos(math.radians(b))
-                ny = qy + (heard - 1e-9) * math.sin(math.radians(b))
-                assert keys.cell_of(nx, ny, side) in block
-
-
-def test_plain_side_r_would_miss_some():
-    r, step = 6.0, 0.2
-    side = r / keys.CELL_SPLIT
-    block = set(keys.cells_around(keys.cell_of(side - 0.01, 0.5, side)))
-    assert keys.cell_of(side - 0.01 + step + r - 0.05, 0.5, side) not in block

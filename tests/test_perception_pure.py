@@ -22,7 +22,8 @@ from agents.perception import (
     merge_memory,
     perceive,
 )
-from agents.planners import MemObstacle, Own, PlannerState
+from agents.planners import PlannerState
+from agents.types import MemObstacle, Own
 from swarm import scenario
 from swarm.messages import SEG_OBSTACLE_BASE, Camera, Header
 

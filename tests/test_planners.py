@@ -11,7 +11,8 @@ import pytest
 
 from agents import planners as pl
 from agents.params import PlannerParams
-from agents.planners import MemObstacle, Neighbour, Own, PlannerState
+from agents.planners import PlannerState
+from agents.types import MemObstacle, Neighbour, Own
 from swarm import scenario
 from swarm.errors import ConfigError
 

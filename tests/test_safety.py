@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from agents import safety
 from agents.params import PlannerParams
-from agents.planners import PLANNERS, MemObstacle, Neighbour, Own, PlannerState
+from agents.planners import PLANNERS, PlannerState
+from agents.types import MemObstacle, Neighbour, Own
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from world.kinematics import Kin, step_kinematics

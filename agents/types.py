@@ -1,0 +1,41 @@
+"""The data types the planners, perception, the safety filter and the agent core share: the
+UAV's own state, a heard neighbour and a remembered obstacle. World ENU frame, planar (x, y) at
+the flight altitude."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Own:
+    uav_id: int
+    pos_xy: np.ndarray  # [m]
+    vel_xy: np.ndarray  # [m/s]
+    start_xy: np.ndarray  # mission start s [m]
+    target_xy: np.ndarray  # own formation slot t [m]
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    uav_id: int
+    pos_xy: np.ndarray  # [m]
+    vel_xy: np.ndarray  # [m/s]
+
+
+@dataclass(frozen=True)
+class MemObstacle:
+    """A remembered obstacle: footprint centre and circumradius on the flight plane, and the
+    horizontal bounding box of what was seen, all in the world frame [m]."""
+
+    key: int  # stable identity within one agent's memory
+    centre_xy: np.ndarray
+    radius_m: float
+    box_min_xy: np.ndarray
+    box_max_xy: np.ndarray
+    # quality of the footprint estimate, used by perception.merge_memory to keep the better one:
+    # grade 0 bounding-box fallback, 1 circle fit to a view cut by the image side, 2 circle fit
+    estimate_grade: int = 0
+    estimate_px: int = 0  # pixels of the observation that gave the footprint
