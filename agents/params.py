@@ -10,12 +10,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from swarm.errors import ConfigError
+from swarm.vehicle import VehicleParams
 
 WEIGHTINGS = ("continuous", "binary")
 
 
 @dataclass(frozen=True)
-class PlannerParams:
+class PlannerParams(VehicleParams):
+    """The vehicle's fields (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m) come from
+    VehicleParams (swarm/vehicle.py); in a distributed run an agent takes them from the world."""
+
     # --- Table 1 of the paper ---
     r_comm_m: float = 6.0  # r: communication radius [m]
     d_m: float = 4.0  # d: ideal inter-UAV spacing [m]
@@ -30,13 +34,9 @@ class PlannerParams:
     dis_threshold_m: float = 6.0  # perception keeps obstacles nearer than this [m]
     # --- added by ALGORITHM.md ---
     d_o_m: float = 6.0  # eq 9 repulsion radius [m]
-    r_uav_m: float = 0.3  # UAV body radius [m]
     m_safe_m: float = 1.5  # safety margin: d_safe = R_obs + r_uav + m_safe [m]
     r_on: float = 0.0  # sub-goal trigger (and binary weighting): risk must exceed this [0..1]
-    eps_goal_m: float = 0.5  # arrival radius: hold within this of the target [m]
     eps_aux_m: float = 0.5  # sub-goal reached radius [m]
-    v_max_mps: float = 2.0  # speed limit [m/s]
-    dt_s: float = 0.1  # control period [s]
     k_nn: int = 3  # nearest neighbours kept
     e_cap: float = 50.0  # exponent cap in eq 16 (float overflow guard) [1]
     tau_s: float = 1.0  # final-approach time constant: v_lim = min(v_max, |t - p| / tau) [s]
@@ -51,7 +51,6 @@ class PlannerParams:
     fit_radius_max_m: float = 5.0  # a fitted footprint circle larger than this is implausible [m]
     body_memory_ticks: int = 15  # an unheard UAV body stays an obstacle this long after last seen [ticks]
     # --- the safety filter and the ORCA baseline (ALGORITHM.md "Beyond the paper", docs/safety.md) ---
-    a_max_mps2: float = 4.0  # acceleration limit, the world's (WorldParams.a_max_mps2) [m/s^2]
     cbf_margin_uav_m: float = 0.1  # filter: D_uu = 2 r_uav + this between UAV centres [m]
     cbf_margin_obs_m: float = 0.1  # filter: keep r_uav + this from an obstacle footprint [m]
     cbf_gain: float = 0.5  # filter: discrete barrier gain inside a margin, h(k+1) >= (1 - gain) h(k) [1]
@@ -61,9 +60,10 @@ class PlannerParams:
     orca_max_neighbours: int = 10  # ORCA neighbours considered
 
     def __post_init__(self) -> None:
-        for name in ("r_comm_m", "d_m", "d_o_m", "r_uav_m", "v_max_mps", "dt_s", "tau_s", "k_nn",
+        super().__post_init__()
+        for name in ("r_comm_m", "d_m", "d_o_m", "tau_s", "k_nn",
                      "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
-                     "e_cap", "a_max_mps2", "cbf_gain", "orca_horizon_s", "orca_horizon_obst_s",
+                     "e_cap", "cbf_gain", "orca_horizon_s", "orca_horizon_obst_s",
                      "orca_max_neighbours"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be > 0")

@@ -1,6 +1,7 @@
 """One UAV agent process: receive -> perceive -> neighbours -> plan -> filter -> publish.
 
-Per tick k, on its own state and camera of tick k:
+At start it takes the vehicle parameters (dt, v_max, a_max, r_uav, eps_goal) the world serves
+(swarm/vehicle.py), then declares itself alive. Per tick k, on its own state and camera of tick k:
 1. re-declare its neighbour-cell subscriptions if it crossed a cell border;
 2. publish its own neighbour state for tick k on its cell's key;
 3. take the neighbour states of tick k-1 (every live agent published them before its command
@@ -29,9 +30,10 @@ from dataclasses import dataclass, field
 from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
 from agents.params import PlannerParams
-from swarm import keys
+from swarm import keys, vehicle
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.clock import Clock, Stopwatch, WallClock
+from swarm.errors import ConfigError
 from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Camera, Command, Header, NeighbourState, Status, Tick, UavMode, UavState
 
@@ -45,7 +47,9 @@ class AgentOptions:
     planner: str = "oapf"
     safety: str = "cbf"  # agents.safety SAFETY_MODES: the filter after the planner
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    params: PlannerParams = field(default_factory=PlannerParams)
+    params: PlannerParams = field(default_factory=PlannerParams)  # its vehicle fields: the world's
+    vehicle_sets: tuple[str, ...] = ()  # vehicle fields set on the command line: must match the world's
+    vehicle_wait_log_s: float = 5.0  # still no vehicle parameters from the world after this long is logged
     lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
     frame_wait_s: float = 1.0  # a state still without its camera frame after this long is logged
     nbr_wait_s: float = 0.5  # a tick still without the neighbour states it must have is logged
@@ -136,6 +140,7 @@ class _Inbox:
 
 class Agent:
     def __init__(self, opts: AgentOptions, clock: Clock):
+        # checks the planner and filter before a session opens; rebuilt with the world's vehicle in run()
         self.core = AgentCore(opts.uav_id, opts.planner, opts.params, opts.safety)
         self.o = opts
         self.p = opts.params
@@ -150,8 +155,7 @@ class Agent:
         self.bus.subscribe(keys.STATUS, self.inbox.on_status, sent_by("world"))
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
-        step_m = self.p.v_max_mps * self.p.dt_s
-        self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
+        self._cell_side = 0.0  # set with the world's vehicle parameters
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
         self._cell_subs: dict[tuple[int, int], object] = {}
@@ -160,7 +164,37 @@ class Agent:
         self._pub_nbr = None
         # what was sent for the last two ticks: (neighbour state, its cell, command)
         self._sent: dict[int, tuple[NeighbourState, tuple[int, int], Command | None]] = {}
-        self.bus.declare_alive(keys.Role.UAV, i)
+
+    def _take_vehicle(self) -> bool:
+        """Wait for the vehicle parameters the world serves, plan with them, then declare this
+        agent alive (the world and the supervisor wait for that). False: the run ended first, or
+        idle_exit_s passed. Raises ConfigError if this agent's own --set says otherwise."""
+        where = keys.vehicle_key(self.o.run)
+        t0 = self.clock.now_s()
+        logged = False
+        while (payload := self.bus.fetch(where, timeout_s=1.0)) is None:
+            waited_s = self.clock.now_s() - t0
+            if self.inbox.over or (self.o.idle_exit_s is not None and waited_s > self.o.idle_exit_s):
+                return False
+            if not logged and waited_s > self.o.vehicle_wait_log_s:
+                log.warning("no vehicle parameters on %s after %.0f s; is the world up? waiting", where, waited_s)
+                logged = True
+            self.clock.sleep_s(0.2)
+        world = vehicle.decode(payload, where)
+        mine = vehicle.vehicle_of(self.o.params)
+        clash = [name for name in self.o.vehicle_sets if getattr(mine, name) != getattr(world, name)]
+        if clash:
+            raise ConfigError(
+                f"--set {', '.join(f'{n}={getattr(mine, n)!r}' for n in clash)} differs from the world's "
+                f"{', '.join(f'{n}={getattr(world, n)!r}' for n in clash)}; the world serves the vehicle "
+                f"parameters: drop the --set from the agent (or give it to the world)")
+        self.p = vehicle.with_vehicle(self.o.params, world)
+        self.core = AgentCore(self.o.uav_id, self.o.planner, self.p, self.o.safety)
+        step_m = self.p.v_max_mps * self.p.dt_s
+        self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
+        log.info("vehicle parameters from the world: %s", vehicle.encode(world).decode())
+        self.bus.declare_alive(keys.Role.UAV, self.o.uav_id)
+        return True
 
     def _update_cells(self, x: float, y: float) -> None:
         """Subscribe the 3 x 3 blocks of this tick's and the last tick's cells (see
@@ -287,6 +321,9 @@ class Agent:
         return cmd
 
     def run(self) -> int:
+        if not self._take_vehicle():
+            log.info("no vehicle parameters from the world before the run ended (or idle_exit_s); exiting")
+            return 0
         seen = 0
         while True:
             got = self._wait_inputs(seen)

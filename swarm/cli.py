@@ -338,15 +338,20 @@ def agent(
 ) -> None:
     """One UAV agent alone (python -m agents.uav).
 
-    Perception, neighbours, planner and safety filter; exits when its run ends."""
+    Perception, neighbours, planner and safety filter; exits when its run ends. It flies with
+    the vehicle parameters the world serves (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m):
+    a --set of one of them must agree with the world's."""
     from agents.core import check_safety
     from agents.params import PlannerParams
     from agents.uav import AgentOptions, serve
+    from swarm.vehicle import VEHICLE_FIELDS
 
     _logging()
     _watch_parent(exit_with_parent)
+    pinned = tuple(dict.fromkeys(n for n in (s.partition("=")[0].strip() for s in set_ or []) if n in VEHICLE_FIELDS))
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety))
+                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety),
+                        vehicle_sets=pinned)
     raise typer.Exit(serve(opts))
 
 

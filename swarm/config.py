@@ -7,20 +7,17 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 from swarm.errors import ConfigError
+from swarm.vehicle import VehicleParams
 
 P = TypeVar("P")
 
 
 @dataclass(frozen=True)
-class WorldParams:
-    """The simulated world: kinematic UAV limits, camera and control timing."""
+class WorldParams(VehicleParams):
+    """The simulated world: the vehicle (control period, speed, acceleration, body, arrival
+    radius; swarm/vehicle.py), heading rate, camera and time limit."""
 
-    dt_s: float = 0.1  # control period [s]
-    v_max_mps: float = 2.0  # speed limit [m/s]
-    a_max_mps2: float = 4.0  # acceleration limit [m/s^2]
     yaw_rate_max_rps: float = 3.0  # heading rate limit [rad/s]
-    r_uav_m: float = 0.3  # UAV body radius [m]
-    eps_goal_m: float = 0.5  # arrival radius [m]
     cam_width_px: int = 128
     cam_height_px: int = 128
     cam_fov_deg: float = 90.0  # horizontal and vertical field of view

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
 from agents.params import PlannerParams
-from swarm import metrics
+from swarm import metrics, vehicle
 from swarm.config import WorldParams
 from swarm.errors import ConfigError
 from swarm.messages import EventKind, Header, NeighbourState, UavMode
@@ -70,10 +70,10 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
              progress: ProgressFn | None = None) -> list[TickRow]:
     """Step the whole swarm in this process; returns the run record (as ticks.jsonl would hold it)."""
     wp, pp = opts.world_params, opts.planner_params
-    if not all(math.isclose(getattr(wp, f), getattr(pp, f)) for f in ("dt_s", "v_max_mps", "a_max_mps2")):
-        raise ConfigError(f"world dt_s={wp.dt_s}, v_max_mps={wp.v_max_mps}, a_max_mps2={wp.a_max_mps2} differ "
-                          f"from the planner's dt_s={pp.dt_s}, v_max_mps={pp.v_max_mps}, "
-                          f"a_max_mps2={pp.a_max_mps2}; set both (swarm up --set does)")
+    differ = vehicle.differences(wp, pp)
+    if differ:
+        raise ConfigError(f"world {', '.join(differ)} differ from the planner's "
+                          f"{', '.join(vehicle.differences(pp, wp))}; set both (swarm up --set does)")
     ids = list(range(scenario.n))
     cores = {i: AgentCore(i, opts.planner, pp, opts.safety) for i in ids}
     max_ticks = opts.max_ticks if opts.max_ticks is not None else max_ticks_for(scenario, wp)

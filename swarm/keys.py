@@ -55,6 +55,7 @@ TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENT
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"
+VEHICLE_TEMPLATE = "world/vehicle"
 META_TEMPLATE = "run/meta"
 
 
@@ -113,6 +114,11 @@ def bench_key(run: str, leg: str) -> str:
 
 def scenario_key(run: str) -> str:
     return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
+
+
+def vehicle_key(run: str) -> str:
+    """The vehicle parameters the world flies with (swarm/vehicle.py), served for the agents."""
+    return f"{ROOT}/{run}/{VEHICLE_TEMPLATE}"
 
 
 def meta_key(run: str) -> str:

@@ -29,6 +29,7 @@ from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
 from swarm.supervisor import ProcSpec, Restart, Supervisor
+from swarm.vehicle import VEHICLE_FIELDS
 
 log = logging.getLogger("swarm")
 
@@ -117,7 +118,8 @@ def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
 
 
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
-    """World first, then one agent per UAV: plain data, no per-process branches."""
+    """World first, then one agent per UAV: plain data, no per-process branches. The vehicle's
+    --set (v_max_mps, ...) goes to the world only: the agents take those from the world."""
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
     world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
@@ -125,9 +127,10 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
                   *(a for s in o.world_sets for a in ("--set", s)))
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
+    agent_sets = [s for s in o.planner_sets if s.partition("=")[0].strip() not in VEHICLE_FIELDS]
     for i in o.agent_ids:
         args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
-                *(a for s in o.planner_sets for a in ("--set", s)))
+                *(a for s in agent_sets for a in ("--set", s)))
         table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
     table.extend(observer_specs(o, run_dir, connect))
@@ -215,6 +218,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
             "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
             "world_params": dataclasses.asdict(o.world_params),
+            "planner_params": dataclasses.asdict(apply_overrides(PlannerParams(), o.planner_sets)),
         }
         write_json(run_dir / META_FILE, meta)
         sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel

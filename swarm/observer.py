@@ -258,10 +258,14 @@ def camera_rotation(yaw_rad: float) -> np.ndarray:
 
 class TickMetrics:
     """Per-tick metrics from the states of one tick, via `swarm.metrics` (no Rerun).
-    `obstacles` (set once the scenario is known) adds the clearance."""
+    `obstacles` (set once the scenario is known) adds the clearance; the formation error is
+    measured against the run's spacing `d_m`, its design edges chosen with `phi_tol_m` (eq 3)."""
 
-    def __init__(self, obstacles: tuple[scenario.Obstacle, ...] = ()) -> None:
+    def __init__(self, obstacles: tuple[scenario.Obstacle, ...] = (), d_m: float = metrics.D_M,
+                 phi_tol_m: float = metrics.PHI_TOL_M) -> None:
         self.obstacles = obstacles
+        self.d_m = d_m
+        self.phi_tol_m = phi_tol_m
         self.speed_mps: dict[int, float] = {}
         self.prev_xy: dict[int, np.ndarray] = {}
         self.path_m: dict[int, float] = {}
@@ -298,12 +302,17 @@ class TickMetrics:
             out["min_clearance_m"] = float(metrics.clearance_per_tick_m(pos, self.obstacles)[0])
         if self._edges is None or any(i not in states for i in self._edge_ids):
             self._edge_ids = ids
-            self._edges = metrics.design_edges([states[i].start_xy for i in ids])
+            self._edges = metrics.design_edges([states[i].start_xy for i in ids], self.d_m, self.phi_tol_m)
         if self._edges and all(i in states for i in self._edge_ids):
             pos = np.stack([xy[i] for i in self._edge_ids])[None]
-            err = np.abs(metrics.edge_lengths_m(pos, self._edges) - metrics.D_M)
+            err = np.abs(metrics.edge_lengths_m(pos, self._edges) - self.d_m)
             out["formation_error_m"] = float(err.max())
         return out
+
+    def set_formation(self, d_m: float, phi_tol_m: float) -> None:
+        """The run's own spacing and tolerance: the design edges are chosen again with them."""
+        self.d_m, self.phi_tol_m = d_m, phi_tol_m
+        self._edges = None
 
 
 # --- the observer ---------------------------------------------------------------------------
@@ -464,6 +473,9 @@ class Observer:
             log.warning("the run's meta is not JSON (%s): the summary shows what the messages say", exc)
             return
         self.r_uav_m = float(self.info.meta.get("world_params", {}).get("r_uav_m", self.r_uav_m))
+        planner = self.info.meta.get("planner_params", {})
+        self.metrics.set_formation(float(planner.get("d_m", self.metrics.d_m)),
+                                   float(planner.get("phi_tol_m", self.metrics.phi_tol_m)))
 
     def _log_summary(self) -> None:
         self.info.ids = tuple(sorted(self.ids))
@@ -471,7 +483,8 @@ class Observer:
 
     def _send_blueprint(self) -> None:
         eye = eye_for(self.bounds, self.altitude_m) if self.bounds is not None else None
-        self.rec.send_blueprint(default_blueprint(self.blueprint_ids, eye), make_active=True, make_default=True)
+        self.rec.send_blueprint(default_blueprint(self.blueprint_ids, eye, self.metrics.d_m),
+                                make_active=True, make_default=True)
 
     def _log_annotations(self) -> None:
         """Segmentation labels: 0 ground/sky, 1 + uav id, SEG_OBSTACLE_BASE + obstacle index."""
@@ -617,7 +630,7 @@ class Observer:
         for name, value in m.items():
             self.rec.log(f"metrics/{name}", rr.Scalars(value))
         limits = {"separation_m": 2 * self.r_uav_m, "clearance_m": self.r_uav_m,
-                  "formation_tolerance_m": metrics.PHI_TOL_M}
+                  "formation_tolerance_m": self.metrics.phi_tol_m}
         for name, value in limits.items():  # drawn as lines beside the series they bound
             self.rec.log(f"metrics/limits/{name}", rr.Scalars(value))
         self._near_misses(m, limits)
@@ -803,12 +816,14 @@ def _plot(name: str, contents: list[str], y_range: tuple[float, float] | None = 
                               plot_legend=rrb.PlotLegend(visible=False))
 
 
-def default_blueprint(ids: tuple[int, ...], eye: tuple[tuple, tuple] | None = None) -> rrb.Blueprint:
+def default_blueprint(ids: tuple[int, ...], eye: tuple[tuple, tuple] | None = None,
+                      d_m: float = metrics.D_M) -> rrb.Blueprint:
     """The 3-D scene (no camera images in it, the eye on the scenario), summary and events under
     it; on the right each UAV's depth and segmentation side by side (a tab per UAV) and the plots
     that say whether the swarm is safe, in formation and moving. No plot has a legend (they
     covered the data): titles name the colours, each UAV has its colour everywhere, and the
-    summary lists them; a series' name shows on hover."""
+    summary lists them; a series' name shows on hover. The formation plot spans 0 to the run's
+    spacing `d_m`."""
     hide = [f"- /world/uav/{i}/camera/**" for i in ids]  # images, as point clouds, would swamp it
     eye_controls = rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0.0, 0.0, 1.0)) if eye else None
     world = rrb.Spatial3DView(origin="/world", name="swarm", contents=["+ /world/**", *hide],
@@ -817,13 +832,12 @@ def default_blueprint(ids: tuple[int, ...], eye: tuple[tuple, tuple] | None = No
         rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", contents=["$origin/depth"], name=f"uav {i} depth"),
         rrb.Spatial2DView(origin=f"/world/uav/{i}/camera", contents=["$origin/seg"], name=f"uav {i} classes"),
         name=f"uav {i} camera") for i in ids]
-    d = metrics.D_M
     plots = [
         _plot("safety [m]: min separation (white), min clearance (cyan), collision below red",
               ["/metrics/min_separation_m", "/metrics/min_clearance_m", "/metrics/limits/separation_m",
                "/metrics/limits/clearance_m"]),
         _plot("formation error [m] (yellow), eq 3 tolerance (red)",
-              ["/metrics/formation_error_m", "/metrics/limits/formation_tolerance_m"], (0.0, d)),
+              ["/metrics/formation_error_m", "/metrics/limits/formation_tolerance_m"], (0.0, d_m)),
         _plot("speed [m/s]", ["/metrics/speed_mps"]),
     ]
     more = [_plot(title, [f"/metrics/{name}/**"]) for name, _, title in DEBUG_SERIES]

@@ -58,6 +58,17 @@ def text_rows(path: Path, entity: str, column: str) -> list[tuple[int, str]]:
     return sorted(out, key=lambda row: row[0])
 
 
+def scalar_rows(path: Path, entity: str) -> dict[int, float]:
+    """tick -> value of every temporal row of the Scalars `entity`."""
+    out = {}
+    for ch in rr_chunk.RrdReader(path).stream():
+        if ch.entity_path == entity and not ch.is_static:
+            b = ch.to_record_batch()
+            column = next(name for name in b.schema.names if name.startswith("Scalars:"))
+            out.update(zip(b.column("tick").to_pylist(), (v[0] for v in b.column(column).to_pylist())))
+    return out
+
+
 def event_rows(path: Path) -> list[tuple[int, str]]:
     return text_rows(path, "/events", "TextLog:text")
 
@@ -119,6 +130,13 @@ def test_tick_metrics_match_the_batch_metrics():
     edges = metrics.design_edges(starts)
     last = np.stack([paths[i][-1] for i in range(3)])[None]
     assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
+    # the run's own spacing: edges chosen and errors measured with it, not with the default 4 m
+    tm.set_formation(3.0, 1.2)
+    wide = metrics.design_edges(starts, 3.0, 1.2)
+    assert wide == edges  # the same triangle of 4 m edges, within 3 +- 1.2
+    again = tm.update({i: _state(i, 60, paths[i][-1], starts[i]) for i in range(3)})
+    assert again["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, wide) - 3.0).max())
+    assert again["formation_error_m"] != pytest.approx(out["formation_error_m"])
 
 
 def test_clearance_and_speed_per_tick():
@@ -162,9 +180,33 @@ def test_options_need_a_sink():
         observer.ObserveOptions(run="r")
 
 
-def test_default_blueprint_builds():
-    assert observer.default_blueprint((0, 1, 2)) is not None
-    assert observer.default_blueprint((0, 1, 2), ((0.0, -20.0, 15.0), (20.0, 0.0, 0.0))) is not None
+def _views(node) -> list:
+    """Every view under a blueprint container, depth first."""
+    if hasattr(node, "kind"):
+        return [v for child in node.contents for v in _views(child)]
+    return [node]
+
+
+def test_default_blueprint_shows_the_scene_each_camera_and_the_run_s_formation_range():
+    eye = ((0.0, -20.0, 15.0), (20.0, 0.0, 0.0))
+    bp = observer.default_blueprint((0, 1, 2), eye, d_m=3.0)
+    views = {v.name: v for v in _views(bp.root_container)}
+    scene = views["swarm"]
+    assert scene.origin == "/world"
+    assert scene.contents == ["+ /world/**", *(f"- /world/uav/{i}/camera/**" for i in range(3))]
+    for i in range(3):
+        assert views[f"uav {i} depth"].contents == ["$origin/depth"]
+        assert views[f"uav {i} classes"].contents == ["$origin/seg"]
+        assert views[f"uav {i} depth"].origin == f"/world/uav/{i}/camera"
+    formation = next(v for name, v in views.items() if name.startswith("formation error"))
+    assert formation.contents == ["/metrics/formation_error_m", "/metrics/limits/formation_tolerance_m"]
+    assert formation.properties["ScalarAxis"].range.as_arrow_array().to_pylist() == [[0.0, 3.0]]
+    assert {"summary", "events"} <= set(views)
+    # no UAVs yet: no camera views, the plots fill the right side; the default range is d = 4 m
+    bare = {v.name: v for v in _views(observer.default_blueprint(()).root_container)}
+    assert not any("depth" in name for name in bare)
+    bare_formation = next(v for name, v in bare.items() if name.startswith("formation error"))
+    assert bare_formation.properties["ScalarAxis"].range.as_arrow_array().to_pylist() == [[0.0, metrics.D_M]]
 
 
 # --- security (plain data) ------------------------------------------------------------------
@@ -235,8 +277,9 @@ def reference(tmp_path_factory):
 
 @pytest.mark.slow
 def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
+    """Recorded with the run's own spacing and tolerance (the straight planner ignores both)."""
     rrd = tmp_path / "run.rrd"
-    out = up(procs, tmp_path / "run", endpoint, "--record", str(rrd))
+    out = up(procs, tmp_path / "run", endpoint, "--record", str(rrd), "--set", "d_m=3.5", "--set", "phi_tol_m=0.8")
     assert f"rerun {rrd.resolve()}" in out.stdout.replace("\n", ""), out.stdout[-2000:]  # how to open it
     ticks = read_ticks(tmp_path / "run")
     published = ticks[:-1]  # the last row is the final state, recorded but not published
@@ -257,6 +300,14 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
                    "/metrics/path_length_m", "/metrics/heading_changes", "/metrics/speed_mps",
                    "/metrics/limits/separation_m"):
         assert rows[series] == len(published), series
+    # the formation figures are the run's: errors from d = 3.5 m over the edges eq 3 picks with phi = 0.8 m
+    edges = metrics.design_edges([tuple(u.pos) for u in ticks[0].uav], 3.5, 0.8)
+    assert len(edges) == 3  # the 4 m triangle of the paper's 3-UAV slots
+    error = scalar_rows(rrd, "/metrics/formation_error_m")
+    for r in published:
+        pos = np.array([[u.pos for u in r.uav]])
+        assert error[r.tick] == pytest.approx(np.abs(metrics.edge_lengths_m(pos, edges) - 3.5).max(), abs=1e-9)
+    assert set(scalar_rows(rrd, "/metrics/limits/formation_tolerance_m").values()) == {0.8}
     assert static["/world/obstacles/cylinders"] == 1
     assert static["/world"] >= 2  # view coordinates, annotation context
     events = [e for r in ticks for e in r.events]

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
-from swarm import keys, summary
+from swarm import keys, summary, vehicle
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.clock import Clock, WallClock
 from swarm.config import WorldParams
@@ -128,6 +128,7 @@ class WorldServer:
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
         self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
+        self.bus.serve(keys.vehicle_key(opts.run), vehicle.encode(self.p))  # the agents plan with these
         self.bus.subscribe(keys.CMD, self._on_cmd)
         self.bus.watch_alive(self._on_alive)
         self.bus.declare_alive(keys.Role.WORLD, 0)

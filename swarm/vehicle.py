@@ -1,0 +1,69 @@
+"""The vehicle's parameters, defined once for the world and the agents.
+
+`WorldParams` (swarm/config.py) and `PlannerParams` (agents/params.py) both derive from
+`VehicleParams`, so `P.v_max_mps` reads the same wherever it is read. In a distributed run the
+world owns them: it flies the UAVs with them and serves them on `keys.vehicle_key(run)`; every
+agent plans with what the world serves (`swarm up --set v_max_mps=1.5` is one setting), and an
+agent whose own `--set` says otherwise refuses to start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import TypeVar
+
+from swarm.errors import ConfigError, SwarmError
+
+P = TypeVar("P", bound="VehicleParams")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    dt_s: float = 0.1  # control period [s]
+    v_max_mps: float = 2.0  # speed limit [m/s]
+    a_max_mps2: float = 4.0  # acceleration limit [m/s^2]
+    r_uav_m: float = 0.3  # UAV body radius [m]
+    eps_goal_m: float = 0.5  # arrival radius: a UAV within this of its target has arrived and holds [m]
+
+    def __post_init__(self) -> None:
+        for name in VEHICLE_FIELDS:
+            value = getattr(self, name)
+            if not value > 0:
+                raise ConfigError(f"vehicle parameter {name}={value!r} must be > 0")
+
+
+VEHICLE_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VehicleParams))
+
+
+def vehicle_of(params: VehicleParams) -> VehicleParams:
+    """The vehicle part of world or planner parameters."""
+    return VehicleParams(**{name: getattr(params, name) for name in VEHICLE_FIELDS})
+
+
+def with_vehicle(params: P, vehicle: VehicleParams) -> P:
+    """`params` with every vehicle field taken from `vehicle`."""
+    return dataclasses.replace(params, **{name: getattr(vehicle, name) for name in VEHICLE_FIELDS})
+
+
+def differences(a: VehicleParams, b: VehicleParams) -> list[str]:
+    """The vehicle fields in which `a` and `b` differ, as `name=a_value`."""
+    return [f"{name}={getattr(a, name)!r}" for name in VEHICLE_FIELDS if getattr(a, name) != getattr(b, name)]
+
+
+def encode(vehicle: VehicleParams) -> bytes:
+    """What the world serves: the vehicle fields as one JSON object."""
+    return json.dumps(dataclasses.asdict(vehicle_of(vehicle)), sort_keys=True).encode()
+
+
+def decode(payload: bytes, where: str) -> VehicleParams:
+    """The inverse of `encode`; raises SwarmError naming `where` for anything else."""
+    try:
+        values = json.loads(payload)
+        if not isinstance(values, dict) or set(values) != set(VEHICLE_FIELDS):
+            raise ValueError(f"expected the fields {', '.join(VEHICLE_FIELDS)}")
+        return VehicleParams(**{name: float(values[name]) for name in VEHICLE_FIELDS})
+    except (ValueError, TypeError, ConfigError) as exc:
+        raise SwarmError(f"the vehicle parameters on {where} are unusable ({exc}); "
+                         "is the world of this run the same version as this agent?") from None
