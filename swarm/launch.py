@@ -28,7 +28,7 @@ from swarm.errors import RecordError
 from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
-from swarm.supervisor import ProcSpec, Restart, Supervisor
+from swarm.supervisor import ChildState, ProcSpec, Restart, Supervisor
 from swarm.vehicle import VEHICLE_FIELDS
 
 log = logging.getLogger("swarm")
@@ -359,7 +359,7 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         router = sup.children[sup.router]
         if router.pid != router_pid or linked or stalled:  # a new router is judged from its start
             router_pid, t_link = router.pid, now
-        if router.state == "running" and now - t_link > FROZEN_ROUTER_S:
+        if router.state is ChildState.RUNNING and now - t_link > FROZEN_ROUTER_S:
             console.print(f"router (pid {router.pid}) unreachable for {FROZEN_ROUTER_S:.0f} s: frozen; killing it",
                           highlight=False)
             sup.signal(sup.router, signal.SIGKILL)
@@ -371,7 +371,7 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
                 world_pid, progress.t_tick_s = world.pid, None  # judged from its next tick on
             t_tick = progress.t_tick_s
         t_loop = now
-        if world.state == "running" and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
+        if world.state is ChildState.RUNNING and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
             console.print(f"world (pid {world.pid}) sent no tick for {FROZEN_WORLD_S:.0f} s: frozen; killing it",
                           highlight=False)
             sup.signal("world", signal.SIGKILL)
@@ -383,11 +383,11 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
             t_sim, st = progress.t_sim_s, progress.status
         if st is not None and st.done:
             sup.restarts_enabled = False  # the run is over: children that end now stay ended
-        running = [n for n, c in sup.children.items() if c.state == "running"]
+        running = [n for n, c in sup.children.items() if c.state is ChildState.RUNNING]
         for name, rule in chaos.due(t_sim, running):
             console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
             sup.signal(name, rule.sig)
-        if world.state == "exited":
+        if world.state is ChildState.EXITED:
             if world.exit_codes[-1] != 0:
                 return _End(failure=f"the world server failed (exit {world.exit_codes[-1]}); "
                                     f"see {world.log_path}: {sup.log_tail('world')}")

@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 from pathlib import Path
 
 from swarm import keys
@@ -53,6 +53,28 @@ class ProcSpec:
     restart_args: tuple[str, ...] = ()  # appended when restarted (the world's --resume)
 
 
+class ChildState(StrEnum):
+    """A child's state, as processes.json and `swarm ps` write it."""
+
+    RUNNING = "running"
+    EXITED = "exited"  # ended, and not to be restarted
+    RESTARTING = "restarting"  # ended; a restart is scheduled
+    STOPPED = "stopped"  # stopped by the supervisor
+
+
+def after_exit(spec: ProcSpec, code: int, restarts: int, restarts_enabled: bool,
+               now_s: float) -> tuple[ChildState, float | None]:
+    """What follows a child's exit with `code` after `restarts` restarts: RESTARTING and when
+    the restart is due (backoff_s, doubled for each restart so far), or EXITED. `always`
+    restarts after any exit, `on-failure` after a non-zero one, each at most max_restarts
+    times, and nothing is restarted once the run is over (`restarts_enabled` False)."""
+    policy = spec.restart
+    wants = policy is Restart.ALWAYS or (policy is Restart.ON_FAILURE and code != 0)
+    if wants and restarts_enabled and restarts < spec.max_restarts:
+        return ChildState.RESTARTING, now_s + spec.backoff_s * (2 ** restarts)
+    return ChildState.EXITED, None
+
+
 @dataclass
 class Child:
     spec: ProcSpec
@@ -61,7 +83,7 @@ class Child:
     restarts: int = 0
     exit_codes: list[int] = field(default_factory=list)
     restart_at: float | None = None  # when a scheduled restart is due
-    state: str = "running"  # running, exited, restarting, stopped
+    state: ChildState = ChildState.RUNNING
 
     @property
     def pid(self) -> int:
@@ -168,25 +190,19 @@ class Supervisor:
         lines = []
         now = self.clock.now_s()
         for child in list(self.children.values()):
-            if child.state == "restarting" and child.restart_at is not None and now >= child.restart_at:
+            if child.state is ChildState.RESTARTING and child.restart_at is not None and now >= child.restart_at:
                 child.restarts += 1
                 new = self.spawn(child.spec, restarted=True)
                 lines.append(f"{child.spec.name}: restarted as pid {new.pid}, restarts so far {new.restarts}")
                 log.info(lines[-1])
                 continue
-            if child.state != "running":
+            if child.state is not ChildState.RUNNING:
                 continue
             code = child.proc.poll()
             if code is None:
                 continue
             child.exit_codes.append(code)
-            policy = child.spec.restart
-            wants = policy is Restart.ALWAYS or (policy is Restart.ON_FAILURE and code != 0)
-            if wants and self.restarts_enabled and child.restarts < child.spec.max_restarts:
-                child.state = "restarting"
-                child.restart_at = now + child.spec.backoff_s * (2 ** child.restarts)
-            else:
-                child.state = "exited"
+            child.state, child.restart_at = after_exit(child.spec, code, child.restarts, self.restarts_enabled, now)
             lines.append(f"{child.spec.name} (pid {child.pid}) exited with {code}, "
                          f"restarts so far {child.restarts}, now {child.state}")
             log.info(lines[-1])
@@ -211,8 +227,8 @@ class Supervisor:
         """SIGINT, then SIGTERM, then SIGKILL to each child's process group; reaps all."""
         targets = [self.children[n] for n in (names or list(self.children))]
         for child in targets:
-            if child.state == "restarting":
-                child.state = "stopped"
+            if child.state is ChildState.RESTARTING:
+                child.state = ChildState.STOPPED
         for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
             running = [c for c in targets if c.proc.poll() is None]
             if not running:
@@ -229,9 +245,9 @@ class Supervisor:
                 except subprocess.TimeoutExpired:
                     pass
         for c in targets:
-            if c.state == "running":
+            if c.state is ChildState.RUNNING:
                 c.exit_codes.append(c.proc.wait())
-                c.state = "stopped"
+                c.state = ChildState.STOPPED
             else:
                 c.proc.poll()
             # a child's own children (if any) share its group: make sure none survive
@@ -242,11 +258,12 @@ class Supervisor:
         self._write_table()
 
     def processes(self) -> list[dict]:
-        rows = [{"name": "supervisor", "pid": os.getpid(), "exit_code": None, "state": "running", "restarts": 0}]
+        rows = [{"name": "supervisor", "pid": os.getpid(), "exit_code": None, "state": ChildState.RUNNING.value,
+                 "restarts": 0}]
         for c in self.children.values():
             rows.append({"name": c.spec.name, "pid": c.pid,
                          "exit_code": c.exit_codes[-1] if c.exit_codes else None,
-                         "state": c.state, "restarts": c.restarts})
+                         "state": c.state.value, "restarts": c.restarts})
         return rows
 
     def _write_table(self) -> None:
