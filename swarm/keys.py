@@ -1,4 +1,4 @@
-"""The one registry of key expressions: template, message class, rate, queue policy, priority.
+"""The one registry of key expressions: template, message class and priority lane of each topic.
 
 No key string is spelled out anywhere else. The run id is the second chunk of every key, so two
 runs can share one router without crosstalk.
@@ -17,11 +17,6 @@ ROOT = "swarm"
 _RUN_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
-class Queue(str, Enum):
-    RING = "ring"  # latest value wins; a slow reader never stalls the session
-    FIFO = "fifo"  # every sample, drained quickly
-
-
 class Prio(str, Enum):
     CONTROL = "control"  # ticks, states, neighbour states, commands: one FIFO lane, so order holds
     FRAME = "frame"  # camera frames: may be overtaken by control traffic
@@ -33,23 +28,21 @@ class Topic:
     name: str
     template: str  # relative to swarm/{run}/
     msg: type
-    rate_hz: float  # nominal rate at a 10 Hz control rate (per UAV where keyed by id)
-    queue: Queue
-    prio: Prio
+    prio: Prio  # the bus's priority and congestion control for it (swarm/bus.py)
 
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(re.findall(r"{(\w+)}", self.template))
 
 
-TICK = Topic("tick", "world/tick", Tick, 10.0, Queue.FIFO, Prio.CONTROL)
-STATUS = Topic("status", "world/status", Status, 2.0, Queue.RING, Prio.INFO)
-STATE = Topic("state", "uav/{id}/state", UavState, 10.0, Queue.RING, Prio.CONTROL)
-CAMERA = Topic("camera", "uav/{id}/camera", Camera, 10.0, Queue.RING, Prio.FRAME)
-CMD = Topic("cmd", "uav/{id}/cmd", Command, 10.0, Queue.FIFO, Prio.CONTROL)
-DEBUG = Topic("debug", "uav/{id}/debug", Debug, 10.0, Queue.RING, Prio.INFO)
-NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, 10.0, Queue.RING, Prio.CONTROL)
-EVENTS = Topic("events", "events", Event, 0.0, Queue.FIFO, Prio.INFO)
+TICK = Topic("tick", "world/tick", Tick, Prio.CONTROL)
+STATUS = Topic("status", "world/status", Status, Prio.INFO)
+STATE = Topic("state", "uav/{id}/state", UavState, Prio.CONTROL)
+CAMERA = Topic("camera", "uav/{id}/camera", Camera, Prio.FRAME)
+CMD = Topic("cmd", "uav/{id}/cmd", Command, Prio.CONTROL)
+DEBUG = Topic("debug", "uav/{id}/debug", Debug, Prio.INFO)
+NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, Prio.CONTROL)
+EVENTS = Topic("events", "events", Event, Prio.INFO)
 
 TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS)
 

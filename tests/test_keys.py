@@ -37,3 +37,9 @@ def test_alive_keys_parse_back():
     assert keys.parse_alive(k) == (keys.Role.UAV, "4")
     assert keys.parse_alive("swarm/r/alive/pilot/4") is None
     assert keys.parse_alive("swarm/r/uav/4/state") is None
+
+
+def test_every_topic_s_lane_is_one_the_bus_maps():
+    from swarm import bus
+
+    assert {t.prio for t in keys.TOPICS} == set(keys.Prio) == set(bus._PRIORITY) == set(bus._CONGESTION)
