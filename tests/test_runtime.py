@@ -185,9 +185,13 @@ def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs
     s = _summary(d)
     assert code == (0 if s["success"] else 2), (code, s["reason"])
     assert s["clock"] == "realtime" and 0 in s["arrived"]
-    # resumed by SIGCONT, the agent's session comes back: it rejoins rather than staying lost
-    rejoined = any(e.kind == "restarted" and e.uav_id == 1 for r in read_ticks(d) for e in r.events)
-    assert (1 in s["arrived"]) == rejoined
+    # resumed by SIGCONT, the agent's session comes back: it rejoins, is commanded again, and
+    # flies on to its slot instead of staying lost
+    rows_after = read_ticks(d)
+    back = [r.tick for r in rows_after if any(e.kind == "restarted" and e.uav_id == 1 for e in r.events)]
+    assert back and back[0] > lost_tick, (lost_tick, back)
+    assert any(r.uav[1].cmd is not None for r in rows_after if r.tick > back[0])
+    assert 1 in s["arrived"] and 1 not in s["lost"], (s["arrived"], s["lost"])
 
 
 def test_a_seeded_random_layout_reaches_the_world_and_its_observers(procs, endpoint, tmp_path):
