@@ -1,4 +1,4 @@
-"""The one registry of key expressions: template, message class, rate, queue policy, priority.
+"""The one registry of key expressions: template, message class and priority lane of each topic.
 
 No key string is spelled out anywhere else. The run id is the second chunk of every key, so two
 runs can share one router without crosstalk.
@@ -6,7 +6,6 @@ runs can share one router without crosstalk.
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import dataclass
 from enum import Enum
@@ -16,11 +15,6 @@ from swarm.messages import Camera, Command, Debug, Event, NeighbourState, Status
 
 ROOT = "swarm"
 _RUN_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-
-
-class Queue(str, Enum):
-    RING = "ring"  # latest value wins; a slow reader never stalls the session
-    FIFO = "fifo"  # every sample, drained quickly
 
 
 class Prio(str, Enum):
@@ -34,28 +28,27 @@ class Topic:
     name: str
     template: str  # relative to swarm/{run}/
     msg: type
-    rate_hz: float  # nominal rate at a 10 Hz control rate (per UAV where keyed by id)
-    queue: Queue
-    prio: Prio
+    prio: Prio  # the bus's priority and congestion control for it (swarm/bus.py)
 
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(re.findall(r"{(\w+)}", self.template))
 
 
-TICK = Topic("tick", "world/tick", Tick, 10.0, Queue.FIFO, Prio.CONTROL)
-STATUS = Topic("status", "world/status", Status, 2.0, Queue.RING, Prio.INFO)
-STATE = Topic("state", "uav/{id}/state", UavState, 10.0, Queue.RING, Prio.CONTROL)
-CAMERA = Topic("camera", "uav/{id}/camera", Camera, 10.0, Queue.RING, Prio.FRAME)
-CMD = Topic("cmd", "uav/{id}/cmd", Command, 10.0, Queue.FIFO, Prio.CONTROL)
-DEBUG = Topic("debug", "uav/{id}/debug", Debug, 10.0, Queue.RING, Prio.INFO)
-NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, 10.0, Queue.RING, Prio.CONTROL)
-EVENTS = Topic("events", "events", Event, 0.0, Queue.FIFO, Prio.INFO)
+TICK = Topic("tick", "world/tick", Tick, Prio.CONTROL)
+STATUS = Topic("status", "world/status", Status, Prio.INFO)
+STATE = Topic("state", "uav/{id}/state", UavState, Prio.CONTROL)
+CAMERA = Topic("camera", "uav/{id}/camera", Camera, Prio.FRAME)
+CMD = Topic("cmd", "uav/{id}/cmd", Command, Prio.CONTROL)
+DEBUG = Topic("debug", "uav/{id}/debug", Debug, Prio.INFO)
+NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, Prio.CONTROL)
+EVENTS = Topic("events", "events", Event, Prio.INFO)
 
 TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS)
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"
+VEHICLE_TEMPLATE = "world/vehicle"
 META_TEMPLATE = "run/meta"
 
 
@@ -116,6 +109,11 @@ def scenario_key(run: str) -> str:
     return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
 
 
+def vehicle_key(run: str) -> str:
+    """The vehicle parameters the world flies with (swarm/vehicle.py), served for the agents."""
+    return f"{ROOT}/{run}/{VEHICLE_TEMPLATE}"
+
+
 def meta_key(run: str) -> str:
     """The run's meta.json (planner, n, --set, ...), served by `swarm up` for observers."""
     return f"{ROOT}/{run}/{META_TEMPLATE}"
@@ -134,41 +132,3 @@ def topic_of(key_expr: str) -> Topic | None:
         ):
             return topic
     return None
-
-
-# --- spatial cells for k-NN neighbour discovery -------------------------------------------
-
-def heard_radius_m(reach_m: float, max_step_m: float) -> float:
-    """Neighbour states of tick k-1 are used at tick k only from UAVs this near to the agent's
-    own tick k-1 position: `reach_m` (how far a neighbour can matter) + 2 steps covers every UAV
-    that can be within reach one step later (both may move one step), and the cells below
-    guarantee every such state is received."""
-    return reach_m + 2.0 * max_step_m
-
-
-CELL_SPLIT = 3  # cells per heard radius + step: finer cells, fewer far neighbours heard
-
-
-def cell_side_m(heard_m: float, max_step_m: float) -> float:
-    """Side of a discovery cell.
-
-    The block `cells_around` a cell (CELL_SPLIT cells each way) covers everything within
-    CELL_SPLIT sides of any point of that cell. An agent keeps the blocks of its last two
-    positions subscribed, so when the states of tick k-1 arrive, the block of its tick k-2
-    position is certainly declared; the heard radius around its tick k-1 position (at most one
-    step further) then lies inside it: CELL_SPLIT sides = heard radius + one step. Filtering by
-    that radius (not by which cells happened to be declared) makes discovery deterministic.
-    Finer cells (a larger CELL_SPLIT) fit the block closer to that disc, so fewer states from
-    beyond it arrive in a dense swarm, for more subscriptions per agent ((2 CELL_SPLIT + 1)^2).
-    """
-    return (heard_m + max_step_m) / CELL_SPLIT
-
-
-def cell_of(x_m: float, y_m: float, side_m: float) -> tuple[int, int]:
-    return math.floor(x_m / side_m), math.floor(y_m / side_m)
-
-
-def cells_around(cell: tuple[int, int]) -> list[tuple[int, int]]:
-    cx, cy = cell
-    span = range(-CELL_SPLIT, CELL_SPLIT + 1)
-    return [(cx + dx, cy + dy) for dx in span for dy in span]

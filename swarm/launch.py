@@ -28,7 +28,8 @@ from swarm.errors import RecordError
 from swarm.messages import Status, Tick
 from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.scenario import Scenario
-from swarm.supervisor import ProcSpec, Restart, Supervisor
+from swarm.supervisor import ChildState, ProcSpec, Restart, Supervisor
+from swarm.vehicle import VEHICLE_FIELDS
 
 log = logging.getLogger("swarm")
 
@@ -117,7 +118,8 @@ def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
 
 
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
-    """World first, then one agent per UAV: plain data, no per-process branches."""
+    """World first, then one agent per UAV: plain data, no per-process branches. The vehicle's
+    --set (v_max_mps, ...) goes to the world only: the agents take those from the world."""
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
     world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
@@ -125,9 +127,10 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
                   *(a for s in o.world_sets for a in ("--set", s)))
     table = [ProcSpec("world", "world", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
+    agent_sets = [s for s in o.planner_sets if s.partition("=")[0].strip() not in VEHICLE_FIELDS]
     for i in o.agent_ids:
         args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
-                *(a for s in o.planner_sets for a in ("--set", s)))
+                *(a for s in agent_sets for a in ("--set", s)))
         table.append(ProcSpec(f"uav-{i}", "agent", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts))
     table.extend(observer_specs(o, run_dir, connect))
@@ -215,6 +218,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
             "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
             "world_params": dataclasses.asdict(o.world_params),
+            "planner_params": dataclasses.asdict(apply_overrides(PlannerParams(), o.planner_sets)),
         }
         write_json(run_dir / META_FILE, meta)
         sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
@@ -355,7 +359,7 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
         router = sup.children[sup.router]
         if router.pid != router_pid or linked or stalled:  # a new router is judged from its start
             router_pid, t_link = router.pid, now
-        if router.state == "running" and now - t_link > FROZEN_ROUTER_S:
+        if router.state is ChildState.RUNNING and now - t_link > FROZEN_ROUTER_S:
             console.print(f"router (pid {router.pid}) unreachable for {FROZEN_ROUTER_S:.0f} s: frozen; killing it",
                           highlight=False)
             sup.signal(sup.router, signal.SIGKILL)
@@ -367,7 +371,7 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
                 world_pid, progress.t_tick_s = world.pid, None  # judged from its next tick on
             t_tick = progress.t_tick_s
         t_loop = now
-        if world.state == "running" and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
+        if world.state is ChildState.RUNNING and t_tick is not None and now - t_tick > FROZEN_WORLD_S:
             console.print(f"world (pid {world.pid}) sent no tick for {FROZEN_WORLD_S:.0f} s: frozen; killing it",
                           highlight=False)
             sup.signal("world", signal.SIGKILL)
@@ -379,11 +383,11 @@ def _watch(sup: Supervisor, o: UpOptions, progress: _Progress, console: Console,
             t_sim, st = progress.t_sim_s, progress.status
         if st is not None and st.done:
             sup.restarts_enabled = False  # the run is over: children that end now stay ended
-        running = [n for n, c in sup.children.items() if c.state == "running"]
+        running = [n for n, c in sup.children.items() if c.state is ChildState.RUNNING]
         for name, rule in chaos.due(t_sim, running):
             console.print(f"chaos: {rule.action} {name} (pid {sup.children[name].pid}) at t_sim {t_sim:.1f} s")
             sup.signal(name, rule.sig)
-        if world.state == "exited":
+        if world.state is ChildState.EXITED:
             if world.exit_codes[-1] != 0:
                 return _End(failure=f"the world server failed (exit {world.exit_codes[-1]}); "
                                     f"see {world.log_path}: {sup.log_tail('world')}")
