@@ -33,14 +33,18 @@ _PRIORITY = {
     Prio.CONTROL: zenoh.Priority.INTERACTIVE_HIGH,
     Prio.FRAME: zenoh.Priority.DATA,
     Prio.INFO: zenoh.Priority.DATA_LOW,
+    Prio.OBSERVER: zenoh.Priority.BACKGROUND,
 }
-# Control and frames block rather than drop: agents and observers get every frame (with DROP a
-# loaded machine lost 64 KB frames, and observers' recordings missed them); info may be dropped.
-# A frozen subscriber holds the router back until its 1 s lease runs out (docs/faults.md).
+# Control and frames block rather than drop: agents get every frame (with DROP a loaded machine
+# lost 64 KB frames). A subscriber that stops reading holds back a blocking sender (the router
+# forwarding to it) until its lease runs out, so observers read only dropping lanes: info and
+# the observer copies. Zenoh queues each priority apart, and a blocking message would stall the
+# dropping ones of its priority, so no blocking message uses those two priorities.
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
     Prio.FRAME: zenoh.CongestionControl.BLOCK,
     Prio.INFO: zenoh.CongestionControl.DROP,
+    Prio.OBSERVER: zenoh.CongestionControl.DROP,
 }
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 
@@ -67,6 +71,8 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
         conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
     if cfg.mode == "client":  # a lost router link is retried every 0.1-1 s, not 1-4 s
         conf.insert_json5("connect/retry", json.dumps(_RECONNECT))
+    else:  # 16 batches (not 2) toward each observer: a busy one loses fewer copies
+        conf.insert_json5("transport/link/tx/queue/size/background", "16")
     cred = _credentials(cfg)
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
@@ -190,8 +196,14 @@ class Publisher:
             key_expr, priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio]
         )
 
-    def put(self, msg: Any) -> None:
-        self._pub.put(codec.encode(msg))
+    def put(self, msg: Any) -> bytes:
+        """Publish `msg`; returns its encoding (for `put_encoded` on a copy's publisher)."""
+        data = codec.encode(msg)
+        self._pub.put(data)
+        return data
+
+    def put_encoded(self, data: bytes) -> None:
+        self._pub.put(data)
 
     @property
     def has_subscribers(self) -> bool:

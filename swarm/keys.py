@@ -27,6 +27,7 @@ class Prio(str, Enum):
     CONTROL = "control"  # ticks, states, neighbour states, commands: one FIFO lane, so order holds
     FRAME = "frame"  # camera frames: may be overtaken by control traffic
     INFO = "info"  # status, events, debug
+    OBSERVER = "observer"  # copies for observers only: dropped for a slow reader, never blocking
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,15 @@ CMD = Topic("cmd", "uav/{id}/cmd", Command, 10.0, Queue.FIFO, Prio.CONTROL)
 DEBUG = Topic("debug", "uav/{id}/debug", Debug, 10.0, Queue.RING, Prio.INFO)
 NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, 10.0, Queue.RING, Prio.CONTROL)
 EVENTS = Topic("events", "events", Event, 0.0, Queue.FIFO, Prio.INFO)
+# The world's copies of ticks, states and frames for observers (sent only while one subscribes).
+# Observers read these, status, events and debug: nothing of theirs shares a lane with a message
+# that blocks, so a frozen or slow observer loses samples instead of holding the router back.
+OBS_TICK = Topic("obs_tick", "obs/tick", Tick, 10.0, Queue.RING, Prio.OBSERVER)
+OBS_STATE = Topic("obs_state", "obs/uav/{id}/state", UavState, 10.0, Queue.RING, Prio.OBSERVER)
+OBS_CAMERA = Topic("obs_camera", "obs/uav/{id}/camera", Camera, 10.0, Queue.RING, Prio.OBSERVER)
 
-TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS)
+TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS, OBS_TICK, OBS_STATE, OBS_CAMERA)
+OBSERVER_TOPICS: tuple[Topic, ...] = (OBS_TICK, STATUS, OBS_STATE, DEBUG, EVENTS, OBS_CAMERA)  # all it reads
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"

@@ -5,11 +5,14 @@ typed entry. The only module that imports Rerun.
 
 It only reads: Zenoh callbacks decode (`Bus.subscribe`) and store (a bounded FIFO for small
 messages, a byte-bounded buffer for the camera frames the image rate picks) and never block, so
-a late, departing or killed observer changes nothing for the swarm. One logging thread turns
+a late, departing or killed observer changes nothing for the swarm. It reads only lanes that
+Zenoh drops for a slow reader (keys.OBSERVER_TOPICS), so a frozen or slow one loses samples
+and never holds the router, the world or the agents back. One logging thread turns
 what is stored into Rerun rows, each stamped with the message's own `header.tick` ("tick") and
 `header.t_sim` ("sim_time"); Rerun's wall-clock `log_time` / `log_tick` timelines are off. It
-subscribes to ticks, status, states, debug, events and (unless `image_hz` is 0) cameras, not
-to commands or neighbour states.
+subscribes to the world's observer copies of ticks, states and (unless `image_hz` is 0) camera
+frames, and to status, debug and events; not to commands or neighbour states. Each UAV's state
+of a tick is logged once (a resumed world publishes its first tick again).
 
 Entity paths (mirroring the key expressions):
 
@@ -376,6 +379,8 @@ class Observer:
         self.inbox = _Inbox(opts.image_hz, self.clock)
         self.metrics = TickMetrics()
         self.ticks: dict[int, dict[int, UavState]] = {}  # the last few ticks' states, by uav id
+        self.state_tick: dict[int, int] = {}  # the newest tick whose state was logged, by uav id
+        self.duplicates = 0  # states of a tick already logged, left out
         self.scenario_tried = False
         self.metrics_done_tick: int | None = None
         self.ids: set[int] = set()
@@ -405,10 +410,12 @@ class Observer:
                                      password=opts.password), run, f"observer-{opts.ident or os.getpid()}")
         try:
             ib = self.inbox
-            for topic in (keys.TICK, keys.STATUS, keys.STATE, keys.DEBUG, keys.EVENTS):
-                self.bus.subscribe(topic, ib.put)
-            if opts.image_hz > 0:
-                self.bus.subscribe(keys.CAMERA, ib.on_camera)
+            for topic in keys.OBSERVER_TOPICS:  # lanes that drop for a slow reader, never block
+                if topic is keys.OBS_CAMERA:
+                    if opts.image_hz > 0:
+                        self.bus.subscribe(topic, ib.on_camera)
+                else:
+                    self.bus.subscribe(topic, ib.put)
             self.bus.watch_alive(ib.on_alive, keys.Role.WORLD)
             self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             self.bus.declare_alive(keys.Role.OBSERVER, opts.ident or os.getpid())
@@ -569,6 +576,10 @@ class Observer:
 
     def _on_state(self, s: UavState) -> None:
         h = s.header
+        if h.tick <= self.state_tick.get(s.uav_id, -1):  # one sender, in order: an older tick is a repeat
+            self.duplicates += 1
+            return
+        self.state_tick[s.uav_id] = h.tick
         if h.tick not in self.ticks:
             self._finish_tick()
             self.ticks[h.tick] = {}
@@ -976,6 +987,8 @@ def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Eve
         if obs.inbox.dropped or obs.debug_unanchored:
             log.warning("dropped %d messages the logging thread could not keep up with; %d debug messages "
                         "had no state of their tick", obs.inbox.dropped, obs.debug_unanchored)
+        if obs.duplicates:
+            log.info("left out %d states of ticks already logged (a tick published again)", obs.duplicates)
     finally:
         obs.close()
     if opts.save is not None:

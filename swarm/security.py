@@ -6,7 +6,9 @@ router holds the dictionary file):
 - `swarm`: the processes the supervisor starts (world, agents); full access to `swarm/**`.
 - `observer`: read-only. It may subscribe, query (the scenario), watch liveliness and hold an
   observer liveliness token; every put, delete, queryable or other token it sends is dropped by
-  the router's access control, so commands, ticks and alive keys cannot be forged with it.
+  the router's access control, so commands, ticks and alive keys cannot be forged with it. It
+  receives samples only on the observer lanes (`keys.OBSERVER_TOPICS`, which drop for a slow
+  reader), so a frozen observer cannot hold the router back.
 - `agent`: the router of another host that runs agents (`swarm join`). It may read what an
   observer may, put only agent keys (commands, neighbour states, debug) and hold UAV liveliness
   tokens; ticks, states, camera frames and status cannot be forged with it.
@@ -127,7 +129,11 @@ def access_control() -> dict:
             {"id": "observer-ask", "messages": ["declare_subscriber", "declare_liveliness_subscriber",
                                                 "liveliness_query", "query"],
              "flows": ["ingress"], "permission": "allow", "key_exprs": [everything]},
-            {"id": "observer-receive", "messages": ["put", "delete", "reply", "liveliness_token"],
+            # samples reach it only on the lanes that drop for a slow reader: a frozen observer
+            # cannot hold the router back, whatever it subscribed to
+            {"id": "observer-receive", "messages": ["put"], "flows": ["egress"], "permission": "allow",
+             "key_exprs": [keys.pattern(t, "*") for t in keys.OBSERVER_TOPICS]},
+            {"id": "observer-answers", "messages": ["delete", "reply", "liveliness_token"],
              "flows": ["egress"], "permission": "allow", "key_exprs": [everything]},
             {"id": "observer-presence", "messages": ["liveliness_token"], "flows": ["ingress"],
              "permission": "allow", "key_exprs": [observer_token]},
@@ -144,7 +150,7 @@ def access_control() -> dict:
                      {"id": "observer", "usernames": [OBSERVER_USER]},
                      {"id": "agent", "usernames": [AGENT_USER]}],
         "policies": [{"id": "swarm", "rules": ["swarm-all"], "subjects": ["swarm"]},
-                     {"id": "observer", "rules": ["observer-ask", "observer-receive", "observer-presence"],
+                     {"id": "observer", "rules": ["observer-ask", "observer-receive", "observer-answers", "observer-presence"],
                       "subjects": ["observer"]},
                      {"id": "agent", "rules": ["observer-ask", "agent-publish", "agent-presence", "agent-receive"],
                       "subjects": ["agent"]}],

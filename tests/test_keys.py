@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from swarm import keys
+from swarm import bus, keys
 from swarm.errors import ConfigError
 
 
@@ -16,6 +16,18 @@ def test_every_key_carries_the_run_id_and_is_unique():
         k = keys.key(topic, "runA", **values)
         assert k.startswith("swarm/runA/")
         assert keys.topic_of(k) is topic
+
+
+def test_observers_read_only_lanes_that_drop_and_that_nothing_blocking_shares():
+    """Zenoh queues each priority apart, and a blocking message holds up the dropping ones of its
+    priority: every lane an observer reads drops, and no blocking lane has its priority."""
+    read = {t.prio for t in keys.OBSERVER_TOPICS}
+    assert all(bus._CONGESTION[p] is bus.zenoh.CongestionControl.DROP for p in read)
+    blocking = {p for p, c in bus._CONGESTION.items() if c is not bus.zenoh.CongestionControl.DROP}
+    assert not {int(bus._PRIORITY[p]) for p in read} & {int(bus._PRIORITY[p]) for p in blocking}
+    assert keys.CAMERA not in keys.OBSERVER_TOPICS and keys.STATE not in keys.OBSERVER_TOPICS
+    assert [t.msg for t in (keys.OBS_TICK, keys.OBS_STATE, keys.OBS_CAMERA)] == \
+        [keys.TICK.msg, keys.STATE.msg, keys.CAMERA.msg]
 
 
 def test_pattern_wildcards_missing_placeholders():

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, free_port, wait_until
 
-from swarm import metrics, security
+from swarm import keys, metrics, security
 from swarm.errors import ConfigError, ExitCode
 from swarm.messages import Header, UavState
 from swarm.record import read_ticks
@@ -197,6 +197,10 @@ def test_access_control_lets_the_observer_read_only():
     token_rules = [rules[rid] for rid in policy["rules"]
                    if "liveliness_token" in rules[rid]["messages"] and "ingress" in rules[rid]["flows"]]
     assert [r["key_exprs"] for r in token_rules] == [["swarm/*/alive/observer/*"]]
+    # samples reach an observer only on the lanes that drop for a slow reader
+    received = [rules[rid] for rid in policy["rules"] if "put" in rules[rid]["messages"]]
+    assert [r["flows"] for r in received] == [["egress"]]
+    assert received[0]["key_exprs"] == [keys.pattern(t, "*") for t in keys.OBSERVER_TOPICS]
     keys_ = dict(security.router_json5(security.AuthFiles(Path("/a"), Path("/a/users.txt"))))
     assert json.loads(keys_["transport/auth/usrpwd/dictionary_file"]) == "/a/users.txt"
 

@@ -46,3 +46,51 @@ def test_a_router_frozen_for_good_is_killed_restarted_and_the_run_unchanged(swar
     router = next(p for p in s.summary()["processes"] if p["name"] == "router")
     assert router["restarts"] == 1 and router["pid"] != old
 
+
+
+def _state_ticks(rrd) -> dict[str, list[int]]:
+    """The tick of every logged pose row, per UAV entity of a recording."""
+    chunk = pytest.importorskip("rerun.chunk")
+    out: dict[str, list[int]] = {}
+    for ch in chunk.RrdReader(rrd).stream():
+        if not ch.is_static and ch.entity_path.count("/") == 3 and ch.entity_path.startswith("/world/uav/"):
+            out.setdefault(ch.entity_path, []).extend(ch.to_record_batch().column("tick").to_pylist())
+    return out
+
+
+# 90 m east (about 450 ticks): the run outlasts the observer's freezes however fast the machine
+LONG_OPEN = """
+name = "long-open"
+altitude = 3.0
+starts = [[0.0, 0.0], [-3.4641016151377544, 2.0], [-3.4641016151377544, -2.0]]
+goal_offset = [90.0, 0.0]
+"""
+
+
+def test_a_frozen_observer_never_holds_the_swarm_back(swarm, swarm_evaluator, tmp_path):
+    """A recording observer frozen for 3 s, then (after a killed and resumed world published its
+    first tick again) frozen to the world's end: the record is the untouched run's to the last
+    bit, and each UAV's pose of a tick is in the recording once."""
+    rrd = tmp_path / "run.rrd"
+    (tmp_path / "long.toml").write_text(LONG_OPEN)
+    s = swarm(n=3, scenario=tmp_path / "long.toml", planner="oapf", restart="on-failure", record=rrd)
+    s.wait_tick(20, timeout=120)
+    _freeze(s, "observer", 3.0)
+    woken = len(s.ticks())
+    s.wait_tick(woken + 20, timeout=120)
+    s.kill("world")                                    # SIGKILL: the resumed world replays its tick
+    killed = len(s.ticks())
+    s.wait_tick(killed + 20, timeout=120)
+    s.kill("observer", signal="STOP")                  # to the end of the world
+    deadline = time.monotonic() + 300
+    while not any(p["name"] == "world" and p["state"] == "exited" for p in s.ps()):
+        assert time.monotonic() < deadline, "the world did not end"
+        time.sleep(0.5)
+    s.kill("observer", signal="CONT")                  # so it can finish its file
+    _same_as_untouched(s, swarm_evaluator)
+    poses = _state_ticks(rrd)
+    assert sorted(poses) == [f"/world/uav/{i}" for i in range(3)]
+    for entity, ticks in poses.items():
+        assert len(ticks) == len(set(ticks)), f"{entity}: a tick logged twice"
+        # from the start, after the first freeze and after the resume
+        assert min(ticks) < 20 and max(ticks) >= killed + 10, (entity, woken, killed, max(ticks))

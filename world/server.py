@@ -125,6 +125,10 @@ class WorldServer:
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
         self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
         self._pub_tick = self.bus.publisher(keys.TICK)
+        # observers' copies (keys.OBS_*), sent while one subscribes, once per tick: not re-sent
+        self._obs_state = {i: self.bus.publisher(keys.OBS_STATE, id=i) for i in self.ids}
+        self._obs_cam = {i: self.bus.publisher(keys.OBS_CAMERA, id=i) for i in self.ids}
+        self._obs_tick = self.bus.publisher(keys.OBS_TICK)
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
         self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
@@ -366,7 +370,7 @@ class WorldServer:
         is rendered; returns (render ms summed over frames,
         publish ms, snapshot)."""
         t0 = self.clock.now_s()
-        self._pub_tick.put(self._tick_msg(tick))
+        self._put(self._pub_tick, self._obs_tick, self._tick_msg(tick))
         self._resend = []
         snapshot = self._snapshot()
         frames = self._frames(snapshot)
@@ -380,14 +384,21 @@ class WorldServer:
                 render_ms += ms
             with self._cv:
                 self._t_state_pub[i] = self.clock.now_s()
-            sent = [(self._pub_state[i], state_msg(hdr, i, kin, mode, self.sc))]
+            sent = [(self._pub_state[i], self._obs_state[i], state_msg(hdr, i, kin, mode, self.sc))]
             if frame is not None:
-                sent.append((self._pub_cam[i], camera_msg(hdr, i, frame)))
-            for pub, msg in sent:
-                pub.put(msg)
-            self._resend += sent
+                sent.append((self._pub_cam[i], self._obs_cam[i], camera_msg(hdr, i, frame)))
+            for pub, obs, msg in sent:
+                self._put(pub, obs, msg)
+            self._resend += [(pub, msg) for pub, _, msg in sent]
         total_ms = (self.clock.now_s() - t0) * 1e3
         return render_ms, total_ms - render_ms, snapshot
+
+    @staticmethod
+    def _put(pub, obs, msg) -> None:
+        """Publish `msg` for agents, and its observer copy if an observer listens."""
+        data = pub.put(msg)
+        if obs.has_subscribers:
+            obs.put_encoded(data)
 
     def _tick_msg(self, tick: int) -> Tick:
         with self._cv:
