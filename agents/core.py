@@ -85,6 +85,20 @@ class AgentCore:
         self._prev_xy: tuple[float, float] | None = None
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
 
+    STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
+                    "_steps", "pstate", "_prev_xy")  # what changes from tick to tick
+
+    def state(self) -> dict[str, object]:
+        """What this core carries from one tick to the next (agents/checkpoint.py saves it)."""
+        return {name: getattr(self, name) for name in self.STATE_FIELDS}
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Take back a `state()`: the next step computes what this core's would have."""
+        if set(state) != set(self.STATE_FIELDS):
+            raise ValueError(f"agent state fields {sorted(state)}, not {sorted(self.STATE_FIELDS)}")
+        for name, value in state.items():
+            setattr(self, name, value)
+
     @property
     def memory(self) -> tuple[MemObstacle, ...]:
         """Obstacles the planner avoids: the static memory, then unheard UAV bodies by label."""

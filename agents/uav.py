@@ -15,6 +15,10 @@ state supersedes it, or the run ends; the limits below only log. A state for a t
 answered (the world published the tick again: something was lost in flight, or a resumed world
 replays it) is answered with the cached neighbour states and command, never re-planned.
 
+With `checkpoint` (lockstep under `swarm up --restart`) it saves its state each tick before
+sending the command (agents/checkpoint.py); started again with `resume`, it takes that state back
+and answers the tick the world waits at as the process before it would have.
+
 It never reads another UAV's ground truth from the world. `python -m agents.uav --help`
 (or `swarm agent`) lists the options.
 """
@@ -25,12 +29,15 @@ import json
 import logging
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 
+from agents import checkpoint
 from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
 from agents.params import PlannerParams
 from swarm import keys
 from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.clock import Clock, Stopwatch, WallClock
+from swarm.errors import SwarmError
 from swarm.lifecycle import run_command, run_until_stopped
 from swarm.messages import Camera, Command, Header, NeighbourState, Status, Tick, UavMode, UavState
 
@@ -49,6 +56,8 @@ class AgentOptions:
     frame_wait_s: float = 1.0  # a state still without its camera frame after this long is logged
     nbr_wait_s: float = 0.5  # a tick still without the neighbour states it must have is logged
     idle_exit_s: float | None = None  # exit after this long without any state (None: never)
+    checkpoint: Path | None = None  # lockstep: rewritten each tick (agents/checkpoint.py)
+    resume: bool = False  # continue from `checkpoint` if it is there
 
 
 STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the end of a run
@@ -159,7 +168,40 @@ class Agent:
         self._pub_nbr = None
         # what was sent for the last two ticks: (neighbour state, its cell, command)
         self._sent: dict[int, tuple[NeighbourState, tuple[int, int], Command | None]] = {}
-        self.bus.declare_alive(keys.Role.UAV, i)
+        if opts.resume and opts.checkpoint is not None:
+            self._resume(opts.checkpoint)
+        self.bus.declare_alive(keys.Role.UAV, i)  # after the subscriptions: the world re-sends on seeing it
+
+    def _resume(self, path: Path) -> None:
+        """Take back the state of the process before this one (its checkpoint, if it wrote one):
+        the core's memory, the neighbour cells it had subscribed, what it sent for the last two
+        ticks. A file that is not a checkpoint of this UAV is logged and ignored."""
+        try:
+            ckpt = checkpoint.load(path)
+        except (OSError, ValueError, KeyError, TypeError, SwarmError) as exc:
+            log.warning("cannot resume from %s (%s); starting afresh", path, exc)
+            return
+        if ckpt is None:
+            log.info("no checkpoint at %s yet; starting afresh", path)
+            return
+        if (ckpt.uav_id, ckpt.planner) != (self.o.uav_id, self.o.planner):
+            log.warning("%s holds UAV %d's %s state, not UAV %d's %s; starting afresh", path, ckpt.uav_id,
+                        ckpt.planner, self.o.uav_id, self.o.planner)
+            return
+        self.core.restore(ckpt.core)
+        self._steps, self._cell, self._prev_cell, self._sent = ckpt.steps, ckpt.cell, ckpt.prev_cell, ckpt.sent
+        for c, since in sorted(ckpt.cell_since.items()):
+            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
+                                                    remote_only=True, cx=c[0], cy=c[1])
+            self._cell_since[c] = since
+        if self._cell is not None:
+            self._pub_nbr = self.bus.publisher(keys.NBR, cx=self._cell[0], cy=self._cell[1], id=self.o.uav_id)
+        log.info("resumed from %s after step %d (ticks %s sent)", path, self._steps, sorted(self._sent))
+
+    def _save(self) -> None:
+        checkpoint.save(self.o.checkpoint, checkpoint.AgentCheckpoint(
+            self.o.uav_id, self.o.planner, self.core.state(), self._steps, self._cell, self._prev_cell,
+            dict(self._cell_since), dict(self._sent)))
 
     def _update_cells(self, x: float, y: float) -> None:
         """Subscribe the 3 x 3 blocks of this tick's and the last tick's cells (see
@@ -277,10 +319,12 @@ class Agent:
         res = self.core.step(state, cam, self._received(tick))
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
                       rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags)
-        self._pub_cmd.put(cmd)
         self._sent[tick] = (nbr, self._cell, cmd)
         for old in [t for t in self._sent if t < tick - 1]:
             del self._sent[old]
+        if self.o.checkpoint is not None:  # before sending: a restart never misses a command that left
+            self._save()
+        self._pub_cmd.put(cmd)
         if self._pub_debug.has_subscribers:  # an observer: building the message costs per tick
             self._pub_debug.put(self.core.debug(hdr, res))
         return cmd

@@ -71,8 +71,8 @@ def _zenoh_config(cfg: SessionConfig) -> zenoh.Config:
         conf.insert_json5("transport/link/tx/lease", str(int(cfg.lease_ms)))
     if cfg.mode == "client":  # a lost router link is retried every 0.1-1 s, not 1-4 s
         conf.insert_json5("connect/retry", json.dumps(_RECONNECT))
-    else:  # 16 batches (not 2) toward each observer: a busy one loses fewer copies
-        conf.insert_json5("transport/link/tx/queue/size/background", "16")
+    # the observer lane queues 16 batches (not 2) per link: a busy machine drops fewer copies
+    conf.insert_json5("transport/link/tx/queue/size/background", "16")
     cred = _credentials(cfg)
     if cred is not None:
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))

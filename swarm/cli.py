@@ -275,6 +275,8 @@ def world(
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
     start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
+    restart_wait: Annotated[float, typer.Option(
+        help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
@@ -300,7 +302,7 @@ def world(
         run=run, scenario=sc, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
         params=apply_overrides(WorldParams(), set_ or []), barrier_timeout_s=barrier_timeout,
-        start_timeout_s=start_timeout, resume=resume, render_workers=workers,
+        start_timeout_s=start_timeout, resume=resume, render_workers=workers, restart_wait_s=restart_wait,
     )
     raise typer.Exit(serve(opts))
 
@@ -335,6 +337,9 @@ def agent(
     set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
     safety: SafetyOpt = "cbf",
+    checkpoint: Annotated[Path | None, typer.Option(
+        help="lockstep: save this agent's state here every tick (swarm up --restart does)")] = None,
+    resume: Annotated[bool, typer.Option(help="continue from --checkpoint if it is there")] = False,
 ) -> None:
     """One UAV agent alone (python -m agents.uav).
 
@@ -346,7 +351,8 @@ def agent(
     _logging()
     _watch_parent(exit_with_parent)
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety))
+                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety),
+                        checkpoint=checkpoint, resume=resume)
     raise typer.Exit(serve(opts))
 
 

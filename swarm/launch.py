@@ -116,6 +116,15 @@ def router_spec(o: UpOptions, files: security.AuthFiles | None) -> ProcSpec:
                     restart=Restart.ON_FAILURE, max_restarts=max(3, o.max_restarts))
 
 
+AGENT_CHECKPOINTS = "agents"  # the run folder's subfolder of agents' checkpoints
+AGENT_START_S = 60.0  # the longest a restarted agent takes to start on a busy machine
+
+
+def restart_wait_s(max_restarts: int, backoff_s: float = ProcSpec.backoff_s) -> float:
+    """How long the world waits for a dead agent's restart: the longest backoff, then its start."""
+    return backoff_s * 2 ** max(0, max_restarts - 1) + AGENT_START_S
+
+
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     """World first, then one agent per UAV: plain data, no per-process branches."""
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
@@ -123,13 +132,21 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
                   "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s),
                   *(a for s in o.world_sets for a in ("--set", s)))
+    # lockstep under a restart policy: the world waits for a dead agent's restart, and the
+    # restarted agent takes back its state (its checkpoint), so the run goes on unchanged
+    resumable = o.restart is not Restart.NEVER and o.clock == "lockstep"
+    if resumable:
+        world_args += ("--restart-wait", str(restart_wait_s(o.max_restarts)))
     table = [ProcSpec("world", "world.server", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
     for i in o.agent_ids:
         args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
                 *(a for s in o.planner_sets for a in ("--set", s)))
+        if resumable:
+            args += ("--checkpoint", str(run_dir / AGENT_CHECKPOINTS / f"uav-{i}.json"))
         table.append(ProcSpec(f"uav-{i}", "agents.uav", args, keys.Role.UAV, str(i),
-                              restart=o.restart, max_restarts=o.max_restarts))
+                              restart=o.restart, max_restarts=o.max_restarts,
+                              restart_args=("--resume",) if resumable else ()))
     table.extend(observer_specs(o, run_dir, connect))
     table.extend(o.extra_specs)
     return table

@@ -55,7 +55,7 @@ try:
         pub.put(Command(Header(run, "uav-0", bus.next_seq(), s.header.tick, s.header.t_sim), 0, (0.0, 2.0)))
         sent[0] += 1
 
-    bus.subscribe(keys.STATE, on_state, id=0)
+    bus.subscribe(keys.OBS_STATE, on_state, id=0)  # the observer account receives only the observer lanes
     while True:
         time.sleep(0.1)
         open(out, "w").write(str(sent[0]))

@@ -11,6 +11,9 @@ Its own router link is told from an agent's death: every token vanishes with the
 world's own token too), and a process frozen past its lease sees them go and come back at
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
+In lockstep under a restart policy (`restart_wait_s`), a UAV whose agent died is away too (a
+`lost` event says so, its mode stays): the tick waits for its restarted agent, which resumes from
+its own checkpoint, so the run goes on as if nothing had happened.
 
 `python -m world.server --help` (or `swarm world`) lists the options.
 """
@@ -76,6 +79,9 @@ class WorldOptions:
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
+    # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
+    # this long, not lost, so its restarted agent answers the tick the run stopped at [s]
+    restart_wait_s: float = 0.0
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -96,7 +102,9 @@ class WorldServer:
         self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
         self._alive: set[int] = set()
         self._gone: dict[int, float] = {}  # UAV tokens that vanished [s], not yet judged
-        self._away: dict[int, float] = {}  # gone with a link loss: waited for until this time [s]
+        self._away: dict[int, float] = {}  # gone with a link loss or restarting: waited for until this time [s]
+        self._restarting: set[int] = set()  # away because its agent died: its restart is awaited
+        self._back_s = -math.inf  # when an away UAV's token last came back [s]
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
         # a link or token came back: publish the current tick again at this time [s], once the
@@ -107,7 +115,8 @@ class WorldServer:
         self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
         self.lost: set[int] = set()
         self.arrived: set[int] = set()
-        self._pending_events: list[EventRow] = []
+        self._pending_events: list[EventRow] = []  # published and recorded with the next tick
+        self._wait_events: list[EventRow] = []  # lockstep: published and recorded with the tick waited at
         self.collisions = {"obstacle": 0, "uav": 0}
         self.min_sep = math.inf
         self.min_clear = math.inf
@@ -184,8 +193,12 @@ class WorldServer:
         with self._cv:
             if alive:
                 self._gone.pop(uav, None)
+                if uav in self._restarting:
+                    self._restarting.discard(uav)
+                    self._pending_events.append(EventRow(EventKind.RESTARTED.value, uav, "agent back; the world waited"))
                 if self._away.pop(uav, None) is not None or uav in self._alive:
-                    self._republish_soon()  # back after a link loss: it may have missed the tick
+                    self._republish_soon()  # back after a link loss or a restart: it may have missed the tick
+                    self._back_s = self.clock.now_s()  # its silence counts from now
                 else:
                     self._alive.add(uav)
                     self._last_answer[uav] = self._tick  # it answers from the next tick on
@@ -230,18 +243,30 @@ class WorldServer:
             if self._link_down or self._link_event_s >= t_gone - self.o.settle_s:
                 self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.o.rejoin_s
                 log.info("UAV %d's token went with the router link; waiting for it", uav)
+            elif self.o.restart_wait_s > 0 and self.o.clock is ClockMode.LOCKSTEP and self._tick >= 0:
+                self._away[uav] = now + self.o.restart_wait_s
+                self._restarting.add(uav)
+                why = f"liveliness token gone; waiting up to {self.o.restart_wait_s:.0f} s for its restart"
+                log.warning("UAV %d: %s", uav, why)
+                self._wait_events.append(EventRow(EventKind.LOST.value, uav, why))
             else:
                 self._mark_lost(uav, "liveliness token gone")
         for uav, until in list(self._away.items()):
             if now >= until:
                 del self._away[uav]
-                self._mark_lost(uav, f"token not back within {self.o.rejoin_s:.0f} s of the link's return")
+                if uav in self._restarting:  # its `lost` event was sent when its token went
+                    self._restarting.discard(uav)
+                    log.warning("UAV %d was not restarted within %.0f s; lost", uav, self.o.restart_wait_s)
+                    self._mark_lost(uav, "not restarted in time", event=False)
+                else:
+                    self._mark_lost(uav, f"token not back within {self.o.rejoin_s:.0f} s of the link's return")
 
-    def _mark_lost(self, uav: int, why: str) -> None:
+    def _mark_lost(self, uav: int, why: str, event: bool = True) -> None:
         self._alive.discard(uav)
         if self._tick >= 0 and uav not in self.lost:
             self.lost.add(uav)
-            self._pending_events.append(EventRow(EventKind.LOST.value, uav, why))
+            if event:
+                self._pending_events.append(EventRow(EventKind.LOST.value, uav, why))
 
     # --- helpers -------------------------------------------------------------------------
     def _header(self, tick: int) -> Header:
@@ -420,11 +445,17 @@ class WorldServer:
                 self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
             return {i: c.vel_cmd_xy for i, c in used.items()}, self._silence(tick)
         # Wait for every expected UAV whose token lives, however long. Silence is counted from
-        # the tick's start or the last link event; the link down, it is not counted at all.
+        # the tick's start, the last link event or the last return of an away UAV; the link
+        # down, it is not counted at all.
         silent: list[EventRow] = []
         t_mark = self.clock.now_s()
         slice_s = 0.1
         while True:
+            with self._cv:
+                fresh, self._wait_events = self._wait_events, []
+            for ev in fresh:
+                silent.append(ev)
+                self._publish_event(tick, ev)
             with self._cv:
                 self._judge_tokens()
                 waiting = [i for i in sorted(self._expected) if i in self._alive and i not in self.lost
@@ -436,7 +467,7 @@ class WorldServer:
                     self._silent -= set(self._cmds)
                     self._cmd_filter = {i: c.filter_flags for i, c in self._cmds.items()}
                     return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
-                t_mark = now if self._link_down else max(t_mark, self._link_event_s)
+                t_mark = now if self._link_down else max(t_mark, self._link_event_s, self._back_s)
                 again = (not self._link_down and self._republish_at is not None
                          and now >= self._republish_at)
                 loud: list[int] = []
