@@ -5,8 +5,11 @@ Each figure is the wall time from the signal to what a user sees in the run reco
 process table: the `lost` event of a SIGKILLed or SIGSTOPped agent, the first new tick of a
 world resumed from its checkpoint, every child gone after the supervisor is SIGKILLed. Stalls
 (the world frozen 2 s, the router frozen 3 s, the world or the router frozen for good) are timed from the
-SIGCONT (or the SIGSTOP) to the first new tick in the record, and each such run is flown to its
-end and compared with the in-process evaluator: `identical` counts records equal to the last bit.
+SIGCONT (or the SIGSTOP) to the first new tick in the record; an agent SIGKILLed under
+`--restart on-failure` from the signal to the second new tick (its restarted process has
+answered); a recording observer frozen for 3 s by the longest wait for a new tick during the
+freeze. Each such run is flown to its end and compared with the in-process evaluator:
+`identical` counts records equal to the last bit.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def _pid(run_dir: Path, name: str) -> int:
 
 
 STALLS = ("world_sigstop_2s_to_next_tick_s", "router_sigstop_3s_to_next_tick_s", "world_frozen_to_resumed_tick_s",
-          "router_frozen_to_next_tick_s")
+          "router_frozen_to_next_tick_s", "agent_sigkill_restarted_to_next_tick_s", "observer_sigstop_3s_longest_tick_gap_s")
 
 
 def _identical(run_dir: Path) -> bool:
@@ -83,20 +86,43 @@ def _identical(run_dir: Path) -> bool:
     return [[u.pos for u in r.uav] for r in read_ticks(run_dir)] == [[u.pos for u in r.uav] for r in untouched]
 
 
+def _longest_gap(run_dir: Path, seconds: float, p: subprocess.Popen) -> float:
+    """The longest wait for a new record row within the next `seconds` (or until `p` ends) [s]."""
+    t0 = last = time.monotonic()
+    rows, gap = _rows(run_dir), 0.0
+    while time.monotonic() - t0 < seconds and p.poll() is None:
+        now, n = time.monotonic(), _rows(run_dir)
+        if n > rows:
+            rows, last = n, now
+        gap = max(gap, now - last)
+        time.sleep(0.005)
+    return gap
+
+
 def _stall(work: Path, name: str, target: str, stop_s: float | None) -> tuple[float | None, bool]:
-    """Freeze `target` (world or router) for `stop_s` seconds (None: for good); seconds from the
-    SIGCONT (or the SIGSTOP) to the next new tick, and whether the run, flown to its end, equals
-    the untouched one."""
-    p, d = _start(work, name, "--until-done", "--restart", "on-failure")
+    """Freeze `target` (world, router or observer) for `stop_s` seconds (None: for good; for an
+    agent, SIGKILL it); seconds from the SIGCONT (or the SIGSTOP or SIGKILL) to the next new tick
+    (an agent: the second; an observer: the longest wait for a tick during its freeze), and
+    whether the run, flown to its end, equals the untouched one."""
+    extra = ("--record", str(work / f"{name}.rrd")) if target == "observer" else ()
+    p, d = _start(work, name, "--until-done", "--restart", "on-failure", *extra)
     try:
         pid = _pid(d, target)
         rows = _rows(d)
-        os.killpg(pid, signal.SIGSTOP)
-        if stop_s is not None:
-            time.sleep(stop_s)
-            rows = max(rows, _rows(d))
+        if target.startswith("uav-"):
+            os.killpg(pid, signal.SIGKILL)
+            took = _until(lambda: _rows(d) > rows + 2, 120)
+        elif target == "observer":
+            os.killpg(pid, signal.SIGSTOP)
+            took = _longest_gap(d, stop_s, p)
             os.killpg(pid, signal.SIGCONT)
-        took = _until(lambda: _rows(d) > rows + 1, 60)
+        else:
+            os.killpg(pid, signal.SIGSTOP)
+            if stop_s is not None:
+                time.sleep(stop_s)
+                rows = max(rows, _rows(d))
+                os.killpg(pid, signal.SIGCONT)
+            took = _until(lambda: _rows(d) > rows + 1, 60)
         p.wait(300)
         return took, p.returncode == 0 and _identical(d)
     finally:
@@ -109,7 +135,8 @@ def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
                                    **{k: [] for k in STALLS}}
     identical = {k: 0 for k in STALLS}
     for k in range(trials):
-        for key, target, stop_s in zip(STALLS, ("world", "router", "world", "router"), (2.0, 3.0, None, None)):
+        for key, target, stop_s in zip(STALLS, ("world", "router", "world", "router", "uav-1", "observer"),
+                                       (2.0, 3.0, None, None, None, 3.0)):
             took, same = _stall(work, f"{key.split('_')[0]}{k}{stop_s}", target, stop_s)
             out[key].append(took)
             identical[key] += same
@@ -163,7 +190,9 @@ def run(json_path: Path | None, trials: int = 3, safety: str = "cbf") -> dict:
               "world_sigstop_2s_to_next_tick_s": "world SIGSTOP 2 s, SIGCONT -> next tick",
               "router_sigstop_3s_to_next_tick_s": "router SIGSTOP 3 s, SIGCONT -> next tick",
               "world_frozen_to_resumed_tick_s": "world SIGSTOP for good -> resumed world's tick",
-              "router_frozen_to_next_tick_s": "router SIGSTOP for good -> tick via the restarted router"}
+              "router_frozen_to_next_tick_s": "router SIGSTOP for good -> tick via the restarted router",
+              "agent_sigkill_restarted_to_next_tick_s": "agent SIGKILL, --restart -> tick its restart answered",
+              "observer_sigstop_3s_longest_tick_gap_s": "recording observer SIGSTOP 3 s -> longest tick gap"}
     for key, label in labels.items():
         vals = [x * 1e3 for x in raw[key] if x is not None]
         t.add_row(label, f"{r[key]['p50']:.0f}" if vals else "-", f"{max(vals):.0f}" if vals else "-",
