@@ -13,8 +13,10 @@ from swarm import keys
 from swarm.runs import PROCESSES_FILE
 from swarm.supervisor import ChildState, ProcSpec, Restart, Supervisor, after_exit
 
-FAILS = ("json.tool", ("/nonexistent/input.json",))  # a stdlib module that exits with 2 at once
-SUCCEEDS = ("this", ())  # ... and one that exits with 0
+# children are `python -m swarm COMMAND ARGS`: an unknown command exits with 1 at once (a user
+# error), `ps --help` with 0
+FAILS = ("no-such-command", ())
+SUCCEEDS = ("ps", ("--help",))
 
 
 class FakeClock:
@@ -29,8 +31,8 @@ class FakeClock:
 
 
 def spec(restart: Restart, what=FAILS, max_restarts: int = 3, backoff_s: float = 0.5) -> ProcSpec:
-    module, args = what
-    return ProcSpec("child", module, args, keys.Role.UAV, "0", restart=restart, max_restarts=max_restarts,
+    command, args = what
+    return ProcSpec("child", command, args, keys.Role.UAV, "0", restart=restart, max_restarts=max_restarts,
                     backoff_s=backoff_s)
 
 
@@ -91,7 +93,7 @@ def _table(sup: Supervisor) -> dict:
 def test_a_failing_child_is_restarted_on_the_clock_then_given_up(supervisor):
     sup, clock = supervisor
     first = sup.spawn(spec(Restart.ON_FAILURE, max_restarts=2, backoff_s=0.5)).pid
-    assert _exit_and_poll(sup) == [f"child (pid {first}) exited with 2, restarts so far 0, now restarting"]
+    assert _exit_and_poll(sup) == [f"child (pid {first}) exited with 1, restarts so far 0, now restarting"]
     assert _table(sup)["state"] == "restarting"
     clock.t = 0.49
     assert sup.poll() == []  # not due yet: nothing is started before the backoff has passed
@@ -108,8 +110,8 @@ def test_a_failing_child_is_restarted_on_the_clock_then_given_up(supervisor):
     assert _exit_and_poll(sup)[0].endswith("restarts so far 2, now exited")  # max_restarts reached
     clock.t = 100.0
     assert sup.poll() == [] and sup.children["child"].state is ChildState.EXITED
-    assert sup.children["child"].exit_codes == [2, 2, 2]
-    assert _table(sup) == {"name": "child", "pid": sup.children["child"].pid, "exit_code": 2,
+    assert sup.children["child"].exit_codes == [1, 1, 1]
+    assert _table(sup) == {"name": "child", "pid": sup.children["child"].pid, "exit_code": 1,
                            "state": "exited", "restarts": 2}
 
 

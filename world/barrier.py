@@ -11,7 +11,10 @@ all while the world's own link is down. Realtime: each UAV's newest command is u
 A vanished token is judged `confirm_s` later: lost if the link was fine around then, else "away"
 and waited for until `rejoin_s` after the link returns. A wait that overslept by `stall_s` means
 this process was frozen (a stall counts as a link event). A lost UAV whose token comes back rejoins:
-it is waited for again once it has answered a tick.
+it is waited for again once it has answered a tick. In lockstep under a restart policy
+(`restart_wait_s` > 0), a UAV whose agent died is away too, for up to `restart_wait_s` (a `lost`
+event says so at once): the tick waits for its restarted agent, which resumes from its own
+checkpoint, so the run goes on as if nothing had happened.
 
 No messaging here: the world server (world/server.py) feeds it commands, tokens and link changes
 from its bus callbacks, and publishes what `wait` asks for. Time comes from the injected clock.
@@ -44,6 +47,9 @@ class BarrierTimes:
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
     stale_ticks: int = 3  # realtime: a command older than this many ticks is not used
+    # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
+    # this long, not lost, so its restarted agent answers the tick the run stopped at [s]
+    restart_wait_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class Poll:
 
     commands: dict[int, Command] | None = None  # every awaited UAV answered: the tick's commands
     silent: tuple[EventRow, ...] = ()  # UAVs silent from now on: report them
+    events: tuple[EventRow, ...] = ()  # other events of the tick waited at (an agent awaited back)
     again: bool = False  # publish the tick again
 
 
@@ -73,7 +80,10 @@ class Barrier:
         self._latest: dict[int, Command] = {}  # realtime: newest command per UAV
         self._alive: set[int] = set()
         self._gone: dict[int, float] = {}  # UAV tokens that vanished [s], not yet judged
-        self._away: dict[int, float] = {}  # gone with a link loss: waited for until this time [s]
+        self._away: dict[int, float] = {}  # gone with a link loss or restarting: waited for until this time [s]
+        self._restarting: set[int] = set()  # away because its agent died: its restart is awaited
+        self._back_s = -math.inf  # when an away UAV's token last came back [s]
+        self._wait_events: list[EventRow] = []  # lockstep: for the record of the tick waited at
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
         # a link or token came back: publish the open tick again at this time [s], once the
@@ -125,8 +135,12 @@ class Barrier:
         with self._cv:
             if alive:
                 self._gone.pop(uav, None)
+                if uav in self._restarting:
+                    self._restarting.discard(uav)
+                    self._pending.append(EventRow(EventKind.RESTARTED, uav, "agent back; the world waited"))
                 if self._away.pop(uav, None) is not None or uav in self._alive:
-                    self._republish_soon()  # back after a link loss: it may have missed the tick
+                    self._republish_soon()  # back after a link loss or a restart: it may have missed the tick
+                    self._back_s = self.clock.now_s()  # its silence counts from now
                 else:
                     self._alive.add(uav)
                     self._last_answer[uav] = self.tick  # it answers from the next tick on
@@ -169,18 +183,30 @@ class Barrier:
             if self._link_down or self._link_event_s >= t_gone - self.t.settle_s:
                 self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.t.rejoin_s
                 log.info("UAV %d's token went with the router link; waiting for it", uav)
+            elif self.t.restart_wait_s > 0 and self.lockstep and self.tick >= 0:
+                self._away[uav] = now + self.t.restart_wait_s
+                self._restarting.add(uav)
+                why = f"liveliness token gone; waiting up to {self.t.restart_wait_s:.0f} s for its restart"
+                log.warning("UAV %d: %s", uav, why)
+                self._wait_events.append(EventRow(EventKind.LOST, uav, why))
             else:
                 self._mark_lost(uav, "liveliness token gone")
         for uav, until in list(self._away.items()):
             if now >= until:
                 del self._away[uav]
-                self._mark_lost(uav, f"token not back within {self.t.rejoin_s:.0f} s of the link's return")
+                if uav in self._restarting:  # its `lost` event was sent when its token went
+                    self._restarting.discard(uav)
+                    log.warning("UAV %d was not restarted within %.0f s; lost", uav, self.t.restart_wait_s)
+                    self._mark_lost(uav, "not restarted in time", event=False)
+                else:
+                    self._mark_lost(uav, f"token not back within {self.t.rejoin_s:.0f} s of the link's return")
 
-    def _mark_lost(self, uav: int, why: str) -> None:
+    def _mark_lost(self, uav: int, why: str, event: bool = True) -> None:
         self._alive.discard(uav)
         if self.tick >= 0 and uav not in self._lost:
             self._lost.add(uav)
-            self._pending.append(EventRow(EventKind.LOST, uav, why))
+            if event:
+                self._pending.append(EventRow(EventKind.LOST, uav, why))
 
     # --- the world's loop ----------------------------------------------------------------
     def lost(self) -> frozenset[int]:
@@ -248,6 +274,7 @@ class Barrier:
     def _poll(self) -> tuple[Poll, float]:
         """(With the lock held.) The look, and how long to wait if there is nothing to do [s]."""
         self._judge_tokens()
+        events, self._wait_events = tuple(self._wait_events), []
         now = self.clock.now_s()
         if self._t_mark is None:
             self._t_mark = now
@@ -255,9 +282,9 @@ class Barrier:
                    if i in self._alive and i not in self._lost and i not in self._cmds]
         if not waiting:
             self._silent -= set(self._cmds)
-            return Poll(commands=dict(self._cmds)), 0.0
+            return Poll(commands=dict(self._cmds), events=events), 0.0
         timeout_s = self.t.barrier_timeout_s
-        self._t_mark = now if self._link_down else max(self._t_mark, self._link_event_s)
+        self._t_mark = now if self._link_down else max(self._t_mark, self._link_event_s, self._back_s)
         again = not self._link_down and self._republish_at is not None and now >= self._republish_at
         loud: list[int] = []
         if now - self._t_mark >= timeout_s:
@@ -268,7 +295,7 @@ class Barrier:
             self._republish_at = None
         silent = tuple(EventRow(EventKind.SILENT, i, f"no command for tick {self.tick} within {timeout_s:.1f} s")
                        for i in loud)
-        return Poll(silent=silent, again=again), min(SLICE_S, max(0.0, self._t_mark + timeout_s - now))
+        return Poll(silent=silent, events=events, again=again), min(SLICE_S, max(0.0, self._t_mark + timeout_s - now))
 
     def latest(self, tick: int) -> dict[int, Command]:
         """Realtime: each UAV's newest command, where it is at most `stale_ticks` old."""

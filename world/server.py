@@ -11,6 +11,9 @@ Its own router link is told from an agent's death: every token vanishes with the
 world's own token too), and a process frozen past its lease sees them go and come back at
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
+In lockstep under a restart policy (`BarrierTimes.restart_wait_s`), a UAV whose agent died is away too (a
+`lost` event says so, its mode stays): the tick waits for its restarted agent, which resumes from
+its own checkpoint, so the run goes on as if nothing had happened.
 
 The barrier (admission, waiting, silence, vanished tokens) is world/barrier.py, the tick's
 logic (step, events, record row, checkpoint) world/engine.py; this module adds the messaging and
@@ -99,6 +102,10 @@ class WorldServer:
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
         self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
         self._pub_tick = self.bus.publisher(keys.TICK)
+        # observers' copies (keys.OBS_*), sent while one subscribes, once per tick: not re-sent
+        self._obs_state = {i: self.bus.publisher(keys.OBS_STATE, id=i) for i in self.ids}
+        self._obs_cam = {i: self.bus.publisher(keys.OBS_CAMERA, id=i) for i in self.ids}
+        self._obs_tick = self.bus.publisher(keys.OBS_TICK)
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
         self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
@@ -226,7 +233,7 @@ class WorldServer:
         is rendered; returns (render ms summed over frames,
         publish ms, snapshot)."""
         t0 = self.clock.now_s()
-        self._pub_tick.put(self._tick_msg(tick))
+        self._put(self._pub_tick, self._obs_tick, self._tick_msg(tick))
         self._resend = []
         snapshot = self.world.snapshot(self.barrier.lost())
         frames = self._frames(snapshot)
@@ -239,14 +246,21 @@ class WorldServer:
                 _, frame, ms = next(frames)
                 render_ms += ms
             self._t_state_pub[i] = self.clock.now_s()
-            sent = [(self._pub_state[i], state_msg(hdr, i, kin, mode, self.sc))]
+            sent = [(self._pub_state[i], self._obs_state[i], state_msg(hdr, i, kin, mode, self.sc))]
             if frame is not None:
-                sent.append((self._pub_cam[i], camera_msg(hdr, i, frame)))
-            for pub, msg in sent:
-                pub.put(msg)
-            self._resend += sent
+                sent.append((self._pub_cam[i], self._obs_cam[i], camera_msg(hdr, i, frame)))
+            for pub, obs, msg in sent:
+                self._put(pub, obs, msg)
+            self._resend += [(pub, msg) for pub, _, msg in sent]
         total_ms = (self.clock.now_s() - t0) * 1e3
         return render_ms, total_ms - render_ms, snapshot
+
+    @staticmethod
+    def _put(pub, obs, msg) -> None:
+        """Publish `msg` for agents, and its observer copy if an observer listens."""
+        data = pub.put(msg)
+        if obs.has_subscribers:
+            obs.put_encoded(data)
 
     def _tick_msg(self, tick: int) -> Tick:
         return Tick(self._header(tick), self.p.dt_s, self.barrier.live(), self._nbr_cells)
@@ -266,6 +280,9 @@ class WorldServer:
         silent: list[EventRow] = []
         while True:  # the barrier: every live UAV's command for this tick, however long
             res = self.barrier.wait()
+            for ev in res.events:
+                silent.append(ev)
+                self._publish_event(tick, ev)
             if res.commands is not None:
                 cmds = res.commands
                 self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in cmds.items() if c.nbr_cell is not None))
