@@ -8,7 +8,9 @@ import math
 import pytest
 
 from agents import core
+from agents.params import PlannerParams
 from swarm import scenario
+from swarm.cli import split_sets
 from swarm.config import WorldParams, apply_overrides
 from swarm.evaluator import EvalOptions, evaluate, max_ticks_for, simulate
 from swarm.record import read_ticks
@@ -88,8 +90,9 @@ def test_in_process_runs_are_deterministic():
 @pytest.mark.parametrize("planner,safety,n,sets", [
     ("oapf", "cbf", 3, ()),  # swarm up's default: the safety filter after the planner
     # T-APF's tick 1 depends on every tick-0 neighbour state (an unheard UAV's body is an
-    # obstacle to it, and T-APF is repelled by every obstacle); one nominal flight time is enough
-    ("tapf", "off", 3, ("time_limit_factor=1.0",)),
+    # obstacle to it, and T-APF is repelled by every obstacle); one nominal flight time is enough.
+    # The agents take v_max from the world, the evaluator's planner from the same --set
+    ("tapf", "off", 3, ("time_limit_factor=1.0", "v_max_mps=1.8")),
 ])
 def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, tmp_path, planner, safety, n, sets):
     """`swarm up` (world + n agent processes over Zenoh, lockstep) and the evaluator: the same
@@ -103,8 +106,10 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
 
     summary = json.loads((run_dir / "summary.json").read_text())
     assert res.returncode == (0 if summary["success"] else 2), res.stdout[-3000:]
-    wp = apply_overrides(WorldParams(), sets)
-    ours = simulate(scenario.load("paper", n), EvalOptions(planner=planner, safety=safety, world_params=wp))
+    psets, wsets = split_sets(list(sets))  # as swarm up routes them
+    ours = simulate(scenario.load("paper", n), EvalOptions(
+        planner=planner, safety=safety, planner_params=apply_overrides(PlannerParams(), psets),
+        world_params=apply_overrides(WorldParams(), wsets)))
     assert len(dist) == len(ours), f"distributed {len(dist)} rows, in-process {len(ours)}"
     worst, where = 0.0, None
     for rd, ro in zip(dist, ours):
