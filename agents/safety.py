@@ -12,7 +12,8 @@ with s_allowed from `approach_limit` (braking distance under a share of a_max; i
 margin the discrete barrier gain), split between two UAVs by `neighbour_budget`; and to the world's kinematics,
 |v| <= v_max and |v - v_now| <= a_max dt, as inscribed polygons (so the answer is flown exactly).
 Solved by quadprog (Goldfarb-Idnani, dense; the fastest of quadprog / osqp on this 2-variable
-problem, see docs/safety.md). Infeasible: brake at a_max along the current velocity.
+problem, see docs/safety.md). Infeasible: `relaxed_qp`, the flyable command that violates the
+barriers least (it brakes at a_max along the barrier normals: away from a hazard it is inside).
 """
 
 from __future__ import annotations
@@ -91,7 +92,8 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) 
 
     p_j is j's state of the previous tick moved on with its velocity then; j's velocity may have
     changed by a_max dt since, so p_j is known to a_max dt^2. The closing speed both can brake
-    from (2 a_max together) is shared by `neighbour_budget`."""
+    from (2 a_max together) is shared by `neighbour_budget`, with j's reported closing speed
+    less the 2 a_max dt it can shed before this period ends."""
     offset = pos_xy - nb.pos_xy
     dist = math.hypot(float(offset[0]), float(offset[1]))
     if dist == 0.0:
@@ -99,13 +101,16 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) 
     h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - params.a_max_mps2 * params.dt_s**2
     n = offset / dist
     pair = approach_limit(h, 2.0 * params.a_max_mps2, params)
-    closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i
-    return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j))
+    closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i, tick k-1
+    shed = 2.0 * params.a_max_mps2 * params.dt_s  # j's change of velocity from k-1 to the end of k
+    return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j - shed))
 
 
 def neighbour_budget(pair_mps: float, closing_j_mps: float) -> float:
-    """UAV i's share of the pair's allowed closing speed: half, or all that j's reported
-    velocity leaves when j closes faster than its half."""
+    """UAV i's share of the pair's allowed closing speed: half (j, running the same filter,
+    keeps to its half), or what j leaves when `closing_j_mps`, the least closing speed j can
+    fly this period, is more than its half. j's reported speed itself would count j's braking
+    twice (both UAVs read the other's one-tick-old speed and each would leave the pair too little)."""
     return min(pair_mps / 2.0, pair_mps - closing_j_mps)
 
 
@@ -121,40 +126,65 @@ def _satisfies(v: np.ndarray, bs: list[Barrier]) -> bool:
     return all(-(b.normal_xy[0] * v[0] + b.normal_xy[1] * v[1]) <= b.allowed_mps for b in bs)
 
 
-def brake(v_now: np.ndarray, params: PlannerParams) -> np.ndarray:
-    """The current velocity reduced by a_max dt (to zero at most) [m/s]."""
-    speed = math.hypot(float(v_now[0]), float(v_now[1]))
-    step = params.a_max_mps2 * params.dt_s
-    return np.zeros(2) if speed <= step else v_now * (1.0 - step / speed)
+def _kinematic_rows(v_now: np.ndarray, params: PlannerParams) -> tuple[np.ndarray, np.ndarray]:
+    """The inscribed speed and acceleration polygons as rows C v >= b."""
+    v_lim = params.v_max_mps * _INSCRIBED
+    dv_lim = params.a_max_mps2 * params.dt_s * _INSCRIBED
+    return (np.vstack([-_DIRS, -_DIRS]),
+            np.concatenate([np.full(POLYGON_SIDES, -v_lim), -dv_lim - _DIRS @ v_now]))
 
 
 def solve_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: PlannerParams) -> np.ndarray | None:
     """argmin |v - v_nom|^2 over the barriers and the inscribed speed and acceleration
     polygons; None where infeasible."""
-    rows = [np.array(b.normal_xy) for b in bs]
-    rhs = [-b.allowed_mps for b in bs]
-    v_lim = params.v_max_mps * _INSCRIBED
-    dv_lim = params.a_max_mps2 * params.dt_s * _INSCRIBED
-    c = np.vstack([np.array(rows).reshape(-1, 2), -_DIRS, -_DIRS]).T  # C^T v >= b
-    b = np.concatenate([np.array(rhs, dtype=float), np.full(POLYGON_SIDES, -v_lim),
-                        -dv_lim - _DIRS @ v_now])
+    kc, kb = _kinematic_rows(v_now, params)
+    c = np.vstack([np.array([b.normal_xy for b in bs]).reshape(-1, 2), kc]).T  # C^T v >= b
+    b = np.concatenate([np.array([-b.allowed_mps for b in bs], dtype=float), kb])
     try:
         return quadprog.solve_qp(np.eye(2), v_nom.astype(float), c, b, 0)[0]
     except ValueError:  # quadprog's "constraints are inconsistent, no solution"
         return None
 
 
+RELAX_WEIGHT = 1e-6  # weight of |v - v_nom|^2 against the violation^2 in relaxed_qp's first stage [1]
+
+
+def relaxed_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: PlannerParams) -> np.ndarray:
+    """The flyable command that violates the barriers least, where no command keeps them all.
+
+    First stage: min sigma^2 + w |v - v_nom|^2 (w = RELAX_WEIGHT) over the kinematic polygons
+    (hard; v_now keeps them, so there is always an answer) and -n . v <= s_allowed + sigma,
+    sigma >= 0 (one slack: the worst violation). Second stage: solve_qp with every s_allowed
+    raised by that sigma, the command nearest v_nom among those as safe as can be flown (the
+    first stage's v where rounding leaves it infeasible). Inside a margin this backs off at
+    a_max along the barrier normal instead of stopping there, so a pair that got inside each
+    other's margin separates rather than holding still."""
+    kc, kb = _kinematic_rows(v_now, params)
+    normals = np.array([b.normal_xy for b in bs]).reshape(-1, 2)
+    c = np.vstack([np.hstack([normals, np.ones((len(bs), 1))]),
+                   np.hstack([kc, np.zeros((len(kc), 1))]),
+                   [[0.0, 0.0, 1.0]]]).T
+    b = np.concatenate([[-bb.allowed_mps for bb in bs], kb, [0.0]])
+    g = np.diag([RELAX_WEIGHT, RELAX_WEIGHT, 1.0])
+    a = np.array([RELAX_WEIGHT * float(v_nom[0]), RELAX_WEIGHT * float(v_nom[1]), 0.0])
+    x = quadprog.solve_qp(g, a, c, b, 0)[0]
+    sigma = max(0.0, float(x[2])) + 1e-9
+    v = solve_qp(v_nom, v_now, [Barrier(bb.normal_xy, bb.allowed_mps + sigma) for bb in bs], params)
+    return x[:2] if v is None else v
+
+
 def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighbours: tuple[Neighbour, ...],
                memory: tuple[MemObstacle, ...], params: PlannerParams) -> FilterResult:
     """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
-    world would fly for it keeps every barrier; else the QP's answer; else a brake."""
+    world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
+    least violating flyable command, `relaxed_qp`."""
     bs = barriers(pos_xy, neighbours, memory, params)
     if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
         return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
     v = solve_qp(v_nom, vel_xy, bs, params)
     flags = 0
     if v is None:
-        v = brake(vel_xy, params)
+        v = relaxed_qp(v_nom, vel_xy, bs, params)
         flags |= FLAG_INFEASIBLE
     if math.hypot(float(v[0] - v_nom[0]), float(v[1] - v_nom[1])) > INTERVENTION_MPS:
         flags |= FLAG_INTERVENED

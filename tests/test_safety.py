@@ -26,11 +26,11 @@ def cylinder(x: float, y: float, r: float, key: int = 0) -> MemObstacle:
     return MemObstacle(key, np.array([x, y]), r, np.array([x - r, y - r]), np.array([x + r, y + r]), 2)
 
 
-def fly(starts, targets, planner: str, use_filter: bool, memory=(), ticks: int = 200):
-    """Step UAVs with `planner` (and the filter) in lockstep; each hears the others' states of
-    the previous tick moved one period ahead (agents.core.predict). Returns the (T, N, 2) path
-    and the filter flags of every tick."""
-    kins = [Kin(tuple(s), (0.0, 0.0), 0.0) for s in starts]
+def fly(starts, targets, planner: str, use_filter: bool, memory=(), ticks: int = 200, vels=None):
+    """Step UAVs with `planner` (and the filter) in lockstep, from rest or from `vels`; each hears
+    the others' states of the previous tick moved one period ahead (agents.core.predict).
+    Returns the (T, N, 2) path and the filter flags of every tick."""
+    kins = [Kin(tuple(s), tuple(v), 0.0) for s, v in zip(starts, vels or [(0.0, 0.0)] * len(starts))]
     prev = list(kins)
     states = [PlannerState() for _ in starts]
     path, flags = [], []
@@ -94,12 +94,13 @@ def test_a_near_barrier_that_the_command_keeps_is_left_alone():
 
 
 def test_infeasible_brakes_at_the_acceleration_limit():
-    # 2 m/s straight at a footprint already inside the margin: backing off cannot be reached
+    # 2 m/s straight at a footprint already inside the margin: backing off cannot be reached,
+    # so the least violating command brakes by a_max dt (to the inscribed polygon's edge)
     wall = cylinder(0.5, 0.0, 0.1)
     v_now = np.array([2.0, 0.0])
     res = safety.cbf_filter(np.zeros(2), v_now, np.array([2.0, 0.0]), (), (wall,), P)
     assert res.flags & safety.FLAG_INFEASIBLE and res.flags & safety.FLAG_INTERVENED
-    assert res.vel_cmd_xy == pytest.approx((2.0 - P.a_max_mps2 * P.dt_s, 0.0))
+    assert res.vel_cmd_xy == pytest.approx((2.0 - P.a_max_mps2 * P.dt_s * safety._INSCRIBED, 0.0))
 
 
 @settings(max_examples=200, deadline=None)
@@ -216,3 +217,32 @@ def test_the_agent_filters_its_plan_and_reports_it_in_command_flags_and_debug():
     assert d.filter_interventions == 1 and d.filter_infeasible == int(bool(res.filter_flags & safety.FLAG_INFEASIBLE))
     off = AgentCore(0, "straight", P).plan(state, oncoming)
     assert off.vel_cmd_xy == pytest.approx((2.0, 0.0)) and off.filter_flags == 0
+
+
+def test_a_converging_pair_shares_the_braking_and_passes():
+    # random-6 seed 76, 0.5 s before the collision: closing at 1.8 m/s, each UAV reading the
+    # other's one-tick-old speed. Leaving the pair only what that stale speed leaves (counting
+    # the other's braking twice) made both infeasible from here on; they braked to a stop
+    # inside each other's margin and stayed. Now at most a tick is infeasible (the stale
+    # speed makes the predicted distance shrink faster than the true one), and both pass.
+    starts, vels = [(18.543, -2.852), (17.699, -4.234)], [(0.984, -1.741), (1.987, -0.231)]
+    targets = [(28.4, -20.3), (37.6, -6.5)]
+    path, flags = fly(starts, targets, "straight", True, ticks=200, vels=vels)
+    assert (flags & safety.FLAG_INFEASIBLE).astype(bool).sum() <= 2
+    assert (flags & safety.FLAG_INTERVENED).any()
+    assert separation(path) >= D_UU - 0.02
+    for i in range(2):
+        assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
+
+
+def test_a_pair_at_rest_inside_each_others_margin_backs_out_and_passes():
+    # the deadlock seen in random-6 seed 76: two UAVs stopped 0.57 m apart (inside D_uu plus the
+    # prediction allowance), each planner pulling it through the other. No command keeps both
+    # barriers (backing off at gain h / dt needs more than a_max dt from rest); a plain brake would
+    # hold them there for good. The least violating command backs them apart, then they pass.
+    starts, targets = [(0.0, 0.0), (0.55, 0.14)], [(8.0, 1.5), (-7.45, -1.36)]
+    path, flags = fly(starts, targets, "straight", True, ticks=200)
+    assert (flags[0] & safety.FLAG_INFEASIBLE).all()  # the start is infeasible for both
+    assert separation(path) >= math.dist(*starts) - 0.01  # never closer than they started
+    for i in range(2):
+        assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
