@@ -75,7 +75,7 @@ class AgentCore:
         self.safety = check_safety(safety)
         self.p = params
         self.filter_interventions = 0  # ticks the filter changed the command by > 1 cm/s
-        self.filter_infeasible = 0  # ticks it found no safe command and braked
+        self.filter_infeasible = 0  # ticks it found no safe command (it sent the least violating one)
         self._plan = PLANNERS[planner]
         self.static_memory: tuple[MemObstacle, ...] = ()
         self._bodies: dict[int, tuple[int, MemObstacle]] = {}  # seg label -> (step seen, body)

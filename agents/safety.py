@@ -153,7 +153,7 @@ def relaxed_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: 
     """The flyable command that violates the barriers least, where no command keeps them all.
 
     First stage: min sigma^2 + w |v - v_nom|^2 (w = RELAX_WEIGHT) over the kinematic polygons
-    (hard; v_now keeps them, so there is always an answer) and -n . v <= s_allowed + sigma,
+    (hard; they always intersect, as |v_now| <= v_max) and -n . v <= s_allowed + sigma,
     sigma >= 0 (one slack: the worst violation). Second stage: solve_qp with every s_allowed
     raised by that sigma, the command nearest v_nom among those as safe as can be flown (the
     first stage's v where rounding leaves it infeasible). Inside a margin this backs off at

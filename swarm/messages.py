@@ -118,7 +118,7 @@ class Command:
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
     rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
-    # the safety filter on this command (agents/safety.py): bit 1 changed it, bit 2 infeasible, braked
+    # the safety filter on this command (agents/safety.py): bit 1 changed it, bit 2 infeasible (least violating command)
     filter_flags: int = field(default=0, metadata=_num(0, 3))
 
 
