@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from agents.planners import MemObstacle, PlannerState
-from swarm import codec
-from swarm.errors import RecordError
-from swarm.messages import Command, NeighbourState
+from swarm.core import codec
+from swarm.core.errors import RecordError
+from swarm.core.messages import Command, NeighbourState
 
 VERSION = 1
 _DATACLASSES = {c.__name__: c for c in (MemObstacle, PlannerState)}

@@ -17,8 +17,8 @@ from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, PlannerState, PlanOutput
 from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED, SAFETY_MODES, cbf_filter
 from agents.types import MemObstacle, Neighbour, Own
-from swarm.errors import ConfigError
-from swarm.messages import (
+from swarm.core.errors import ConfigError
+from swarm.core.messages import (
     MAX_UAVS,
     SEG_OBSTACLE_BASE,
     Camera,

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from swarm.errors import ConfigError
-from swarm.vehicle import VehicleParams
+from swarm.core.errors import ConfigError
+from swarm.core.vehicle import VehicleParams
 
 WEIGHTINGS = ("continuous", "binary")
 
@@ -18,7 +18,7 @@ WEIGHTINGS = ("continuous", "binary")
 @dataclass(frozen=True)
 class PlannerParams(VehicleParams):
     """The vehicle's fields (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m) come from
-    VehicleParams (swarm/vehicle.py); in a distributed run an agent takes them from the world."""
+    VehicleParams (swarm/core/vehicle.py); in a distributed run an agent takes them from the world."""
 
     # --- Table 1 of the paper ---
     r_comm_m: float = 6.0  # r: communication radius [m]

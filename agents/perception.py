@@ -5,7 +5,7 @@ Pipeline: metric z-depth -> back-projection with the intrinsics -> world-frame p
 connected components per segmentation label (OpenCV, 8-connectivity) -> components whose
 nearest point is within dis_threshold -> 3-D bounding box and a footprint circle.
 
-Camera conventions (swarm.messages.Camera): the optical axis is horizontal along cam_yaw_rad;
+Camera conventions (swarm.core.messages.Camera): the optical axis is horizontal along cam_yaw_rad;
 pixel (u, v) = (column, row) with u to the right and v downwards, and its centre at the integer
 coordinates (the OpenCV convention). A pixel at z-depth z lies at forward z, right
 z (u - cx) / fx and down z (v - cy) / fy from the camera. The publisher must give the cx, cy
@@ -23,7 +23,7 @@ import numpy as np
 
 from agents.params import PlannerParams
 from agents.types import MemObstacle
-from swarm.messages import SEG_OBSTACLE_BASE, Camera
+from swarm.core.messages import SEG_OBSTACLE_BASE, Camera
 
 _COLLINEAR_REL = 1e-12  # circle fit degenerate below this det / trace^2 of the point scatter
 GRADE_BOX, GRADE_FIT_CLIPPED, GRADE_FIT = 0, 1, 2  # footprint estimate quality, worst first

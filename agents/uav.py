@@ -1,7 +1,7 @@
 """One UAV agent process: receive -> perceive -> neighbours -> plan -> filter -> publish.
 
 At start it takes the vehicle parameters (dt, v_max, a_max, r_uav, eps_goal) the world serves
-(swarm/vehicle.py), then declares itself alive. Per tick k, on its own state and camera of tick k:
+(swarm/core/vehicle.py), then declares itself alive. Per tick k, on its own state and camera of tick k:
 1. re-declare its neighbour-cell subscriptions if it crossed a cell border;
 2. publish its own neighbour state for tick k on its cell's key;
 3. take the neighbour states of tick k-1 (every live agent published them before its command
@@ -36,12 +36,21 @@ from agents import checkpoint
 from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
 from agents.params import PlannerParams
-from swarm import keys, vehicle
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
-from swarm.clock import Clock, Stopwatch, WallClock
-from swarm.errors import ConfigError, SwarmError
-from swarm.lifecycle import run_until_stopped
-from swarm.messages import Camera, Command, Header, NeighbourState, Status, Tick, UavMode, UavState
+from swarm.core import keys, vehicle
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
+from swarm.core.clock import Clock, Stopwatch, WallClock
+from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.lifecycle import run_until_stopped
+from swarm.core.messages import (
+    Camera,
+    Command,
+    Header,
+    NeighbourState,
+    Status,
+    Tick,
+    UavMode,
+    UavState,
+)
 
 log = logging.getLogger("agent")
 

@@ -13,9 +13,9 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarm.bus import DEFAULT_ENDPOINT
-from swarm.config import WorldParams, apply_overrides
-from swarm.errors import ConfigError, ExitCode, SwarmError
+from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.errors import ConfigError, ExitCode, SwarmError
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="A Zenoh-distributed, multi-process UAV swarm runtime.")
@@ -53,7 +53,7 @@ def _logging(level: str = "INFO") -> None:
 
 def _watch_parent(enabled: bool) -> None:
     if enabled:
-        from swarm.lifecycle import exit_when_orphaned
+        from swarm.core.lifecycle import exit_when_orphaned
 
         exit_when_orphaned()
 
@@ -98,7 +98,7 @@ def split_sets(assignments: list[str]) -> tuple[tuple[str, ...], tuple[str, ...]
 
 def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
     """The router's TLS listener files; required with a tls/ endpoint, refused without one."""
-    from swarm.security import TlsFiles
+    from swarm.core.security import TlsFiles
 
     wants = any(ep.startswith("tls/") for ep in listen)
     if (cert is None) != (key is None):
@@ -178,10 +178,10 @@ def up(
     logs)."""
     from agents.core import check_safety
     from agents.planners import PLANNERS
-    from swarm import chaos as chaos_rules
-    from swarm import scenario as scenarios
-    from swarm.launch import UpOptions, new_run_id, run_swarm
-    from swarm.supervisor import Restart
+    from swarm.core import scenario as scenarios
+    from swarm.runtime import chaos as chaos_rules
+    from swarm.runtime.launch import UpOptions, new_run_id, run_swarm
+    from swarm.runtime.supervisor import Restart
 
     _logging("WARNING")
     if not 1 <= n <= scenarios.MAX_UAVS:
@@ -210,7 +210,7 @@ def up(
         tls=_tls_files(endpoints, tls_cert, tls_key), safety=check_safety(safety),
         local_agents=_local_agents(agents, n), join_timeout_s=join_timeout,
     )
-    from swarm import keys
+    from swarm.core import keys
 
     keys.check_run_id(opts.run_id)
     _stop_on_sigterm()
@@ -220,7 +220,7 @@ def up(
 def _local_agents(agents: str | None, n: int) -> tuple[int, ...] | None:
     if agents is None:
         return None
-    from swarm.join import parse_ids
+    from swarm.runtime.join import parse_ids
 
     ids = parse_ids(agents)
     if ids[-1] >= n:
@@ -245,8 +245,8 @@ def join(
 ) -> None:
     """Run some agents of a swarm whose world runs on another host (one router per host)."""
     from agents.planners import PLANNERS
-    from swarm.join import JoinOptions, parse_ids
-    from swarm.join import join as run_join
+    from swarm.runtime.join import JoinOptions, parse_ids
+    from swarm.runtime.join import join as run_join
 
     _logging("WARNING")
     if planner not in PLANNERS:
@@ -283,8 +283,8 @@ def world(
     """The world server alone (python -m swarm world).
 
     PyBullet world, cameras, clock and run record; writes summary.json at the end."""
-    from swarm import scenario as scenarios
-    from swarm.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
+    from swarm.core import scenario as scenarios
+    from swarm.core.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
     from world.barrier import BarrierTimes
     from world.server import ClockMode, WorldOptions, serve
 
@@ -321,7 +321,7 @@ def router(
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
 ) -> None:
     """The swarm's Zenoh router alone (python -m swarm router); `swarm up` starts one."""
-    from swarm.router import RouterOptions, serve
+    from swarm.runtime.router import RouterOptions, serve
 
     _logging()
     _watch_parent(exit_with_parent)
@@ -351,7 +351,7 @@ def agent(
     from agents.core import check_safety
     from agents.params import PlannerParams
     from agents.uav import AgentOptions, serve
-    from swarm.vehicle import VEHICLE_FIELDS
+    from swarm.core.vehicle import VEHICLE_FIELDS
 
     _logging()
     _watch_parent(exit_with_parent)
@@ -373,7 +373,7 @@ def ps(
 
     from rich.table import Table
 
-    from swarm import runs
+    from swarm.runtime import runs
 
     run_dir = runs.find_run_dir(run)
     table = runs.read_processes(run_dir)
@@ -406,7 +406,7 @@ def kill(
     import os
     import signal as signals
 
-    from swarm import runs
+    from swarm.runtime import runs
 
     allowed = {"KILL", "TERM", "INT", "STOP", "CONT"}
     sig_name = signal_.upper().removeprefix("SIG")
@@ -450,9 +450,9 @@ def observe(
     """Stream a run to Rerun, read-only.
 
     A local viewer, an .rrd file and/or a served gRPC endpoint."""
-    from swarm.observer import ObserveOptions
-    from swarm.observer import observe as run_observer
-    from swarm.security import client_tls_json5, read_credentials
+    from swarm.analysis.observer import ObserveOptions
+    from swarm.analysis.observer import observe as run_observer
+    from swarm.core.security import client_tls_json5, read_credentials
 
     _logging("WARNING")
     _watch_parent(exit_with_parent)

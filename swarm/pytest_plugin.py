@@ -3,7 +3,7 @@ real swarms.
 
 - `swarm`: a factory; `s = swarm(n=5, restart="on-failure")` starts a fresh `swarm.testing.Swarm`
   in the test's tmp_path (keywords as for `Swarm`); every swarm it started is stopped at teardown.
-- `swarm_evaluator`: runs a scenario in this process (swarm.evaluator), for the trajectory of an
+- `swarm_evaluator`: runs a scenario in this process (swarm.runtime.evaluator), for the trajectory of an
   unfaulted run: `swarm_evaluator(n=5, scenario="paper", planner="oapf", safety="cbf", set={...},
   seed=0)` (swarm up's defaults), or `swarm_evaluator(s)` with the options of a `Swarm`.
 
@@ -47,10 +47,10 @@ def swarm_evaluator():
                  safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
                  until_done: bool = True):
         from agents.params import PlannerParams
-        from swarm import evaluator
-        from swarm import scenario as scenarios
         from swarm.cli import split_sets
-        from swarm.config import WorldParams, apply_overrides
+        from swarm.core import scenario as scenarios
+        from swarm.core.config import WorldParams, apply_overrides
+        from swarm.runtime import evaluator
 
         if swarm is not None:
             o = swarm.options

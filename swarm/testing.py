@@ -37,11 +37,11 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from swarm import chaos as chaos_rules
-from swarm import codec
-from swarm.errors import ConfigError, RunError, WaitTimeout
-from swarm.record import SUMMARY_FILE, TICKS_FILE, TickRow, iter_ticks
-from swarm.runs import PROCESSES_FILE, proc_state
+from swarm.core import codec
+from swarm.core.errors import ConfigError, RunError, WaitTimeout
+from swarm.core.record import SUMMARY_FILE, TICKS_FILE, TickRow, iter_ticks
+from swarm.runtime import chaos as chaos_rules
+from swarm.runtime.runs import PROCESSES_FILE, proc_state
 
 SIGNALS = {"KILL": signal.SIGKILL, "TERM": signal.SIGTERM, "INT": signal.SIGINT,
            "STOP": signal.SIGSTOP, "CONT": signal.SIGCONT}
@@ -202,7 +202,7 @@ class Swarm:
     # --- what the run shows --------------------------------------------------------------
     @property
     def returncode(self) -> int | None:
-        """The supervisor's exit code once it has ended (swarm.errors.ExitCode), else None."""
+        """The supervisor's exit code once it has ended (swarm.core.errors.ExitCode), else None."""
         return None if self._proc is None else self._proc.poll()
 
     def ps(self) -> list[dict]:

@@ -11,7 +11,7 @@ from agents import checkpoint
 from agents.core import AgentCore
 from agents.params import PlannerParams
 from agents.planners import MemObstacle
-from swarm.messages import Command, Header, NeighbourState, UavState
+from swarm.core.messages import Command, Header, NeighbourState, UavState
 
 
 def _obstacle(key: int, x: float, y: float, r: float) -> MemObstacle:

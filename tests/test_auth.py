@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from swarm import scenario
-from swarm.launch import UpOptions
-from swarm.messages import Command, Header
+from swarm.core import scenario
+from swarm.core.messages import Command, Header
+from swarm.runtime.launch import UpOptions
 
 
 def test_auth_is_on_by_default_on_loopback_and_off_only_when_asked():
@@ -25,7 +25,7 @@ def test_auth_is_on_by_default_on_loopback_and_off_only_when_asked():
 def _inject_cmd(s, env: dict[str, str], tmp: Path) -> subprocess.CompletedProcess:
     """A forged command for UAV 0 (2 m/s north-east, stamped far ahead) from a local process."""
     payload = tmp / "forged.bin"
-    from swarm import codec
+    from swarm.core import codec
 
     payload.write_bytes(codec.encode(Command(Header(s.run_id, "uav-0", 1, 10**6, 0.0), 0, (2.0, 2.0))))
     return subprocess.run([sys.executable, "-m", "tools.inject", "--run", s.run_id, "--connect", s.endpoint,

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from swarm.errors import ConfigError
-from swarm.messages import Command, EventKind, Header
+from swarm.core.errors import ConfigError
+from swarm.core.messages import Command, EventKind, Header
 from world.barrier import SLICE_S, Barrier, BarrierTimes
 
 T = BarrierTimes()  # barrier_timeout 2 s, confirm 0.5 s, settle 3 s, rejoin 10 s, republish delay 0.3 s

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from swarm.errors import ConfigError
+from swarm.core.errors import ConfigError
 from tools import bench_mc
 
 RUN_KEYS = {"planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",

@@ -1,4 +1,4 @@
-"""Import boundaries (Zenoh only in swarm/bus.py, PyBullet only in world/, Rerun only in the
+"""Import boundaries (Zenoh only in swarm/core/bus.py, PyBullet only in world/, Rerun only in the
 observer, msgpack only in the codec) are enforced by ruff's banned-api rule; this runs it."""
 
 import subprocess
@@ -14,8 +14,17 @@ def test_ruff_finds_no_boundary_or_lint_violation():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+def test_import_linter_keeps_the_layers():
+    """The layer contracts in pyproject.toml ([tool.importlinter]): entry points > tools > runtime >
+    world > analysis > agents > core, and world never importing agents."""
+    out = subprocess.run([str(Path(sys.executable).parent / "lint-imports"), "--no-cache"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "0 broken" in out.stdout
+
+
 def test_pure_modules_import_no_transport_or_renderer():
-    code = ("import sys, agents.planners, agents.perception, agents.neighbours, agents.types, swarm.metrics, "
+    code = ("import sys, agents.planners, agents.perception, agents.neighbours, agents.types, swarm.analysis.metrics, "
             "world.barrier; "
             "bad = {'zenoh', 'pybullet', 'rerun'} & set(sys.modules); print(sorted(bad))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)

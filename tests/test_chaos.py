@@ -6,8 +6,8 @@ import signal
 
 import pytest
 
-from swarm.chaos import ChaosRule, ChaosSchedule, parse
-from swarm.errors import ConfigError
+from swarm.core.errors import ConfigError
+from swarm.runtime.chaos import ChaosRule, ChaosSchedule, parse
 
 UAVS = ["uav-0", "uav-1", "uav-2", "uav-3"]
 

@@ -6,9 +6,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from swarm import codec
-from swarm.errors import DecodeError
-from swarm.messages import (
+from swarm.core import codec
+from swarm.core.errors import DecodeError
+from swarm.core.messages import (
     MESSAGE_TYPES,
     Camera,
     Command,

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm import codec
-from swarm.bus import Rejections
-from swarm.errors import DecodeError
-from swarm.messages import MESSAGE_TYPES, Camera, Command, Header
+from swarm.core import codec
+from swarm.core.bus import Rejections
+from swarm.core.errors import DecodeError
+from swarm.core.messages import MESSAGE_TYPES, Camera, Command, Header
 
 wire_values = st.recursive(
     st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats(allow_nan=True, allow_infinity=True)
@@ -108,7 +108,7 @@ def test_hostile_dtype_and_zero_sized_huge_shape_are_decode_errors():
 def test_refusal_logging_is_rate_limited(caplog):
     t = [0.0]
     rej = Rejections(now_s=lambda: t[0])
-    with caplog.at_level(logging.WARNING, logger="swarm.bus"):
+    with caplog.at_level(logging.WARNING, logger="swarm.core.bus"):
         for i in range(100):  # a flood: every sample on a key of its own
             rej.add(f"swarm/r/nbr/{i}/0/1", "bad_array", "x")
         assert len(caplog.records) == Rejections.LOG_BURST

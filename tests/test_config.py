@@ -3,8 +3,8 @@
 import pytest
 
 from agents.params import PlannerParams
-from swarm.config import WorldParams, apply_overrides
-from swarm.errors import ConfigError
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.errors import ConfigError
 
 
 def test_overrides_convert_to_the_field_type():

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive
 
-from swarm.record import read_ticks
+from swarm.core.record import read_ticks
 
 pytestmark = pytest.mark.slow
 

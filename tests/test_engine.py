@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import math
 
-from swarm.config import WorldParams
-from swarm.messages import EventKind, UavMode
-from swarm.record import CollisionWith, EventRow, TickRow, UavRow
-from swarm.scenario import Obstacle, Scenario
+from swarm.core.config import WorldParams
+from swarm.core.messages import EventKind, UavMode
+from swarm.core.record import CollisionWith, EventRow, TickRow, UavRow
+from swarm.core.scenario import Obstacle, Scenario
 from world.engine import WorldEngine, max_ticks_for
 
 P = WorldParams()

@@ -9,11 +9,11 @@ import pytest
 
 from agents import core
 from agents.params import PlannerParams
-from swarm import scenario
 from swarm.cli import split_sets
-from swarm.config import WorldParams, apply_overrides
-from swarm.evaluator import EvalOptions, evaluate, max_ticks_for, simulate
-from swarm.record import read_ticks
+from swarm.core import scenario
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.record import read_ticks
+from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, simulate
 from world.kinematics import Kin, step_kinematics
 
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive, wait_until
 
-from swarm import scenario
-from swarm.evaluator import EvalOptions, simulate
-from swarm.record import read_ticks
-from swarm.runs import proc_state
+from swarm.core import scenario
+from swarm.core.record import read_ticks
+from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.runs import proc_state
 
 pytestmark = pytest.mark.slow
 

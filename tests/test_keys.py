@@ -2,8 +2,8 @@
 
 import pytest
 
-from swarm import bus, keys
-from swarm.errors import ConfigError
+from swarm.core import bus, keys
+from swarm.core.errors import ConfigError
 
 
 def test_every_key_carries_the_run_id_and_is_unique():
@@ -52,6 +52,6 @@ def test_alive_keys_parse_back():
 
 
 def test_every_topic_s_lane_is_one_the_bus_maps():
-    from swarm import bus
+    from swarm.core import bus
 
     assert {t.prio for t in keys.TOPICS} == set(keys.Prio) == set(bus._PRIORITY) == set(bus._CONGESTION)

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm.config import WorldParams
+from swarm.core.config import WorldParams
 from world.kinematics import Kin, step_kinematics, wrap_angle
 
 P = WorldParams()  # dt 0.1 s, v_max 2 m/s, a_max 4 m/s^2, yaw rate 3 rad/s

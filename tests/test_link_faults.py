@@ -14,9 +14,9 @@ import time
 import pytest
 from conftest import free_port, netns_pair
 
-from swarm import scenario
-from swarm.evaluator import EvalOptions, simulate
-from swarm.record import read_ticks
+from swarm.core import scenario
+from swarm.core.record import read_ticks
+from swarm.runtime.evaluator import EvalOptions, simulate
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 

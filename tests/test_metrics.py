@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from swarm import metrics
-from swarm.messages import EventKind
-from swarm.record import CollisionWith, EventRow, TickRow, UavRow
-from swarm.scenario import Obstacle, parse
+from swarm.analysis import metrics
+from swarm.core.messages import EventKind
+from swarm.core.record import CollisionWith, EventRow, TickRow, UavRow
+from swarm.core.scenario import Obstacle, parse
 
 SQ3 = math.sqrt(3.0)
 

@@ -14,11 +14,11 @@ import pytest
 from conftest import ROOT, free_port, wait_until
 from test_remote_attach import in_ns, two_hosts  # noqa: F401  (a fixture)
 
-from swarm import scenario
-from swarm.errors import ConfigError
-from swarm.evaluator import EvalOptions, simulate
-from swarm.join import format_ids, parse_ids
-from swarm.record import read_ticks
+from swarm.core import scenario
+from swarm.core.errors import ConfigError
+from swarm.core.record import read_ticks
+from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.join import format_ids, parse_ids
 
 
 def test_agent_ids_take_ranges_and_lists():
@@ -116,8 +116,8 @@ def test_the_agent_login_may_put_only_agent_keys(tmp_path):
     side; a forged tick, state or camera frame does not."""
     import time
 
-    from swarm import keys, security
-    from swarm.bus import Bus, SessionConfig
+    from swarm.core import keys, security
+    from swarm.core.bus import Bus, SessionConfig
 
     files = security.ensure_credentials(tmp_path / "auth")
     assert files.credentials(security.AGENT_USER).exists()

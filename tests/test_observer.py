@@ -18,13 +18,14 @@ import numpy as np
 import pytest
 from conftest import ROOT, free_port, wait_until
 
-from swarm import keys, metrics, security
-from swarm.errors import ConfigError, ExitCode
-from swarm.messages import Header, UavState
-from swarm.record import read_ticks
+from swarm.analysis import metrics
+from swarm.core import keys, security
+from swarm.core.errors import ConfigError, ExitCode
+from swarm.core.messages import Header, UavState
+from swarm.core.record import read_ticks
 
 rr_chunk = pytest.importorskip("rerun.chunk")
-observer = pytest.importorskip("swarm.observer")
+observer = pytest.importorskip("swarm.analysis.observer")
 
 N = 3
 RUN_ARGS = ("--until-done", "--planner", "straight", "--safety", "off", "--scenario", "paper")
@@ -140,7 +141,7 @@ def test_tick_metrics_match_the_batch_metrics():
 
 
 def test_clearance_and_speed_per_tick():
-    from swarm.scenario import Obstacle
+    from swarm.core.scenario import Obstacle
 
     ob = Obstacle("cylinder", 10.0, 0.0, 8.0, radius_m=1.5)
     tm = observer.TickMetrics((ob,))
@@ -434,7 +435,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
 
 
 def test_observer_module_is_the_only_rerun_importer():
-    code = ("import sys, swarm.cli, swarm.launch, swarm.security, swarm.bus; "
+    code = ("import sys, swarm.cli, swarm.runtime.launch, swarm.core.security, swarm.core.bus; "
             "print('rerun' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, free_port, wait_until
 
-observer = pytest.importorskip("swarm.observer")
+observer = pytest.importorskip("swarm.analysis.observer")
 rr = pytest.importorskip("rerun")
 
 N = 3

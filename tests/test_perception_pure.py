@@ -24,8 +24,8 @@ from agents.perception import (
 )
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Own
-from swarm import scenario
-from swarm.messages import SEG_OBSTACLE_BASE, Camera, Header
+from swarm.core import scenario
+from swarm.core.messages import SEG_OBSTACLE_BASE, Camera, Header
 
 P = PlannerParams()
 CAM_XYZ = (10.0, -3.0, 3.0)

@@ -11,9 +11,9 @@ import pytest
 
 from agents.params import PlannerParams
 from agents.perception import Observation, merge_memory, perceive
-from swarm import codec, scenario
-from swarm.config import WorldParams
-from swarm.messages import SEG_OBSTACLE_BASE, Camera, Header
+from swarm.core import codec, scenario
+from swarm.core.config import WorldParams
+from swarm.core.messages import SEG_OBSTACLE_BASE, Camera, Header
 from world.frames import camera_msg
 from world.kinematics import Kin
 from world.sim import CAM_FORWARD_OFFSET_M, WorldSim

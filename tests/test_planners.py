@@ -13,8 +13,8 @@ from agents import planners as pl
 from agents.params import PlannerParams
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Neighbour, Own
-from swarm import scenario
-from swarm.errors import ConfigError
+from swarm.core import scenario
+from swarm.core.errors import ConfigError
 
 P = PlannerParams()
 

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 from conftest import Procs, free_port, netns_pair, wait_until
 
-from swarm import metrics, security
-from swarm.errors import ExitCode
-from swarm.record import read_ticks
+from swarm.analysis import metrics
+from swarm.core import security
+from swarm.core.errors import ExitCode
+from swarm.core.record import read_ticks
 
 pytestmark = pytest.mark.slow
 
@@ -30,10 +31,10 @@ COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm
 # like the agent's own. Counts what it sent into OUT; stops on SIGINT.
 ATTACKER = r"""
 import sys, time
-from swarm import keys, security
-from swarm.bus import Bus, SessionConfig
-from swarm.errors import BusError
-from swarm.messages import Command, Header
+from swarm.core import keys, security
+from swarm.core.bus import Bus, SessionConfig
+from swarm.core.errors import BusError
+from swarm.core.messages import Command, Header
 
 endpoint, run, cred_file, out = sys.argv[1:5]
 cred = security.read_credentials(cred_file)
@@ -167,7 +168,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
                       120), "observer did not start serving"
     assert obs.poll() is None, (tmp_path / "observer.log").read_text()
     # a Rerun viewer on the router's side pulls the served recording across the link
-    from swarm.observer import rerun_executable
+    from swarm.analysis.observer import rerun_executable
 
     viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:9876/proxy",
                                "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",

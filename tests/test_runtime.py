@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive
 
-from swarm.record import read_ticks
+from swarm.core.record import read_ticks
 
 pytestmark = pytest.mark.slow
 
@@ -72,9 +72,9 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
 
     from conftest import wait_until
 
-    from swarm import scenario
-    from swarm.config import WorldParams
-    from swarm.evaluator import EvalOptions, simulate
+    from swarm.core import scenario
+    from swarm.core.config import WorldParams
+    from swarm.runtime.evaluator import EvalOptions, simulate
 
     alpha, beta = tmp_path / "alpha", tmp_path / "beta"
     up = procs.swarm("up", "--n", "2", "--planner", "straight", "--scenario", "open", "--run", "alpha",
@@ -195,14 +195,14 @@ def test_realtime_clock_steps_at_the_control_rate_and_a_stale_agent_brakes(procs
 
 
 def test_a_seeded_random_layout_reaches_the_world_and_its_observers(procs, endpoint, tmp_path):
-    from swarm import scenario
+    from swarm.core import scenario
 
     out = _up(procs, endpoint, tmp_path / "run", "--seed", "5", n=3, planner="oapf", scenario="random-4")
     s = _summary(tmp_path / "run")
     assert out.returncode == (0 if s["success"] else 2), out.stdout
     assert s["scenario"] == "random-4-s5" and s["seed"] == 5
     # the world's own PyBullet clearance agrees with the seeded layout's geometry
-    from swarm.metrics import min_clearance_m, trajectories
+    from swarm.analysis.metrics import min_clearance_m, trajectories
 
     world = json.loads((tmp_path / "run" / "world.json").read_text())
     seeded = scenario.load("random-4", 3, 5).obstacles

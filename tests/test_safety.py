@@ -14,8 +14,8 @@ from agents import safety
 from agents.params import PlannerParams
 from agents.planners import PLANNERS, PlannerState
 from agents.types import MemObstacle, Neighbour, Own
-from swarm.config import WorldParams
-from swarm.errors import ConfigError
+from swarm.core.config import WorldParams
+from swarm.core.errors import ConfigError
 from world.kinematics import Kin, step_kinematics
 
 P = PlannerParams()
@@ -124,7 +124,7 @@ def test_the_neighbour_budget_takes_up_what_the_other_does_not():
 
 
 def test_filter_parameters_take_set_and_are_checked():
-    from swarm.config import apply_overrides
+    from swarm.core.config import apply_overrides
 
     assert apply_overrides(P, ["cbf_margin_uav_m=0.2", "cbf_gain=0.3"]).cbf_gain == 0.3
     with pytest.raises(ConfigError, match="cbf_gain"):
@@ -159,8 +159,8 @@ COLLIDING_LAYOUT = ("random-4", 1)  # found with swarm bench mc: O-APF alone has
 
 
 def test_the_filter_flags_reach_the_record_and_the_summary():
-    from swarm import metrics
-    from swarm.record import TickRow, UavRow
+    from swarm.analysis import metrics
+    from swarm.core.record import TickRow, UavRow
 
     rows = [TickRow(k, k * 0.1, (UavRow(0, (0.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", f),
                                  UavRow(1, (5.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", 0)), ())
@@ -173,8 +173,8 @@ def test_the_filter_flags_reach_the_record_and_the_summary():
 
 
 def test_on_a_layout_where_oapf_collides_the_filter_keeps_every_uav_apart():
-    from swarm import scenario
-    from swarm.evaluator import EvalOptions, evaluate
+    from swarm.core import scenario
+    from swarm.runtime.evaluator import EvalOptions, evaluate
 
     sc = scenario.load(COLLIDING_LAYOUT[0], 5, COLLIDING_LAYOUT[1])
     off = evaluate(sc, EvalOptions(planner="oapf", safety="off")).summary
@@ -203,8 +203,8 @@ def test_swarm_up_flies_with_the_filter_by_default_on_a_layout_where_oapf_collid
 
 def test_the_agent_filters_its_plan_and_reports_it_in_command_flags_and_debug():
     from agents.core import AgentCore
-    from swarm import codec
-    from swarm.messages import Debug, Header, NeighbourState, UavState
+    from swarm.core import codec
+    from swarm.core.messages import Debug, Header, NeighbourState, UavState
 
     hdr = Header("r", "world", 1, 5, 0.5)
     core = AgentCore(0, "straight", P, safety="cbf")

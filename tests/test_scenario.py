@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import scenario
-from swarm.errors import ScenarioError
+from swarm.core import scenario
+from swarm.core.errors import ScenarioError
 
 
 def test_paper_scenario_matches_algorithm_md():

@@ -9,9 +9,9 @@ import json
 import pytest
 from conftest import free_port
 
-from swarm import keys
-from swarm.runs import PROCESSES_FILE
-from swarm.supervisor import ChildState, ProcSpec, Restart, Supervisor, after_exit
+from swarm.core import keys
+from swarm.runtime.runs import PROCESSES_FILE
+from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor, after_exit
 
 # children are `python -m swarm COMMAND ARGS`: an unknown command exits with 1 at once (a user
 # error), `ps --help` with 0

@@ -11,7 +11,7 @@ import textwrap
 import pytest
 from conftest import pid_alive
 
-from swarm.errors import ConfigError, RunError, WaitTimeout
+from swarm.core.errors import ConfigError, RunError, WaitTimeout
 from swarm.testing import Swarm, up_args
 
 pytestmark = pytest.mark.slow
@@ -79,7 +79,7 @@ def test_runtime_chaos_kills_by_simulated_time(tmp_path):
 
 
 USER_TEST = '''
-from swarm.messages import Command, Header
+from swarm.core.messages import Command, Header
 
 
 def test_kill_freeze_and_flood(swarm, swarm_evaluator, tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import wait_until
 
-from swarm.record import read_ticks
+from swarm.core.record import read_ticks
 
 pytestmark = pytest.mark.slow
 
@@ -114,9 +114,9 @@ def test_an_interrupted_run_exits_130_with_every_child_stopped(procs, endpoint, 
 
 
 def test_without_until_done_the_run_flies_to_the_time_limit(procs, endpoint, tmp_path):
-    from swarm import scenario
-    from swarm.config import WorldParams
-    from swarm.evaluator import max_ticks_for
+    from swarm.core import scenario
+    from swarm.core.config import WorldParams
+    from swarm.runtime.evaluator import max_ticks_for
 
     d = tmp_path / "run"
     out = procs.run("up", *OPEN_1, "--run-dir", str(d), "--listen", endpoint, "--no-until-done",

@@ -11,14 +11,14 @@ from pathlib import Path
 import pytest
 
 from agents.params import PlannerParams
-from swarm import scenario, vehicle
 from swarm.cli import split_sets
-from swarm.config import WorldParams, apply_overrides
-from swarm.errors import ConfigError, SwarmError
-from swarm.evaluator import EvalOptions, simulate
-from swarm.launch import UpOptions, process_table
-from swarm.record import read_ticks
-from swarm.vehicle import VEHICLE_FIELDS, VehicleParams
+from swarm.core import scenario, vehicle
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.record import read_ticks
+from swarm.core.vehicle import VEHICLE_FIELDS, VehicleParams
+from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.launch import UpOptions, process_table
 
 
 def test_the_world_and_the_planner_share_exactly_the_vehicle_fields():

@@ -3,10 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from swarm import scenario as scenarios
-from swarm.config import WorldParams
-from swarm.messages import SEG_OBSTACLE_BASE
-from swarm.scenario import Obstacle, Scenario
+from swarm.core import scenario as scenarios
+from swarm.core.config import WorldParams
+from swarm.core.messages import SEG_OBSTACLE_BASE
+from swarm.core.scenario import Obstacle, Scenario
 from world.kinematics import Kin
 from world.sim import CAM_FORWARD_OFFSET_M, WorldSim
 

@@ -17,11 +17,11 @@ from rich.table import Table
 from agents.core import AgentCore
 from agents.params import PlannerParams
 from agents.planners import PLANNERS
-from swarm import codec, scenario
-from swarm.config import WorldParams
-from swarm.errors import ConfigError
-from swarm.messages import Camera, Header, UavMode, UavState
-from swarm.record import write_json
+from swarm.core import codec, scenario
+from swarm.core.config import WorldParams
+from swarm.core.errors import ConfigError
+from swarm.core.messages import Camera, Header, UavMode, UavState
+from swarm.core.record import write_json
 from tools.common import stats
 from world.frames import camera_msg, state_msg
 from world.kinematics import Kin

@@ -26,11 +26,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from swarm import scenario
-from swarm.errors import SwarmError
-from swarm.evaluator import EvalOptions, simulate
-from swarm.record import read_ticks, write_json
-from swarm.runs import proc_state
+from swarm.core import scenario
+from swarm.core.errors import SwarmError
+from swarm.core.record import read_ticks, write_json
+from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.runs import proc_state
 from tools.common import free_port, stats, stop_group
 
 

@@ -1,9 +1,9 @@
 """`swarm bench mc`: Monte Carlo over seeded layouts, planners, safety modes and swarm sizes.
 
 The cross product planners x safety x n x scenarios x seeds runs through the in-process
-evaluator (swarm.evaluator: the world model, perception, planners and filter of the distributed
+evaluator (swarm.runtime.evaluator: the world model, perception, planners and filter of the distributed
 system) on a local process pool, or on a Dask cluster (`dask_address`, the optional extra
-`[cluster]`). Every run's metrics are swarm.metrics.summarise of its record, as in summary.json.
+`[cluster]`). Every run's metrics are swarm.analysis.metrics.summarise of its record, as in summary.json.
 
 A scenario without a seeded layout (paper, open, a TOML file) is the same for every seed, so it
 runs once per (planner, safety, n), with the first seed. Runs with the same seed share a layout
@@ -35,11 +35,11 @@ from rich.table import Table
 from agents.core import check_safety
 from agents.params import PlannerParams
 from agents.planners import PLANNERS
-from swarm import scenario as scenarios
-from swarm.config import WorldParams, apply_overrides
-from swarm.errors import ConfigError, SwarmError
-from swarm.evaluator import EvalOptions, evaluate
-from swarm.record import write_json
+from swarm.core import scenario as scenarios
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.record import write_json
+from swarm.runtime.evaluator import EvalOptions, evaluate
 
 RUN_FIELDS = ("planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
               "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",

@@ -2,10 +2,10 @@
 printed in the format of the paper's Table 2 beside the paper's own figures, with Fig. 8 / Fig. 9
 style plots.
 
-By default every run is the in-process evaluator (swarm.evaluator: the same world model,
+By default every run is the in-process evaluator (swarm.runtime.evaluator: the same world model,
 perception and planner functions, no Zenoh). `distributed=True` runs each one through the real
 multi-process system (`swarm up --until-done` as a subprocess) and reads its run record. Either
-way the metrics are swarm.metrics.summarise of the run record, as in summary.json.
+way the metrics are swarm.analysis.metrics.summarise of the run record, as in summary.json.
 
 Rates: the paper's Table 2 prints (T - X) / X in every "Rate" cell (98 / 18 - 1 = 444 %, printed
 440 %); its prose reads them as reductions, which are (T - X) / T. Both are printed.
@@ -28,12 +28,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from agents.params import PlannerParams
-from swarm import metrics
-from swarm import scenario as scenarios
-from swarm.config import WorldParams
-from swarm.errors import SwarmError
-from swarm.evaluator import EvalOptions, max_ticks_for, simulate
-from swarm.record import TickRow, read_ticks, write_json
+from swarm.analysis import metrics
+from swarm.core import scenario as scenarios
+from swarm.core.config import WorldParams
+from swarm.core.errors import SwarmError
+from swarm.core.record import TickRow, read_ticks, write_json
+from swarm.runtime.evaluator import EvalOptions, max_ticks_for, simulate
 from tools.common import free_port, stop_group
 
 SCENARIO = "paper"

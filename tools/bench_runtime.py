@@ -22,9 +22,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from swarm import security
-from swarm.errors import SwarmError
-from swarm.record import write_json
+from swarm.core import security
+from swarm.core.errors import SwarmError
+from swarm.core.record import write_json
 from tools import pingpong
 from tools.common import free_port, stats, stop_group
 

@@ -24,9 +24,9 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.uav import STATS_PREFIX
-from swarm.errors import ConfigError, SwarmError
-from swarm.record import write_json
-from swarm.runs import PROCESSES_FILE
+from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.record import write_json
+from swarm.runtime.runs import PROCESSES_FILE
 from tools.common import free_port, stats, stop_group
 
 WARMUP_TICKS = 5  # ticks after which CPU counting starts (caches, first subscriptions)

@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from swarm import codec, keys
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
-from swarm.errors import SwarmError
-from swarm.messages import Camera, Command, Header, NeighbourState, Tick, UavState
+from swarm.core import codec, keys
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.core.errors import SwarmError
+from swarm.core.messages import Camera, Command, Header, NeighbourState, Tick, UavState
 
 KINDS = ("garbage", "wrong_shape", "nan", "inf", "huge", "future_tick", "other_id", "wrong_run", "spoofed")
 TOPICS = {"cmd": keys.CMD, "state": keys.STATE, "camera": keys.CAMERA, "nbr": keys.NBR, "tick": keys.TICK}

@@ -8,8 +8,8 @@ import argparse
 import threading
 import time
 
-from swarm import keys
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.core import keys
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 
 PAYLOAD_BYTES = 256  # about one state message
 

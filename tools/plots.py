@@ -15,9 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 
-from swarm import metrics  # noqa: E402
-from swarm.record import TickRow  # noqa: E402
-from swarm.scenario import Obstacle, Scenario  # noqa: E402
+from swarm.analysis import metrics  # noqa: E402
+from swarm.core.record import TickRow  # noqa: E402
+from swarm.core.scenario import Obstacle, Scenario  # noqa: E402
 
 DPI = 100
 

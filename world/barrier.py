@@ -28,10 +28,10 @@ import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-from swarm.clock import Clock
-from swarm.errors import ConfigError
-from swarm.messages import Command, EventKind
-from swarm.record import EventRow
+from swarm.core.clock import Clock
+from swarm.core.errors import ConfigError
+from swarm.core.messages import Command, EventKind
+from swarm.core.record import EventRow
 
 log = logging.getLogger("world")
 

@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarm.record import write_json
+from swarm.core.record import write_json
 from world.kinematics import Kin
 
 CHECKPOINT_FILE = "checkpoint.json"

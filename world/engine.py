@@ -1,5 +1,5 @@
 """The world's tick, written once: what the world server (world/server.py) and the in-process
-evaluator (swarm/evaluator.py) both do with a tick's commands.
+evaluator (swarm/runtime/evaluator.py) both do with a tick's commands.
 
 Per tick k: `snapshot` (every UAV's Kin and mode, what tick k tells the agents); `step` (apply the
 commands of the UAVs not held, count new collisions, mark arrivals, track the minimum separation
@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import math
 
-from swarm.config import WorldParams
-from swarm.messages import EventKind, UavMode
-from swarm.record import CollisionWith, EventRow, TickRow, UavRow
-from swarm.scenario import Scenario
+from swarm.core.config import WorldParams
+from swarm.core.messages import EventKind, UavMode
+from swarm.core.record import CollisionWith, EventRow, TickRow, UavRow
+from swarm.core.scenario import Scenario
 from world.checkpoint import Checkpoint
 from world.kinematics import Kin
 from world.sim import WorldSim

@@ -3,8 +3,8 @@ messages here, so an agent sees the same bytes either way."""
 
 from __future__ import annotations
 
-from swarm.messages import Camera, Header, UavMode, UavState
-from swarm.scenario import Scenario
+from swarm.core.messages import Camera, Header, UavMode, UavState
+from swarm.core.scenario import Scenario
 from world.kinematics import Kin
 from world.sim import Frame
 

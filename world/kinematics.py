@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from swarm.config import WorldParams
+from swarm.core.config import WorldParams
 
 YAW_MIN_SPEED_MPS = 1e-3  # below this speed the heading is left alone [m/s]
 

@@ -13,8 +13,8 @@ import time
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
 
-from swarm.config import WorldParams
-from swarm.scenario import Scenario
+from swarm.core.config import WorldParams
+from swarm.core.scenario import Scenario
 from world.kinematics import Kin
 from world.sim import Frame, WorldSim
 

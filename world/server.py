@@ -30,14 +30,15 @@ from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
-from swarm import keys, summary, vehicle
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
-from swarm.clock import Clock, WallClock
-from swarm.config import WorldParams
-from swarm.errors import RecordError
-from swarm.lifecycle import run_until_stopped
-from swarm.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
-from swarm.record import (
+from swarm.analysis import summary
+from swarm.core import keys, vehicle
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
+from swarm.core.clock import Clock, WallClock
+from swarm.core.config import WorldParams
+from swarm.core.errors import RecordError
+from swarm.core.lifecycle import run_until_stopped
+from swarm.core.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
+from swarm.core.record import (
     SUMMARY_FILE,
     CollisionWith,
     EventRow,
@@ -45,7 +46,7 @@ from swarm.record import (
     truncate_after,
     write_json,
 )
-from swarm.scenario import Scenario, to_toml
+from swarm.core.scenario import Scenario, to_toml
 from world.barrier import Barrier, BarrierTimes
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from world.engine import Snapshot, WorldEngine, max_ticks_for

@@ -35,9 +35,9 @@ from types import TracebackType
 
 import numpy as np
 
-from swarm.config import WorldParams
-from swarm.messages import SEG_OBSTACLE_BASE
-from swarm.scenario import Scenario
+from swarm.core.config import WorldParams
+from swarm.core.messages import SEG_OBSTACLE_BASE
+from swarm.core.scenario import Scenario
 from world.kinematics import Kin, step_kinematics
 
 

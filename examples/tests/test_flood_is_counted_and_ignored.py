@@ -3,7 +3,7 @@ one is refused and counted, none is applied: the commands are those of an untouc
 
 import pytest
 
-from swarm.messages import Command, Header
+from swarm.core.messages import Command, Header
 
 pytestmark = pytest.mark.slow
 

@@ -31,8 +31,8 @@ import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm import keys
-from swarm.errors import ConfigError
+from swarm.core import keys
+from swarm.core.errors import ConfigError
 
 SWARM_USER = "swarm"
 OBSERVER_USER = "observer"

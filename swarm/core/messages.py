@@ -1,5 +1,5 @@
 """One frozen, typed class per topic. Frames: world ENU (x east, y north, z up), metres,
-seconds, radians. The codec (`swarm.codec`) is the only place these become bytes.
+seconds, radians. The codec (`swarm.core.codec`) is the only place these become bytes.
 
 Validation limits live next to each field as metadata: `lo`/`hi` for numbers, `dtype`, `ndim`
 and `max_elems` for arrays, `max_len` for strings and lists. Schema evolution: append fields

@@ -6,8 +6,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TypeVar
 
-from swarm.errors import ConfigError
-from swarm.vehicle import VehicleParams
+from swarm.core.errors import ConfigError
+from swarm.core.vehicle import VehicleParams
 
 P = TypeVar("P")
 
@@ -15,7 +15,7 @@ P = TypeVar("P")
 @dataclass(frozen=True)
 class WorldParams(VehicleParams):
     """The simulated world: the vehicle (control period, speed, acceleration, body, arrival
-    radius; swarm/vehicle.py), heading rate, camera and time limit."""
+    radius; swarm/core/vehicle.py), heading rate, camera and time limit."""
 
     yaw_rate_max_rps: float = 3.0  # heading rate limit [rad/s]
     cam_width_px: int = 128

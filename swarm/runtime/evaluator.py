@@ -31,12 +31,13 @@ from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
 from agents.params import PlannerParams
-from swarm import metrics, vehicle
-from swarm.config import WorldParams
-from swarm.errors import ConfigError
-from swarm.messages import Header, NeighbourState
-from swarm.record import TickRow
-from swarm.scenario import Scenario
+from swarm.analysis import metrics
+from swarm.core import vehicle
+from swarm.core.config import WorldParams
+from swarm.core.errors import ConfigError
+from swarm.core.messages import Header, NeighbourState
+from swarm.core.record import TickRow
+from swarm.core.scenario import Scenario
 from world.engine import WorldEngine, max_ticks_for
 from world.frames import camera_msg, state_msg
 

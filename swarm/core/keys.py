@@ -10,8 +10,17 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 
-from swarm.errors import ConfigError
-from swarm.messages import Camera, Command, Debug, Event, NeighbourState, Status, Tick, UavState
+from swarm.core.errors import ConfigError
+from swarm.core.messages import (
+    Camera,
+    Command,
+    Debug,
+    Event,
+    NeighbourState,
+    Status,
+    Tick,
+    UavState,
+)
 
 ROOT = "swarm"
 _RUN_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
@@ -29,7 +38,7 @@ class Topic:
     name: str
     template: str  # relative to swarm/{run}/
     msg: type
-    prio: Prio  # the bus's priority and congestion control for it (swarm/bus.py)
+    prio: Prio  # the bus's priority and congestion control for it (swarm/core/bus.py)
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -118,7 +127,7 @@ def scenario_key(run: str) -> str:
 
 
 def vehicle_key(run: str) -> str:
-    """The vehicle parameters the world flies with (swarm/vehicle.py), served for the agents."""
+    """The vehicle parameters the world flies with (swarm/core/vehicle.py), served for the agents."""
     return f"{ROOT}/{run}/{VEHICLE_TEMPLATE}"
 
 

@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 import msgpack
 import numpy as np
 
-from swarm.errors import DecodeError
+from swarm.core.errors import DecodeError
 
 T = TypeVar("T")
 

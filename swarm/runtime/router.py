@@ -13,9 +13,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarm import keys, security
-from swarm.bus import Bus, SessionConfig
-from swarm.lifecycle import run_until_stopped
+from swarm.core import keys, security
+from swarm.core.bus import Bus, SessionConfig
+from swarm.core.lifecycle import run_until_stopped
 
 log = logging.getLogger("router")
 
@@ -26,7 +26,7 @@ LEASE_MS = 1000  # announced to clients: a frozen router is noticed within about
 class RouterOptions:
     run: str
     listen: tuple[str, ...]
-    auth_dir: Path | None = None  # credentials folder (swarm/security.py); None: no authentication
+    auth_dir: Path | None = None  # credentials folder (swarm/core/security.py); None: no authentication
     tls: security.TlsFiles | None = None
 
 

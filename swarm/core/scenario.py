@@ -31,7 +31,7 @@ from functools import cache
 from importlib import resources
 from pathlib import Path
 
-from swarm.errors import ScenarioError
+from swarm.core.errors import ScenarioError
 
 MAX_UAVS = 50
 
@@ -75,14 +75,14 @@ class Scenario:
 
 
 def builtin_names() -> list[str]:
-    return sorted(p.name[:-5] for p in resources.files("swarm.scenarios").iterdir()
+    return sorted(p.name[:-5] for p in resources.files("swarm.core.scenarios").iterdir()
                   if p.name.endswith(".toml"))
 
 
 def read_text(name_or_path: str) -> tuple[str, str]:
     """(TOML text, source description) for a built-in name or a file path."""
     if name_or_path in builtin_names():
-        res = resources.files("swarm.scenarios").joinpath(f"{name_or_path}.toml")
+        res = resources.files("swarm.core.scenarios").joinpath(f"{name_or_path}.toml")
         return res.read_text(encoding="utf-8"), f"built-in scenario {name_or_path!r}"
     path = Path(name_or_path)
     if not path.is_file():

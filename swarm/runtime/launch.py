@@ -19,17 +19,19 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.params import PlannerParams
-from swarm import keys, runs, security, summary
-from swarm.bus import DEFAULT_ENDPOINT, sent_by
-from swarm.chaos import ChaosRule, ChaosSchedule
-from swarm.clock import Clock, WallClock
-from swarm.config import WorldParams, apply_overrides
-from swarm.errors import RecordError
-from swarm.messages import Status, Tick
-from swarm.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
-from swarm.scenario import Scenario
-from swarm.supervisor import ChildState, ProcSpec, Restart, Supervisor
-from swarm.vehicle import VEHICLE_FIELDS
+from swarm.analysis import summary
+from swarm.core import keys, security
+from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
+from swarm.core.clock import Clock, WallClock
+from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.errors import RecordError
+from swarm.core.messages import Status, Tick
+from swarm.core.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
+from swarm.core.scenario import Scenario
+from swarm.core.vehicle import VEHICLE_FIELDS
+from swarm.runtime import runs
+from swarm.runtime.chaos import ChaosRule, ChaosSchedule
+from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor
 
 log = logging.getLogger("swarm")
 
@@ -64,13 +66,13 @@ class UpOptions:
     restart: Restart = Restart.NEVER
     max_restarts: int = 3
     extra_specs: tuple[ProcSpec, ...] = ()
-    chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/chaos.py)
+    chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/runtime/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
-    # an observer started with the swarm (swarm/observer.py): local viewer, served, recorded
+    # an observer started with the swarm (swarm/analysis/observer.py): local viewer, served, recorded
     observe: bool = False
     observe_serve: bool = False
     record: Path | None = None
-    # router authentication and access control (swarm/security.py); None: on (also on loopback:
+    # router authentication and access control (swarm/core/security.py); None: on (also on loopback:
     # any local process could otherwise publish commands)
     auth: bool | None = None
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
@@ -256,7 +258,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{OBSERVE_PORT}/proxy`",
                           highlight=False, soft_wrap=True)
         if o.remote_agents:
-            from swarm.join import join_instructions
+            from swarm.runtime.join import join_instructions
 
             for line in join_instructions(o.listen, o.run_id, o.remote_agents, files is not None, socket.gethostname()):
                 console.print(line, highlight=False, soft_wrap=True)

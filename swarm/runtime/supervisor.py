@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 from enum import Enum, StrEnum
 from pathlib import Path
 
-from swarm import keys
-from swarm.bus import Bus, SessionConfig
-from swarm.clock import Clock
-from swarm.errors import RecordError, SwarmError
-from swarm.record import write_json
-from swarm.runs import PROCESSES_FILE
+from swarm.core import keys
+from swarm.core.bus import Bus, SessionConfig
+from swarm.core.clock import Clock
+from swarm.core.errors import RecordError, SwarmError
+from swarm.core.record import write_json
+from swarm.runtime.runs import PROCESSES_FILE
 
 log = logging.getLogger("supervisor")
 

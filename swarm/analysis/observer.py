@@ -81,12 +81,13 @@ os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
 import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
 
-from swarm import keys, metrics, scenario  # noqa: E402
-from swarm.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, live_runs  # noqa: E402
-from swarm.clock import Clock, WallClock  # noqa: E402
-from swarm.config import WorldParams  # noqa: E402
-from swarm.errors import BusError, ConfigError, ScenarioError  # noqa: E402
-from swarm.messages import (  # noqa: E402
+from swarm.analysis import metrics  # noqa: E402
+from swarm.core import keys, scenario  # noqa: E402
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, live_runs  # noqa: E402
+from swarm.core.clock import Clock, WallClock  # noqa: E402
+from swarm.core.config import WorldParams  # noqa: E402
+from swarm.core.errors import BusError, ConfigError, ScenarioError  # noqa: E402
+from swarm.core.messages import (  # noqa: E402
     SEG_OBSTACLE_BASE,
     Camera,
     Debug,
@@ -260,7 +261,7 @@ def camera_rotation(yaw_rad: float) -> np.ndarray:
 
 
 class TickMetrics:
-    """Per-tick metrics from the states of one tick, via `swarm.metrics` (no Rerun).
+    """Per-tick metrics from the states of one tick, via `swarm.analysis.metrics` (no Rerun).
     `obstacles` (set once the scenario is known) adds the clearance; the formation error is
     measured against the run's spacing `d_m`, its design edges chosen with `phi_tol_m` (eq 3)."""
 

@@ -2,7 +2,7 @@
 
 Written by `swarm up` at the end of a run and by a world server started by hand, so every run
 folder with a record ends with one. `outcome` is one of "success", "no_success", "interrupted";
-`exit_code` is what `swarm up` exits with (swarm.errors.ExitCode); `reason` says why in words.
+`exit_code` is what `swarm up` exits with (swarm.core.errors.ExitCode); `reason` says why in words.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from swarm import metrics
-from swarm.errors import ExitCode
-from swarm.record import read_ticks
-from swarm.scenario import Scenario
+from swarm.analysis import metrics
+from swarm.core.errors import ExitCode
+from swarm.core.record import read_ticks
+from swarm.core.scenario import Scenario
 
 WORLD_FILE = "world.json"  # the world server's counters (rejections, lost UAVs, clearance)
 OUTCOMES = {ExitCode.SUCCESS: "success", ExitCode.NO_SUCCESS: "no_success",

@@ -21,9 +21,9 @@ from typing import Any
 
 import zenoh
 
-from swarm import codec, keys, security
-from swarm.errors import BusError, DecodeError, SwarmError
-from swarm.keys import Prio, Role, Topic
+from swarm.core import codec, keys, security
+from swarm.core.errors import BusError, DecodeError, SwarmError
+from swarm.core.keys import Prio, Role, Topic
 
 log = logging.getLogger(__name__)
 

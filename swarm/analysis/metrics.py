@@ -28,9 +28,9 @@ import numpy as np
 
 from agents.params import PlannerParams
 from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED
-from swarm.messages import EventKind
-from swarm.record import CollisionWith, TickRow
-from swarm.scenario import Obstacle, Scenario
+from swarm.core.messages import EventKind
+from swarm.core.record import CollisionWith, TickRow
+from swarm.core.scenario import Obstacle, Scenario
 
 HEADING_CHANGE_DEG = 5.0
 RESAMPLE_STEP_M = 0.5

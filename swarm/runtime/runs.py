@@ -1,5 +1,5 @@
 """Where running swarms can be found: `swarm up` leaves a pointer per run in a state folder
-($SWARM_STATE_DIR, default ~/.local/state/swarm/runs) so `swarm ps` and `swarm kill` find its
+($SWARM_STATE_DIR, default ~/.local/state/swarm/runtime/runs) so `swarm ps` and `swarm kill` find its
 process table without being told the run folder."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import json
 import os
 from pathlib import Path
 
-from swarm.errors import ConfigError
-from swarm.record import write_json
+from swarm.core.errors import ConfigError
+from swarm.core.record import write_json
 
 PROCESSES_FILE = "processes.json"
 

@@ -15,7 +15,7 @@ import re
 import signal
 from dataclasses import dataclass
 
-from swarm.errors import ConfigError
+from swarm.core.errors import ConfigError
 
 ACTIONS = {"kill": signal.SIGKILL, "term": signal.SIGTERM, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}
 _RULE = re.compile(r"^\s*(\w+)\s+([\w.*?\[\]-]+)\s*:\s*(at|every)\s*=\s*([0-9.]+)\s*s?\s*(?:,\s*count\s*=\s*(\d+))?\s*$")

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
-from swarm.errors import ConfigError, RecordError
-from swarm.messages import EventKind
+from swarm.core.errors import ConfigError, RecordError
+from swarm.core.messages import EventKind
 
 TICKS_FILE = "ticks.jsonl"
 META_FILE = "meta.json"

@@ -3,7 +3,7 @@
 The standard Zenoh deployment for several hosts: one router per host. `swarm up --agents 0-2
 --listen tcp/ADDR:7447` runs the first router, the world and its share of the agents;
 `swarm join --connect tcp/ADDR:7447 --agents 3-5` starts this host's router, linked to that one
-(logged in as the `agent` user of swarm/security.py where authentication is on), and the other
+(logged in as the `agent` user of swarm/core/security.py where authentication is on), and the other
 agents as clients of it, under the same supervisor code as `swarm up`. It returns when the
 world says the run is done; it fails with one line when it cannot join.
 """
@@ -19,13 +19,13 @@ from pathlib import Path
 
 from rich.console import Console
 
-from swarm import keys, scenario, security
-from swarm.bus import sent_by
-from swarm.clock import Clock, WallClock
-from swarm.errors import BusError, ConfigError, SwarmError
-from swarm.messages import Status
-from swarm.scenario import MAX_UAVS
-from swarm.supervisor import ProcSpec, Supervisor
+from swarm.core import keys, scenario, security
+from swarm.core.bus import sent_by
+from swarm.core.clock import Clock, WallClock
+from swarm.core.errors import BusError, ConfigError, SwarmError
+from swarm.core.messages import Status
+from swarm.core.scenario import MAX_UAVS
+from swarm.runtime.supervisor import ProcSpec, Supervisor
 
 JOIN_TIMEOUT_S = 60.0
 
