@@ -104,7 +104,7 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 progress(tick, max_ticks)
             if world.done(tick, max_ticks, opts.until_done):
                 break
-        rows.append(world.row(tick, world.snapshot(), {}, {}, []))
+        rows.append(world.final_row(tick))
     return rows
 
 

@@ -4,7 +4,8 @@ evaluator (swarm/evaluator.py) both do with a tick's commands.
 Per tick k: `snapshot` (every UAV's Kin and mode, what tick k tells the agents); `step` (apply the
 commands of the UAVs not held, count new collisions, mark arrivals, track the minimum separation
 and clearance; returns the step's events); `row` (record row k: the snapshot, the commands, their
-safety filter flags and the events); `done`; and, for a resumable run, `checkpoint` / `restore`.
+safety filter flags and the events); `done`; then `final_row` (the final state); and, for a
+resumable run, `checkpoint` / `restore`.
 
 No messaging and no timing: the server adds those around it, the evaluator its in-process agents.
 Which UAVs are lost is decided outside (by the server's lockstep barrier) and passed in; the
@@ -84,6 +85,11 @@ class WorldEngine:
                             flags.get(i, 0) if i in cmds else 0)
                      for i, (kin, mode) in snapshot.items())
         return TickRow(tick, tick * self.p.dt_s, uavs, tuple(events))
+
+    def final_row(self, ticks: int, lost: frozenset[int] | set[int] = frozenset()) -> TickRow:
+        """The row after the last step: the final state, no commands, so every UAV's last move is
+        in the record."""
+        return self.row(ticks, self.snapshot(lost), {}, {}, [])
 
     def flying(self, lost: frozenset[int] | set[int] = frozenset()) -> list[int]:
         return [i for i in self.ids if i not in lost and i not in self.arrived]

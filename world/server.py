@@ -194,8 +194,7 @@ class WorldServer:
                     self._pub_status.put(self._status(tick, done))
                 if done:
                     break
-            # the final state as the last row, so every UAV's last move is in the record
-            writer.append(self.world.row(tick, self.world.snapshot(self.barrier.lost()), {}, {}, []))
+            writer.append(self.world.final_row(tick, self.barrier.lost()))
             self._publish_event(tick, EventRow(EventKind.FINISHED, -1, f"{tick} ticks"))
             self._pub_status.put(self._status(tick, True))
             finished = True
