@@ -252,7 +252,7 @@ class Bus:
         return pub
 
     def drop(self, handle: Any) -> None:
-        """Undeclare one publisher or subscription early (e.g. a neighbour cell left behind)."""
+        """Undeclare one publisher, subscription or token early (e.g. a neighbour cell left behind)."""
         if handle in self._closables:
             self._closables.remove(handle)
         handle.close() if isinstance(handle, Publisher) else handle.undeclare()

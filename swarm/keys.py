@@ -73,6 +73,7 @@ class Role(str, Enum):
     WORLD = "world"
     UAV = "uav"
     OBSERVER = "observer"
+    RESTARTING = "restarting"  # held by the supervisor, id = UAV id, while that UAV's agent is being restarted
 
 
 def check_run_id(run: str) -> str:

@@ -81,6 +81,9 @@ class Supervisor:
         self.restarts_enabled = True  # False once the run is over: nothing is restarted then
         self.record_error: RecordError | None = None  # the run folder refused a write: the run must end
         self._alive: set[tuple[keys.Role, str]] = set()
+        # an agent's restart is pending: a RESTARTING token with its UAV id tells the world to
+        # wait for it; held from its exit until the new process's token is seen
+        self._restart_tokens: dict[str, object] = {}
         self._cv = threading.Condition()
         self.router = router.name if router is not None else None
         if router is None:
@@ -167,6 +170,12 @@ class Supervisor:
         (name, pid, exit code, restarts so far, new state), also logged."""
         lines = []
         now = self.clock.now_s()
+        for name, token in list(self._restart_tokens.items()):
+            child = self.children[name]
+            back = child.state == "running" and self.is_alive(child.spec.role, child.spec.ident)
+            if back or child.state in ("exited", "stopped"):
+                del self._restart_tokens[name]
+                self.bus.drop(token)
         for child in list(self.children.values()):
             if child.state == "restarting" and child.restart_at is not None and now >= child.restart_at:
                 child.restarts += 1
@@ -185,6 +194,9 @@ class Supervisor:
             if wants and self.restarts_enabled and child.restarts < child.spec.max_restarts:
                 child.state = "restarting"
                 child.restart_at = now + child.spec.backoff_s * (2 ** child.restarts)
+                if child.spec.role is keys.Role.UAV and child.spec.name not in self._restart_tokens:
+                    self._restart_tokens[child.spec.name] = self.bus.declare_alive(keys.Role.RESTARTING,
+                                                                                   child.spec.ident)
             else:
                 child.state = "exited"
             lines.append(f"{child.spec.name} (pid {child.pid}) exited with {code}, "

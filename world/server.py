@@ -11,9 +11,10 @@ Its own router link is told from an agent's death: every token vanishes with the
 world's own token too), and a process frozen past its lease sees them go and come back at
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
-In lockstep under a restart policy (`restart_wait_s`), a UAV whose agent died is away too (a
-`lost` event says so, its mode stays): the tick waits for its restarted agent, which resumes from
-its own checkpoint, so the run goes on as if nothing had happened.
+In lockstep under a restart policy (`restart_wait_s`), a UAV whose agent died and whose restart
+the supervisor announces (a RESTARTING token) is away too (a `lost` event says so, its mode
+stays): the tick waits for its restarted agent, which resumes from its own checkpoint, so the
+run goes on as if nothing had happened. A frozen agent is not restarted: it is lost as before.
 
 `python -m world.server --help` (or `swarm world`) lists the options.
 """
@@ -79,9 +80,11 @@ class WorldOptions:
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
-    # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
-    # this long, not lost, so its restarted agent answers the tick the run stopped at [s]
+    # lockstep under a restart policy: a UAV whose agent died and whose restart the supervisor
+    # announces (a RESTARTING token) is waited for this long, not lost, so its restarted agent
+    # answers the tick the run stopped at [s]
     restart_wait_s: float = 0.0
+    restart_notice_s: float = 2.0  # how long after a token vanished such an announcement may come
     max_ticks: int | None = None
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
@@ -105,6 +108,7 @@ class WorldServer:
         self._away: dict[int, float] = {}  # gone with a link loss or restarting: waited for until this time [s]
         self._restarting: set[int] = set()  # away because its agent died: its restart is awaited
         self._back_s = -math.inf  # when an away UAV's token last came back [s]
+        self._restart_pending: set[int] = set()  # UAVs whose agent the supervisor is restarting
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
         # a link or token came back: publish the current tick again at this time [s], once the
@@ -187,6 +191,11 @@ class WorldServer:
         if role is keys.Role.WORLD:  # our own token (one world per run) goes and comes with the link
             self._on_link(alive)
             return
+        if role is keys.Role.RESTARTING and ident.isdigit():
+            with self._cv:
+                (self._restart_pending.add if alive else self._restart_pending.discard)(int(ident))
+                self._cv.notify_all()
+            return
         if role is not keys.Role.UAV or not ident.isdigit() or int(ident) not in self.ids:
             return
         uav = int(ident)
@@ -234,16 +243,23 @@ class WorldServer:
 
     def _judge_tokens(self) -> None:
         """Decide vanished tokens (call with the lock held): a token gone without a link event
-        around it is a lost UAV; one gone with the link is away until `rejoin_s` after its return."""
+        around it is a lost UAV; one gone with the link is away until `rejoin_s` after its return;
+        with `restart_wait_s`, one whose restart the supervisor announces within
+        `restart_notice_s` is away until `restart_wait_s` later."""
         now = self.clock.now_s()
+        waits = self.o.restart_wait_s > 0 and self.o.clock is ClockMode.LOCKSTEP and self._tick >= 0
         for uav, t_gone in list(self._gone.items()):
             if now - t_gone < self.o.confirm_s:
                 continue
+            with_link = self._link_down or self._link_event_s >= t_gone - self.o.settle_s
+            if (waits and not with_link and uav not in self._restart_pending
+                    and now - t_gone < self.o.confirm_s + self.o.restart_notice_s):
+                continue  # its restart may yet be announced
             del self._gone[uav]
-            if self._link_down or self._link_event_s >= t_gone - self.o.settle_s:
+            if with_link:
                 self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.o.rejoin_s
                 log.info("UAV %d's token went with the router link; waiting for it", uav)
-            elif self.o.restart_wait_s > 0 and self.o.clock is ClockMode.LOCKSTEP and self._tick >= 0:
+            elif waits and uav in self._restart_pending:
                 self._away[uav] = now + self.o.restart_wait_s
                 self._restarting.add(uav)
                 why = f"liveliness token gone; waiting up to {self.o.restart_wait_s:.0f} s for its restart"
@@ -472,7 +488,8 @@ class WorldServer:
                          and now >= self._republish_at)
                 loud: list[int] = []
                 if now - t_mark >= self.o.barrier_timeout_s:
-                    loud = [i for i in waiting if i not in self._away and i not in self._silent]
+                    loud = [i for i in waiting if i not in self._away and i not in self._gone
+                            and i not in self._silent]
                     self._silent.update(loud)
                     if loud:
                         log.warning("tick %d: no command from %s within %.1f s; waiting for them and "
