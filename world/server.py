@@ -356,8 +356,8 @@ class WorldServer:
                     self._publish_event(tick, ev)
                 render_ms, publish_ms, snapshot = self._publish_tick(tick)
                 t_wait = self.clock.now_s()
-                cmds, silent = self._collect(tick, t_next + self.p.dt_s)
-                events += silent
+                cmds, waited = self._collect(tick, t_next + self.p.dt_s)
+                events += waited
                 t_phys = self.clock.now_s()
                 step_events = self._step(tick, cmds)
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
@@ -463,14 +463,14 @@ class WorldServer:
         # Wait for every expected UAV whose token lives, however long. Silence is counted from
         # the tick's start, the last link event or the last return of an away UAV; the link
         # down, it is not counted at all.
-        silent: list[EventRow] = []
+        events: list[EventRow] = []  # silent UAVs, and lost ones whose restart is awaited
         t_mark = self.clock.now_s()
         slice_s = 0.1
         while True:
             with self._cv:
                 fresh, self._wait_events = self._wait_events, []
             for ev in fresh:
-                silent.append(ev)
+                events.append(ev)
                 self._publish_event(tick, ev)
             with self._cv:
                 self._judge_tokens()
@@ -482,7 +482,7 @@ class WorldServer:
                                                    if c.nbr_cell is not None))
                     self._silent -= set(self._cmds)
                     self._cmd_filter = {i: c.filter_flags for i, c in self._cmds.items()}
-                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, silent
+                    return {i: c.vel_cmd_xy for i, c in self._cmds.items()}, events
                 t_mark = now if self._link_down else max(t_mark, self._link_event_s, self._back_s)
                 again = (not self._link_down and self._republish_at is not None
                          and now >= self._republish_at)
@@ -505,9 +505,9 @@ class WorldServer:
                         self._link_event_s = self.clock.now_s()
                         self._republish_soon()
             for i in loud:
-                silent.append(EventRow(EventKind.SILENT.value, i, f"no command for tick {tick} "
+                events.append(EventRow(EventKind.SILENT.value, i, f"no command for tick {tick} "
                                        f"within {self.o.barrier_timeout_s:.1f} s"))
-                self._publish_event(tick, silent[-1])
+                self._publish_event(tick, events[-1])
             if again:
                 self._publish_again(tick)
 
