@@ -261,3 +261,59 @@ def test_realtime_silence_is_reported_once_per_episode():
     for tick in range(13, 23):
         b.open_tick(tick)
     assert kinds(b.silence(22, after_ticks=10)) == [(EventKind.SILENT, 0), (EventKind.SILENT, 1)]
+
+
+# --- a restart the supervisor announces (lockstep under --restart) -------------------------
+
+RW = BarrierTimes(restart_wait_s=30.0)  # restart notice 2 s
+
+
+def restart_barrier():
+    clock = FakeClock()
+    b = Barrier(range(2), clock, RW, lockstep=True)
+    for i in range(2):
+        b.on_token(i, True)
+    b.open_tick(0)
+    answer_all(b, 0, [0, 1])
+    b.open_tick(1)
+    assert b.offer(cmd(0, 1)) is None
+    return b, clock
+
+
+def test_an_announced_restart_is_waited_for_and_the_run_goes_on_without_a_loss():
+    b, clock = restart_barrier()
+    b.on_token(1, False)  # UAV 1's agent died ...
+    b.on_restart_notice(1, True)  # ... and the supervisor restarts it
+    clock.t += T.confirm_s + 0.1
+    res = b.poll()
+    assert kinds(res.events) == [(EventKind.LOST, 1)] and res.commands is None
+    clock.t += 25.0  # far past the barrier timeout: still waited for, never reported silent
+    assert b.poll().silent == () and b.poll().commands is None
+    b.on_token(1, True)  # the new agent is up
+    b.on_restart_notice(1, False)
+    assert b.offer(cmd(1, 1)) is None
+    assert set(b.poll().commands) == {0, 1}
+    assert b.lost() == frozenset()
+    assert kinds(b.open_tick(2)) == [(EventKind.RESTARTED, 1)]
+
+
+def test_a_vanished_agent_without_an_announced_restart_is_lost_after_the_notice_window():
+    b, clock = restart_barrier()
+    b.on_token(1, False)  # frozen past its lease: the supervisor restarts nothing
+    clock.t += T.confirm_s + 1.0
+    assert b.poll().events == () and b.lost() == frozenset()  # a notice may still come
+    clock.t += RW.restart_notice_s
+    assert set(b.poll().commands) == {0}  # lost: the tick goes on without it
+    assert b.lost() == {1}
+    assert kinds(b.open_tick(2)) == [(EventKind.LOST, 1)]
+
+
+def test_a_restart_that_does_not_come_back_in_time_is_lost_with_one_event():
+    b, clock = restart_barrier()
+    b.on_token(1, False)
+    b.on_restart_notice(1, True)
+    clock.t += T.confirm_s + 0.1
+    assert kinds(b.poll().events) == [(EventKind.LOST, 1)]
+    clock.t += RW.restart_wait_s
+    assert set(b.poll().commands) == {0} and b.lost() == {1}
+    assert b.open_tick(2) == []  # its `lost` event went out when its token vanished

@@ -12,9 +12,11 @@ A vanished token is judged `confirm_s` later: lost if the link was fine around t
 and waited for until `rejoin_s` after the link returns. A wait that overslept by `stall_s` means
 this process was frozen (a stall counts as a link event). A lost UAV whose token comes back rejoins:
 it is waited for again once it has answered a tick. In lockstep under a restart policy
-(`restart_wait_s` > 0), a UAV whose agent died is away too, for up to `restart_wait_s` (a `lost`
+(`restart_wait_s` > 0), a UAV whose agent died and whose restart the supervisor announces (its
+RESTARTING token, within `restart_notice_s`) is away too, for up to `restart_wait_s` (a `lost`
 event says so at once): the tick waits for its restarted agent, which resumes from its own
-checkpoint, so the run goes on as if nothing had happened.
+checkpoint, so the run goes on as if nothing had happened. A frozen agent is not restarted: it
+is lost as before.
 
 No messaging here: the world server (world/server.py) feeds it commands, tokens and link changes
 from its bus callbacks, and publishes what `wait` asks for. Time comes from the injected clock.
@@ -50,6 +52,7 @@ class BarrierTimes:
     # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
     # this long, not lost, so its restarted agent answers the tick the run stopped at [s]
     restart_wait_s: float = 0.0
+    restart_notice_s: float = 2.0  # how long after a token vanished such an announcement may come
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,7 @@ class Barrier:
         self._away: dict[int, float] = {}  # gone with a link loss or restarting: waited for until this time [s]
         self._restarting: set[int] = set()  # away because its agent died: its restart is awaited
         self._back_s = -math.inf  # when an away UAV's token last came back [s]
+        self._restart_pending: set[int] = set()  # UAVs whose agent the supervisor is restarting
         self._wait_events: list[EventRow] = []  # lockstep: for the record of the tick waited at
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
@@ -153,6 +157,13 @@ class Barrier:
                 self._gone.setdefault(uav, self.clock.now_s())
             self._cv.notify_all()
 
+    def on_restart_notice(self, uav: int, pending: bool) -> None:
+        """The supervisor's RESTARTING token for `uav` appeared (its agent is being restarted) or
+        vanished (the new agent is up, or the supervisor gave up)."""
+        with self._cv:
+            (self._restart_pending.add if pending else self._restart_pending.discard)(uav)
+            self._cv.notify_all()
+
     def on_link(self, up: bool) -> bool:
         """The world's own router link went down or came back; False if that is no change."""
         with self._cv:
@@ -174,16 +185,23 @@ class Barrier:
 
     def _judge_tokens(self) -> None:
         """(With the lock held.) A token gone without a link event around it is a lost UAV; one
-        gone with the link is away until `rejoin_s` after its return."""
+        gone with the link is away until `rejoin_s` after its return; with `restart_wait_s`, one
+        whose restart the supervisor announces within `restart_notice_s` is away until
+        `restart_wait_s` later."""
         now = self.clock.now_s()
+        waits = self.t.restart_wait_s > 0 and self.lockstep and self.tick >= 0
         for uav, t_gone in list(self._gone.items()):
             if now - t_gone < self.t.confirm_s:
                 continue
+            with_link = self._link_down or self._link_event_s >= t_gone - self.t.settle_s
+            if (waits and not with_link and uav not in self._restart_pending
+                    and now - t_gone < self.t.confirm_s + self.t.restart_notice_s):
+                continue  # its restart may yet be announced
             del self._gone[uav]
-            if self._link_down or self._link_event_s >= t_gone - self.t.settle_s:
+            if with_link:
                 self._away[uav] = math.inf if self._link_down else max(now, self._link_event_s) + self.t.rejoin_s
                 log.info("UAV %d's token went with the router link; waiting for it", uav)
-            elif self.t.restart_wait_s > 0 and self.lockstep and self.tick >= 0:
+            elif waits and uav in self._restart_pending:
                 self._away[uav] = now + self.t.restart_wait_s
                 self._restarting.add(uav)
                 why = f"liveliness token gone; waiting up to {self.t.restart_wait_s:.0f} s for its restart"
@@ -288,7 +306,7 @@ class Barrier:
         again = not self._link_down and self._republish_at is not None and now >= self._republish_at
         loud: list[int] = []
         if now - self._t_mark >= timeout_s:
-            loud = [i for i in waiting if i not in self._away and i not in self._silent]
+            loud = [i for i in waiting if i not in self._away and i not in self._gone and i not in self._silent]
             self._silent.update(loud)
             again, self._t_mark = True, now
         if again:

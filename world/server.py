@@ -11,9 +11,10 @@ Its own router link is told from an agent's death: every token vanishes with the
 world's own token too), and a process frozen past its lease sees them go and come back at
 once on waking. A vanished UAV token is therefore decided only `confirm_s` later: lost if the
 link was fine around then, else "away" and waited for until `rejoin_s` after the link returns.
-In lockstep under a restart policy (`BarrierTimes.restart_wait_s`), a UAV whose agent died is away too (a
-`lost` event says so, its mode stays): the tick waits for its restarted agent, which resumes from
-its own checkpoint, so the run goes on as if nothing had happened.
+In lockstep under a restart policy (`BarrierTimes.restart_wait_s`), a UAV whose agent died and
+whose restart the supervisor announces (a RESTARTING token) is away too (a `lost` event says so,
+its mode stays): the tick waits for its restarted agent, which resumes from its own checkpoint, so
+the run goes on as if nothing had happened. A frozen agent is not restarted: it is lost as before.
 
 The barrier (admission, waiting, silence, vanished tokens) is world/barrier.py, the tick's
 logic (step, events, record row, checkpoint) world/engine.py; this module adds the messaging and
@@ -138,7 +139,9 @@ class WorldServer:
                 log.warning("router link lost at tick %d; waiting for it (no UAV is marked lost for it)",
                             self.barrier.tick)
             return
-        if role is keys.Role.UAV and ident.isdigit() and int(ident) in self.ids:
+        if role is keys.Role.RESTARTING and ident.isdigit():
+            self.barrier.on_restart_notice(int(ident), alive)
+        elif role is keys.Role.UAV and ident.isdigit() and int(ident) in self.ids:
             self.barrier.on_token(int(ident), alive)
 
     # --- helpers -------------------------------------------------------------------------
@@ -183,8 +186,8 @@ class WorldServer:
                     self._publish_event(tick, ev)
                 render_ms, publish_ms, snapshot = self._publish_tick(tick)
                 t_wait = self.clock.now_s()
-                cmds, silent = self._collect(tick, t_next + self.p.dt_s)
-                events += silent
+                cmds, waited = self._collect(tick, t_next + self.p.dt_s)
+                events += waited
                 t_phys = self.clock.now_s()
                 step_events = self.world.step(tick, cmds, self.barrier.lost())
                 physics_ms = (self.clock.now_s() - t_phys) * 1e3
@@ -277,22 +280,22 @@ class WorldServer:
             used = self.barrier.latest(tick)
             self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
             return {i: c.vel_cmd_xy for i, c in used.items()}, self._silence(tick)
-        silent: list[EventRow] = []
+        events: list[EventRow] = []  # silent UAVs, and lost ones whose restart is awaited
         while True:  # the barrier: every live UAV's command for this tick, however long
             res = self.barrier.wait()
             for ev in res.events:
-                silent.append(ev)
+                events.append(ev)
                 self._publish_event(tick, ev)
             if res.commands is not None:
                 cmds = res.commands
                 self._nbr_cells = tuple(sorted((i, *c.nbr_cell) for i, c in cmds.items() if c.nbr_cell is not None))
                 self._cmd_filter = {i: c.filter_flags for i, c in cmds.items()}
-                return {i: c.vel_cmd_xy for i, c in cmds.items()}, silent
+                return {i: c.vel_cmd_xy for i, c in cmds.items()}, events
             if res.silent:
                 log.warning("tick %d: no command from %s within %.1f s; waiting for them and publishing the "
                             "tick again", tick, [e.uav_id for e in res.silent], self.o.barrier.barrier_timeout_s)
             for ev in res.silent:
-                silent.append(ev)
+                events.append(ev)
                 self._publish_event(tick, ev)
             if res.again:
                 self._publish_again(tick)
