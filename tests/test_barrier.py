@@ -317,3 +317,31 @@ def test_a_restart_that_does_not_come_back_in_time_is_lost_with_one_event():
     clock.t += RW.restart_wait_s
     assert set(b.poll().commands) == {0} and b.lost() == {1}
     assert b.open_tick(2) == []  # its `lost` event went out when its token vanished
+
+
+def test_a_restart_the_supervisor_gives_up_is_lost_at_once_not_after_the_whole_wait():
+    b, clock = restart_barrier()
+    clock.t += T.settle_s + 1.0  # a steady link
+    b.on_token(1, False)
+    b.on_restart_notice(1, True)
+    clock.t += T.confirm_s + 0.1
+    assert kinds(b.poll().events) == [(EventKind.LOST, 1)]
+    b.on_restart_notice(1, False)  # its restarts are used up: the supervisor drops the notice
+    clock.t += T.confirm_s / 2
+    assert b.poll().commands is None  # a returning token would still be in time
+    clock.t += T.confirm_s
+    assert set(b.poll().commands) == {0} and b.lost() == {1}  # far inside restart_wait_s (30 s)
+
+
+def test_a_restart_notice_dropped_because_the_new_agent_is_up_loses_nothing():
+    b, clock = restart_barrier()
+    clock.t += T.settle_s + 1.0
+    b.on_token(1, False)
+    b.on_restart_notice(1, True)
+    clock.t += T.confirm_s + 0.1
+    b.poll()
+    b.on_token(1, True)  # the new agent's token, then the supervisor drops its notice
+    b.on_restart_notice(1, False)
+    clock.t += 5.0
+    assert b.offer(cmd(1, 1)) is None
+    assert set(b.poll().commands) == {0, 1} and b.lost() == frozenset()

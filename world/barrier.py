@@ -159,9 +159,15 @@ class Barrier:
 
     def on_restart_notice(self, uav: int, pending: bool) -> None:
         """The supervisor's RESTARTING token for `uav` appeared (its agent is being restarted) or
-        vanished (the new agent is up, or the supervisor gave up)."""
+        vanished (the new agent is up, or the supervisor gave up). Gone while the UAV is still
+        awaited and the link is steady, it gave up (restarts used up): the UAV is lost
+        `confirm_s` later unless its token is back by then, not after all of `restart_wait_s`."""
         with self._cv:
             (self._restart_pending.add if pending else self._restart_pending.discard)(uav)
+            now = self.clock.now_s()
+            steady = not self._link_down and now - self._link_event_s > self.t.settle_s
+            if not pending and uav in self._restarting and steady:
+                self._away[uav] = min(self._away.get(uav, math.inf), now + self.t.confirm_s)
             self._cv.notify_all()
 
     def on_link(self, up: bool) -> bool:
@@ -214,8 +220,9 @@ class Barrier:
                 del self._away[uav]
                 if uav in self._restarting:  # its `lost` event was sent when its token went
                     self._restarting.discard(uav)
-                    log.warning("UAV %d was not restarted within %.0f s; lost", uav, self.t.restart_wait_s)
-                    self._mark_lost(uav, "not restarted in time", event=False)
+                    log.warning("UAV %d was not restarted (restarts used up, or not within %.0f s); lost",
+                                uav, self.t.restart_wait_s)
+                    self._mark_lost(uav, "not restarted", event=False)
                 else:
                     self._mark_lost(uav, f"token not back within {self.t.rejoin_s:.0f} s of the link's return")
 
