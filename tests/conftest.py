@@ -45,6 +45,19 @@ def pid_alive(pid: int) -> bool:
         return False
 
 
+class FakeClock:
+    """A `swarm.core.clock.Clock` that moves only when a test sets `t` or something sleeps."""
+
+    def __init__(self, t: float = 0.0):
+        self.t = t
+
+    def now_s(self) -> float:
+        return self.t
+
+    def sleep_s(self, seconds: float) -> None:
+        self.t += max(0.0, seconds)
+
+
 class Procs:
     """Starts commands in their own process groups; `stop_all` kills every group it started."""
 

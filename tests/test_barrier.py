@@ -4,6 +4,7 @@ multi-process tests (test_faults, test_stalls, test_link_faults) exercise throug
 from __future__ import annotations
 
 import pytest
+from conftest import FakeClock
 
 from swarm.core.errors import ConfigError
 from swarm.core.messages import Command, EventKind, Header
@@ -12,23 +13,13 @@ from world.barrier import SLICE_S, Barrier, BarrierTimes
 T = BarrierTimes()  # barrier_timeout 2 s, confirm 0.5 s, settle 3 s, rejoin 10 s, republish delay 0.3 s
 
 
-class FakeClock:
-    def __init__(self, t: float = 100.0):
-        self.t = t
-
-    def now_s(self) -> float:
-        return self.t
-
-    def sleep_s(self, seconds: float) -> None:
-        self.t += max(0.0, seconds)
-
 
 def cmd(uav: int, tick: int, vx: float = 1.0, sender: str | None = None) -> Command:
     return Command(Header("r", sender or f"uav-{uav}", tick + 1, tick, tick * 0.1), uav, (vx, 0.0))
 
 
 def barrier(n: int = 3, lockstep: bool = True, accepted: list | None = None):
-    clock = FakeClock()
+    clock = FakeClock(100.0)
     b = Barrier(range(n), clock, T, lockstep,
                 on_accept=None if accepted is None else (lambda c, tick: accepted.append((c.uav_id, tick))))
     for i in range(n):
@@ -226,7 +217,7 @@ def test_a_lost_agent_that_comes_back_rejoins_once_it_answers():
 
 
 def test_a_resumed_run_keeps_its_lost_uavs_unless_their_agents_are_back():
-    b = Barrier(range(3), FakeClock(), T)
+    b = Barrier(range(3), FakeClock(100.0), T)
     b.on_token(0, True)
     b.on_token(1, True)  # UAV 2's agent has not come back
     b.restore_lost([1, 2])
@@ -237,7 +228,7 @@ def test_a_resumed_run_keeps_its_lost_uavs_unless_their_agents_are_back():
 # --- start and realtime silence ----------------------------------------------------------
 
 def test_missing_agents_at_the_start_are_named():
-    b = Barrier(range(3), FakeClock(), T)
+    b = Barrier(range(3), FakeClock(100.0), T)
     b.on_token(1, True)
     with pytest.raises(ConfigError, match=r"agents \[0, 2\] did not come alive"):
         b.wait_for_agents(0.0)
@@ -269,7 +260,7 @@ RW = BarrierTimes(restart_wait_s=30.0)  # restart notice 2 s
 
 
 def restart_barrier():
-    clock = FakeClock()
+    clock = FakeClock(100.0)
     b = Barrier(range(2), clock, RW, lockstep=True)
     for i in range(2):
         b.on_token(i, True)

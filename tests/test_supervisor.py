@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import free_port
+from conftest import FakeClock, free_port
 
 from swarm.core import keys
 from swarm.runtime.runs import PROCESSES_FILE
@@ -18,16 +18,6 @@ from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor, 
 FAILS = ("no-such-command", ())
 SUCCEEDS = ("ps", ("--help",))
 
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now_s(self) -> float:
-        return self.t
-
-    def sleep_s(self, seconds: float) -> None:
-        self.t += max(0.0, seconds)
 
 
 def spec(restart: Restart, what=FAILS, max_restarts: int = 3, backoff_s: float = 0.5) -> ProcSpec:
