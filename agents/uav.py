@@ -234,9 +234,7 @@ class Agent:
         self.core.restore(ckpt.core)
         self._steps, self._cell, self._prev_cell, self._sent = ckpt.steps, ckpt.cell, ckpt.prev_cell, ckpt.sent
         for c, since in sorted(ckpt.cell_since.items()):
-            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
-                                                    remote_only=True, cx=c[0], cy=c[1])
-            self._cell_since[c] = since
+            self._subscribe_cell(c, since)
         if self._cell is not None:
             self._pub_nbr = self.bus.publisher(keys.NBR, cx=self._cell[0], cy=self._cell[1], id=self.o.uav_id)
         log.info("resumed from %s after step %d (ticks %s sent)", path, self._steps, sorted(self._sent))
@@ -245,6 +243,12 @@ class Agent:
         checkpoint.save(self.o.checkpoint, checkpoint.AgentCheckpoint(
             self.o.uav_id, self.o.planner, self.core.state(), self._steps, self._cell, self._prev_cell,
             dict(self._cell_since), dict(self._sent)))
+
+    def _subscribe_cell(self, c: tuple[int, int], since: int) -> None:
+        """Subscribe to neighbour cell `c`, noting the step it was subscribed in."""
+        self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
+                                                remote_only=True, cx=c[0], cy=c[1])
+        self._cell_since[c] = since
 
     def _update_cells(self, x: float, y: float) -> None:
         """Subscribe the 3 x 3 blocks of this tick's and the last tick's cells (see
@@ -255,9 +259,7 @@ class Agent:
             return
         wanted = set(cells_around(cell)) | set(cells_around(prev or cell))
         for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
-            self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
-                                                    remote_only=True, cx=c[0], cy=c[1])
-            self._cell_since[c] = self._steps
+            self._subscribe_cell(c, self._steps)
         for c in sorted(set(self._cell_subs) - wanted):
             self.bus.drop(self._cell_subs.pop(c))
             del self._cell_since[c]
