@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from swarm.core.config import apply_overrides
 from swarm.core.errors import ConfigError
 from swarm.core.vehicle import VehicleParams
 
 WEIGHTINGS = ("continuous", "binary")
+M_SAFE_FILTERED_M = 0.3  # the sub-goal margin's default with the safety filter on [m] (planner_params)
 
 
 @dataclass(frozen=True)
@@ -34,7 +36,7 @@ class PlannerParams(VehicleParams):
     dis_threshold_m: float = 6.0  # perception keeps obstacles nearer than this [m]
     # --- added by ALGORITHM.md ---
     d_o_m: float = 6.0  # eq 9 repulsion radius [m]
-    m_safe_m: float = 1.5  # safety margin: d_safe = R_obs + r_uav + m_safe [m]
+    m_safe_m: float = 1.5  # safety margin: d_safe = R_obs + r_uav + m_safe [m]; 0.3 with the filter on
     r_on: float = 0.0  # sub-goal trigger (and binary weighting): risk must exceed this [0..1]
     eps_aux_m: float = 0.5  # sub-goal reached radius [m]
     k_nn: int = 3  # nearest neighbours kept
@@ -76,3 +78,15 @@ class PlannerParams(VehicleParams):
         if self.weighting not in WEIGHTINGS:
             raise ConfigError(f"planner parameter weighting={self.weighting!r}; "
                               f"choose one of {', '.join(WEIGHTINGS)}")
+
+
+def planner_params(safety: str, assignments: list[str] | tuple[str, ...] = ()) -> PlannerParams:
+    """The parameters an agent plans with under `--safety safety`, `--set` assignments applied.
+
+    With the filter on ("cbf") the sub-goal margin m_safe defaults to M_SAFE_FILTERED_M instead
+    of ALGORITHM.md's 1.5 m: the filter itself keeps r_uav + cbf_margin_obs_m from every
+    footprint, and the wide margin only makes the swarm break formation and fly around gaps
+    (docs/safety.md, measured). `--set m_safe_m=...` sets the margin in either mode.
+    """
+    base = PlannerParams(m_safe_m=M_SAFE_FILTERED_M) if safety == "cbf" else PlannerParams()
+    return apply_overrides(base, assignments)

@@ -118,7 +118,7 @@ def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
-SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf (docs/safety.md)")]
+SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
 
 
 EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
@@ -349,7 +349,7 @@ def agent(
     the vehicle parameters the world serves (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m):
     a --set of one of them must agree with the world's."""
     from agents.core import check_safety
-    from agents.params import PlannerParams
+    from agents.params import planner_params
     from agents.uav import AgentOptions, serve
     from swarm.core.vehicle import VEHICLE_FIELDS
 
@@ -357,7 +357,7 @@ def agent(
     _watch_parent(exit_with_parent)
     pinned = tuple(dict.fromkeys(n for n in (s.partition("=")[0].strip() for s in set_ or []) if n in VEHICLE_FIELDS))
     opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=apply_overrides(PlannerParams(), set_ or []), safety=check_safety(safety),
+                        params=planner_params(check_safety(safety), set_ or []), safety=safety,
                         vehicle_sets=pinned, checkpoint=checkpoint, resume=resume)
     raise typer.Exit(serve(opts))
 
@@ -547,7 +547,7 @@ def bench_paper(
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
     distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
-    safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf")] = "off",
+    safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf; both with the paper's m_safe_m 1.5 m")] = "off",
 ) -> None:
     """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
     from agents.core import check_safety
@@ -563,7 +563,7 @@ def bench_mc(
     seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
     n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
     planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
-    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf")] = "cbf",
+    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = "cbf",
     workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
@@ -577,6 +577,19 @@ def bench_mc(
     run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
         scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
         json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets)
+
+
+@bench_app.command("mc-report")
+@user_errors
+def bench_mc_report(
+    files: Annotated[list[Path], typer.Argument(help="JSON files written by swarm bench mc --json")],
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+) -> None:
+    """The tables, issue 9's targets and the plots of several bench mc runs merged (a grid run in parts)."""
+    from tools.bench_mc import report
+
+    report(list(files), json_path=json_, plots_dir=plots)
 
 
 def main(argv: list[str] | None = None) -> None:

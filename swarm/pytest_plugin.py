@@ -46,7 +46,7 @@ def swarm_evaluator():
     def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str = "oapf",
                  safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
                  until_done: bool = True):
-        from agents.params import PlannerParams
+        from agents.params import planner_params
         from swarm.cli import split_sets
         from swarm.core import scenario as scenarios
         from swarm.core.config import WorldParams, apply_overrides
@@ -59,7 +59,7 @@ def swarm_evaluator():
             safety = o.get("safety", "cbf")  # swarm up's default
         items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
         psets, wsets = split_sets(items)
-        opts = evaluator.EvalOptions(planner=planner, planner_params=apply_overrides(PlannerParams(), psets),
+        opts = evaluator.EvalOptions(planner=planner, planner_params=planner_params(safety, psets),
                                      world_params=apply_overrides(WorldParams(), wsets), until_done=until_done,
                                      safety=safety)
         return evaluator.evaluate(scenarios.load(str(scenario), n, seed), opts)

@@ -85,3 +85,57 @@ def test_bench_mc_sends_the_runs_to_a_dask_scheduler(tmp_path):
     assert r["grid"]["dask"] == cluster.scheduler_address
     strip = lambda rec: {k: v for k, v in rec.items() if k != "wall_time_s"}  # noqa: E731
     assert [strip(x) for x in r["runs"]] == [strip(x) for x in local]  # same runs as in this process
+
+
+def _rec(planner, safety, n, seed, *, success=True, path=45.0, form=0.5, uav_hits=0, scenario="random-4"):
+    return {"planner": planner, "safety": safety, "n": n, "scenario": scenario, "seed": seed,
+            "success": success, "arrived": list(range(n)) if success else [],
+            "collisions": {"obstacle": 0, "uav": uav_hits}, "min_separation_m": 1.0, "min_clearance_m": 0.4,
+            "path_length_m": {"total": path * n, "per_uav": [path] * n},
+            "heading_changes": {"total": 3 * n, "per_uav": [3] * n}, "formation_hold_share": form,
+            "filter_interventions": 0, "filter_infeasible": 0, "sim_time_s": 30.0, "wall_time_s": 1.0}
+
+
+def test_targets_compare_the_same_layouts_and_name_each_miss():
+    runs = [_rec("oapf", "cbf", 3, 0, path=46.0, form=0.6), _rec("orca", "off", 3, 0, path=44.0, form=0.5),
+            _rec("oapf", "cbf", 3, 1, path=50.0, form=0.1), _rec("orca", "off", 3, 1, success=False),
+            _rec("oapf", "cbf", 3, 2)]  # seed 2: no ORCA run, so not compared
+    (row,) = bench_mc.targets(runs)
+    assert row["layouts"] == 2 and row["paired_layouts"] == 1  # seed 1: ORCA did not arrive
+    assert row["success"] == [2, 1] and row["collision_runs"] == 0
+    assert row["path_per_uav_m"]["change"] == pytest.approx(46.0 / 44.0 - 1)
+    assert row["holds"] == {"no_collision": True, "success": True, "path": True, "formation": True}
+    runs[0] = _rec("oapf", "cbf", 3, 0, path=47.0, form=0.4, uav_hits=1, success=False)
+    (row,) = bench_mc.targets(runs)
+    assert row["success"] == [1, 1]  # a tie holds: at least ORCA's
+    assert row["holds"] == {"no_collision": False, "success": True, "path": False, "formation": None}
+    (single,) = bench_mc.targets([_rec("oapf", "cbf", 1, 0), _rec("orca", "off", 1, 0)])
+    assert single["holds"]["formation"] is None  # one UAV has no formation
+
+
+def test_mc_report_merges_parts_of_a_grid_and_refuses_what_cannot_be_merged(procs, tmp_path):
+    a = bench_mc.run(["oapf"], ["cbf"], [1], ["random-4"], range(0, 2), workers=1, world_sets=SHORT,
+                     json_path=tmp_path / "a.json")
+    b = bench_mc.run(["orca"], ["off"], [1], ["random-4"], range(0, 2), workers=1, world_sets=SHORT,
+                     json_path=tmp_path / "b.json")
+    out = procs.run("bench", "mc-report", str(tmp_path / "a.json"), str(tmp_path / "b.json"),
+                    "--json", str(tmp_path / "r.json"), "--plots", str(tmp_path / "plots"), timeout=120)
+    assert out.returncode == 0, out.stdout[-3000:]
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert len(r["runs"]) == 4 and {c["planner"] for c in r["cells"]} == {"oapf", "orca"}
+    assert {(c["planner"], c["scenario"], c["runs"]) for c in r["pooled"]} == {("oapf", "all", 2), ("orca", "all", 2)}
+    (row,) = r["targets"]["oapf/cbf vs orca/off"]
+    assert row["layouts"] == 2 and row["success"] == [a["cells"][0]["success"], b["cells"][0]["success"]]
+    assert "issue 9 targets" in out.stdout and (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
+    # the same run twice, other --set values, and a file that is no bench mc output: one line each
+    (tmp_path / "junk.json").write_text("[1, 2]")
+    for files, needle in (([tmp_path / "a.json", tmp_path / "a.json"], "both hold the run"),
+                          ([tmp_path / "junk.json"], "is not a `swarm bench mc --json` file"),
+                          ([tmp_path / "missing.json"], "cannot read it")):
+        out = procs.run("bench", "mc-report", *map(str, files), timeout=60)
+        assert out.returncode == 1 and needle in out.stdout and "Traceback" not in out.stdout, out.stdout
+    other = json.loads((tmp_path / "b.json").read_text())
+    other["grid"]["planner_sets"] = ["m_safe_m=0.8"]
+    (tmp_path / "c.json").write_text(json.dumps(other))
+    with pytest.raises(ConfigError, match="report runs of one parameter set at a time"):
+        bench_mc.load_runs([tmp_path / "a.json", tmp_path / "c.json"])

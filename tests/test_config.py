@@ -2,7 +2,7 @@
 
 import pytest
 
-from agents.params import PlannerParams
+from agents.params import M_SAFE_FILTERED_M, PlannerParams, planner_params
 from swarm.core.config import WorldParams, apply_overrides
 from swarm.core.errors import ConfigError
 
@@ -23,6 +23,22 @@ def test_overrides_convert_to_the_field_type():
 def test_bad_overrides_name_the_problem(item, needle):
     with pytest.raises(ConfigError, match=needle):
         apply_overrides(PlannerParams(), [item])
+
+
+def test_the_sub_goal_margin_defaults_to_the_papers_without_the_filter_and_to_a_narrow_one_with_it():
+    assert planner_params("off") == PlannerParams()
+    assert PlannerParams().m_safe_m == 1.5  # ALGORITHM.md's, which swarm bench paper keeps
+    with_filter = planner_params("cbf")
+    assert with_filter.m_safe_m == M_SAFE_FILTERED_M < 1.5
+    assert with_filter == PlannerParams(m_safe_m=M_SAFE_FILTERED_M)  # nothing else differs
+    for safety in ("off", "cbf"):  # --set wins in either mode
+        assert planner_params(safety, ["m_safe_m=0.8", "k_rep=300"]).m_safe_m == 0.8
+    with pytest.raises(ConfigError, match="m_safe_m"):
+        planner_params("cbf", ["m_safe_m=wide"])
+    from swarm.runtime.evaluator import EvalOptions
+
+    assert EvalOptions(safety="cbf").planner_params == with_filter  # the evaluator plans as swarm up does
+    assert EvalOptions(safety="off").planner_params == PlannerParams()
 
 
 def test_world_params_reject_non_positive_values():

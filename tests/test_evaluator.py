@@ -8,7 +8,7 @@ import math
 import pytest
 
 from agents import core
-from agents.params import PlannerParams
+from agents.params import planner_params
 from swarm.cli import split_sets
 from swarm.core import scenario
 from swarm.core.config import WorldParams, apply_overrides
@@ -108,7 +108,7 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     assert res.returncode == (0 if summary["success"] else 2), res.stdout[-3000:]
     psets, wsets = split_sets(list(sets))  # as swarm up routes them
     ours = simulate(scenario.load("paper", n), EvalOptions(
-        planner=planner, safety=safety, planner_params=apply_overrides(PlannerParams(), psets),
+        planner=planner, safety=safety, planner_params=planner_params(safety, psets),
         world_params=apply_overrides(WorldParams(), wsets)))
     assert len(dist) == len(ours), f"distributed {len(dist)} rows, in-process {len(ours)}"
     worst, where = 0.0, None

@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.core import AgentCore
-from agents.params import PlannerParams
+from agents.params import planner_params
 from agents.planners import PLANNERS
 from swarm.core import codec, scenario
 from swarm.core.config import WorldParams
@@ -49,7 +49,7 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
     console = Console()
-    params = PlannerParams()
+    params = planner_params(safety)
     data = _frames(frames)
     core = AgentCore(0, planner, params, safety)
     dec, per, pla, step = [], [], [], []

@@ -13,8 +13,10 @@ across planners, safety modes and n (ALGORITHM.md's protocol).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import multiprocessing
 import os
+import re
 import statistics
 import sys
 import time
@@ -33,7 +35,7 @@ from rich.progress import (
 from rich.table import Table
 
 from agents.core import check_safety
-from agents.params import PlannerParams
+from agents.params import planner_params
 from agents.planners import PLANNERS
 from swarm.core import scenario as scenarios
 from swarm.core.config import WorldParams, apply_overrides
@@ -111,7 +113,7 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
 def run_task(task: Task) -> dict:
     """One run through the in-process evaluator; its record under RUN_FIELDS."""
     t0 = time.perf_counter()
-    pp = apply_overrides(PlannerParams(), task.planner_sets)
+    pp = planner_params(task.safety, task.planner_sets)
     wp = apply_overrides(WorldParams(), task.world_sets)
     sc = scenarios.load(task.scenario, task.n, task.seed)
     ev = evaluate(sc, EvalOptions(planner=task.planner, safety=task.safety, planner_params=pp, world_params=wp))
@@ -207,12 +209,90 @@ def _execute(tasks: list[Task], workers: int, dask_address: str | None, on_done)
     return [results[i] for i in range(len(tasks))]
 
 
+def pooled(runs: list[dict]) -> list[dict]:
+    """cell_summary per (planner, safety, n) over every scenario (scenario "all")."""
+    by: dict[tuple, list[dict]] = {}
+    for r in runs:
+        by.setdefault((r["planner"], r["safety"], r["n"]), []).append(r)
+    return [{**cell_summary(rs), "scenario": "all"} for rs in by.values()]
+
+
+def _all_arrived(r: dict) -> bool:
+    return len(r["arrived"]) == r["n"]
+
+
+def paired(runs: list[dict], a: tuple[str, str], b: tuple[str, str], n: int) -> dict:
+    """Method a = (planner, safety) against b on the layouts (scenario, seed) where both brought
+    every one of n UAVs to its slot: mean path per UAV and mean formation hold share of each."""
+    def by_layout(method):
+        return {(r["scenario"], r["seed"]): r for r in runs
+                if (r["planner"], r["safety"]) == method and r["n"] == n and _all_arrived(r)}
+    ra, rb = by_layout(a), by_layout(b)
+    both = sorted(set(ra) & set(rb))
+    out = {"a": list(a), "b": list(b), "n": n, "layouts": len(both), "path_per_uav_m": None,
+           "formation_hold_share": None}
+    if both:
+        pa = statistics.fmean(ra[k]["path_length_m"]["total"] / n for k in both)
+        pb = statistics.fmean(rb[k]["path_length_m"]["total"] / n for k in both)
+        out["path_per_uav_m"] = {"a": pa, "b": pb, "change": pa / pb - 1.0}
+        if n > 1:
+            out["formation_hold_share"] = {"a": statistics.fmean(ra[k]["formation_hold_share"] for k in both),
+                                           "b": statistics.fmean(rb[k]["formation_hold_share"] for k in both)}
+    return out
+
+
+PATH_TARGET = 0.05  # issue 9: O-APF with the filter flies within 5 % of ORCA's path per UAV
+
+
+def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
+            baseline: tuple[str, str] = ("orca", "off")) -> list[dict]:
+    """Issue 9's targets per n, of `method` against `baseline` on the same layouts: no run of
+    `method` with a collision, success at least the baseline's, path per UAV within PATH_TARGET,
+    formation hold share at least the baseline's (n > 1). Only layouts both methods ran count."""
+    rows = []
+    for n in sorted({r["n"] for r in runs}):
+        ma = {(r["scenario"], r["seed"]): r for r in runs if (r["planner"], r["safety"]) == method and r["n"] == n}
+        mb = {(r["scenario"], r["seed"]): r for r in runs if (r["planner"], r["safety"]) == baseline and r["n"] == n}
+        common = set(ma) & set(mb)
+        if not common:
+            continue
+        pair = paired([r for k, r in ma.items() if k in common] + [r for k, r in mb.items() if k in common],
+                      method, baseline, n)
+        collided = sum(bool(ma[k]["collisions"]["obstacle"] or ma[k]["collisions"]["uav"]) for k in common)
+        success = (sum(ma[k]["success"] for k in common), sum(mb[k]["success"] for k in common))
+        path, form = pair["path_per_uav_m"], pair["formation_hold_share"]
+        rows.append({
+            "n": n, "layouts": len(common), "collision_runs": collided, "success": list(success),
+            "paired_layouts": pair["layouts"], "path_per_uav_m": path, "formation_hold_share": form,
+            "holds": {"no_collision": collided == 0, "success": success[0] >= success[1],
+                      "path": path is not None and path["change"] <= PATH_TARGET,
+                      "formation": None if form is None else form["a"] >= form["b"]}})
+    return rows
+
+
+def print_targets(console: Console, rows: list[dict], method: str, baseline: str) -> None:
+    if not rows:
+        return
+    t = Table(title=f"issue 9 targets: {method} against {baseline} on the same layouts")
+    for col in ("n", "layouts", "collision runs", "success", "paired", "path/UAV [m]", "formation", "holds"):
+        t.add_column(col, justify="right" if col != "holds" else "left")
+    for r in rows:
+        p, f = r["path_per_uav_m"], r["formation_hold_share"]
+        held = ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in r["holds"].items() if v is not None)
+        t.add_row(str(r["n"]), str(r["layouts"]), str(r["collision_runs"]), f"{r['success'][0]} vs {r['success'][1]}",
+                  str(r["paired_layouts"]),
+                  "-" if p is None else f"{p['a']:.2f} vs {p['b']:.2f} ({100 * p['change']:+.2f} %)",
+                  "-" if f is None else f"{f['a']:.3f} vs {f['b']:.3f}", held)
+    console.print(t)
+
+
 def _fmt(v: float | None, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
-def print_cells(console: Console, cs: list[dict]) -> None:
-    t = Table(title="swarm bench mc: per cell (runs with the same seed share a layout)")
+def print_cells(console: Console, cs: list[dict],
+                title: str = "swarm bench mc: per cell (runs with the same seed share a layout)") -> None:
+    t = Table(title=title)
     for col in ("planner", "safety", "n", "scenario", "success", "collision runs (obs/uav)",
                 "sep med/min [m]", "clear med/min [m]", "path/UAV [m]", "turns/UAV", "formation",
                 "interventions", "infeasible"):
@@ -246,6 +326,7 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
         runs = _execute(tasks, workers, dask_address, lambda rec: progress.advance(bar))
     cs = cells(runs, tasks)
     print_cells(console, cs)
+    print_targets(console, targets(runs), "oapf/cbf", "orca/off")
     out = {"grid": {"planners": planners, "safety": safety, "n": ns, "scenarios": scenario_refs,
                     "seeds": [seeds.start, seeds.stop], "planner_sets": list(planner_sets),
                     "world_sets": list(world_sets), "workers": None if dask_address else workers,
@@ -254,10 +335,83 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
     if json_path is not None:
         write_json(json_path, out)
     if plots_dir is not None:
-        from tools.plots import plot_mc_counts, plot_mc_separation
-
-        plots_dir.mkdir(parents=True, exist_ok=True)
-        for p in (plot_mc_counts(cs, plots_dir / "mc_success_collisions.png"),
-                  plot_mc_separation(runs, plots_dir / "mc_min_separation.png")):
-            console.print(f"wrote {p}")
+        write_plots(console, cs, runs, plots_dir)
     return out
+
+
+def write_plots(console: Console, cs: list[dict], runs: list[dict], plots_dir: Path) -> None:
+    from tools.plots import plot_mc_counts, plot_mc_separation
+
+    plots_dir.mkdir(parents=True, exist_ok=True)
+    for p in (plot_mc_counts(cs, plots_dir / "mc_success_collisions.png"),
+              plot_mc_separation(runs, plots_dir / "mc_min_separation.png")):
+        console.print(f"wrote {p}")
+
+
+def _run_key(r: dict) -> tuple:
+    return (r["planner"], r["safety"], r["n"], r["scenario"], r["seed"])
+
+
+def load_runs(paths: list[Path]) -> list[dict]:
+    """The runs of several `swarm bench mc --json` files, for one report. Refused: a file that
+    is not such a file, files run with different --set values, and a run that two files hold."""
+    runs: list[dict] = []
+    sets: tuple | None = None
+    seen: dict[tuple, Path] = {}
+    for path in paths:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            grid_sets = (tuple(data["grid"]["planner_sets"]), tuple(data["grid"]["world_sets"]))
+            file_runs = data["runs"]
+            keys = [_run_key(r) for r in file_runs]
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read it ({exc.strerror})") from None
+        except (ValueError, KeyError, TypeError):
+            raise ConfigError(f"{path} is not a `swarm bench mc --json` file; give the files that command wrote") from None
+        if sets is not None and grid_sets != sets:
+            raise ConfigError(f"{path} was run with --set {' '.join(grid_sets[0] + grid_sets[1]) or '(none)'}, "
+                              f"the files before it with {' '.join(sets[0] + sets[1]) or '(none)'}; "
+                              "report runs of one parameter set at a time")
+        sets = grid_sets
+        for key, r in zip(keys, file_runs):
+            if key in seen:
+                raise ConfigError(f"{path} and {seen[key]} both hold the run {key}; give each run once")
+            seen[key] = path
+            runs.append(r)
+    return runs
+
+
+def report(paths: list[Path], json_path: Path | None = None, plots_dir: Path | None = None,
+           console: Console | None = None) -> dict:
+    """`swarm bench mc-report`: the tables, targets and plots of `bench mc` over merged files."""
+    console = console or Console(width=None if sys.stdout.isatty() else 200)
+    runs = load_runs(paths)
+    runs.sort(key=lambda r: (r["planner"], r["safety"], r["n"], _natural(r["scenario"]), r["seed"]))
+    cs = [cell_summary(rs) for rs in _group(runs, CELL_KEYS)]
+    pool = pooled(runs)
+    console.print(f"swarm bench mc-report: {len(runs)} runs from {len(paths)} files")
+    print_cells(console, cs)
+    print_cells(console, pool, "swarm bench mc-report: pooled over the scenarios")
+    tg = {f"{a[0]}/{a[1]} vs {b[0]}/{b[1]}": targets(runs, a, b)
+          for a, b in ((("oapf", "cbf"), ("orca", "off")), (("oapf", "cbf"), ("orca", "cbf")))}
+    for name, rows in tg.items():
+        method, baseline = name.split(" vs ")
+        print_targets(console, rows, method, baseline)
+    out = {"files": [str(p) for p in paths], "runs": runs, "cells": cs, "pooled": pool, "targets": tg}
+    if json_path is not None:
+        write_json(json_path, out)
+    if plots_dir is not None:
+        write_plots(console, cs, runs, plots_dir)
+    return out
+
+
+def _natural(text: str) -> tuple:
+    """random-4 before random-10."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text))
+
+
+def _group(runs: list[dict], keys: tuple[str, ...]) -> list[list[dict]]:
+    by: dict[tuple, list[dict]] = {}
+    for r in runs:
+        by.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return list(by.values())

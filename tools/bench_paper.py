@@ -71,7 +71,7 @@ Tick = Callable[[int, int], None]  # (ticks done, tick limit)
 
 
 def run_in_process(method: str, n: int, on_tick: Tick, safety: str = "off") -> list[TickRow]:
-    return simulate(scenarios.load(SCENARIO, n), EvalOptions(planner=method, safety=safety), progress=on_tick)
+    return simulate(scenarios.load(SCENARIO, n), EvalOptions(planner=method, safety=safety, planner_params=PlannerParams()), progress=on_tick)
 
 
 def _free_endpoint() -> str:
@@ -86,7 +86,8 @@ def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
     limit = max_ticks_for(sc, WorldParams())
     args = [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done",
             "--planner", method, "--safety", safety, "--scenario", SCENARIO, "--run-dir", str(run_dir),
-            "--listen", _free_endpoint(), "--timeout", str(timeout_s)]
+            "--listen", _free_endpoint(), "--timeout", str(timeout_s),
+            "--set", f"m_safe_m={PlannerParams().m_safe_m}"]  # the paper's margin, also under the filter
     log_path = run_dir.parent / f"{run_dir.name}.log"
     run_dir.mkdir(parents=True, exist_ok=True)
     ticks_file = run_dir / "ticks.jsonl"

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
-from agents.params import PlannerParams
+from agents.params import PlannerParams, planner_params
 from swarm.analysis import metrics
 from swarm.core import vehicle
 from swarm.core.config import WorldParams
@@ -48,11 +48,15 @@ ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 class EvalOptions:
     planner: str = "oapf"
     safety: str = "off"  # agents.safety SAFETY_MODES: the filter after the planner
-    planner_params: PlannerParams = field(default_factory=PlannerParams)
+    planner_params: PlannerParams | None = None  # None: agents.params.planner_params(safety), as swarm up
     world_params: WorldParams = field(default_factory=WorldParams)
     until_done: bool = True
     max_ticks: int | None = None  # None: ceil(time_limit_factor * nominal time / dt)
     run: str = "eval"  # run id stamped into the message headers
+
+    def __post_init__(self) -> None:
+        if self.planner_params is None:
+            object.__setattr__(self, "planner_params", planner_params(self.safety))
 
 
 @dataclass(frozen=True)

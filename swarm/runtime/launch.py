@@ -18,12 +18,12 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from agents.params import PlannerParams
+from agents.params import planner_params
 from swarm.analysis import summary
 from swarm.core import keys, security
 from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.core.clock import Clock, WallClock
-from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.config import WorldParams
 from swarm.core.errors import RecordError
 from swarm.core.messages import Status, Tick
 from swarm.core.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
@@ -237,7 +237,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
             "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
             "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
             "world_params": dataclasses.asdict(o.world_params),
-            "planner_params": dataclasses.asdict(apply_overrides(PlannerParams(), o.planner_sets)),
+            "planner_params": dataclasses.asdict(planner_params(o.safety, o.planner_sets)),
         }
         write_json(run_dir / META_FILE, meta)
         sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
@@ -430,7 +430,7 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
                   failure: str | None = None, rejected: dict[str, int] | None = None) -> dict:
     """summary.json of a `swarm up` run: formation figures use the run's own --set values;
     `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
-    pp = apply_overrides(PlannerParams(), o.planner_sets)
+    pp = planner_params(o.safety, o.planner_sets)
     head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.safety,
             "clock": o.clock, "n": o.n, "seed": o.seed}
     s = summary.build(run_dir, o.scenario, o.world_params.dt_s, head, d_m=pp.d_m,
