@@ -171,7 +171,7 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
         for u in r.uav:
             assert u.cmd != (2.0, 2.0) or u.id != 0
     # lockstep stays exact under the flood: the record is the untouched run's to the last bit
-    untouched = simulate(scenario.load("paper", 3), EvalOptions(planner="oapf"))
+    untouched = simulate(scenario.load("paper", 3), EvalOptions(planner="oapf", safety="cbf"))
     assert [[u.pos for u in r.uav] for r in read_ticks(d)] == [[u.pos for u in r.uav] for r in untouched]
     # logged once per key and reason, not per sample
     log = (d / "logs" / "world.log").read_text()
