@@ -9,7 +9,7 @@ def test_bench_agent_writes_its_split(procs, tmp_path):
     out = procs.run("bench", "agent", "--frames", "30", "--json", str(tmp_path / "a.json"), timeout=120)
     assert out.returncode == 0, out.stdout
     r = json.loads((tmp_path / "a.json").read_text())
-    for key in ("step_ms", "decode_ms", "perception_ms", "planning_ms"):
+    for key in ("step_ms", "decode_ms", "perception_ms", "planning_ms", "step_cpu_ms"):
         assert r[key]["n"] == 30 and 0 < r[key]["p50"] <= r[key]["p99"]
     assert r["obstacles_in_memory_at_end"] >= 1  # the frames do show the paper's cylinders
 

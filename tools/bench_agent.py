@@ -2,7 +2,9 @@
 camera and state messages, perception (with memory merge) and planning.
 
 Frames are real PyBullet renders of the paper scenario along the lead UAV's straight line, so
-obstacles enter and leave the view as they do in flight.
+obstacles enter and leave the view as they do in flight. Beside the wall-clock split, the whole
+step's CPU time of this thread (time.thread_time): on a shared machine the wall-clock p99 is
+mostly time spent waiting for a core, which the CPU time leaves out.
 """
 
 from __future__ import annotations
@@ -52,8 +54,9 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
     params = planner_params(safety)
     data = _frames(frames)
     core = AgentCore(0, planner, params, safety)
-    dec, per, pla, step = [], [], [], []
+    dec, per, pla, step, cpu = [], [], [], [], []
     for state_b, cam_b in data:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         state = codec.decode(state_b, UavState)
         cam = codec.decode(cam_b, Camera)
@@ -62,19 +65,21 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
         t2 = time.perf_counter()
         core.plan(state, {})  # planner, then the safety filter when it is on
         t3 = time.perf_counter()
+        cpu.append((time.thread_time() - c0) * 1e3)
         dec.append((t1 - t0) * 1e3)
         per.append((t2 - t1) * 1e3)
         pla.append((t3 - t2) * 1e3)
         step.append((t3 - t0) * 1e3)
     r = {"planner": planner, "safety": safety, "frames": frames, "step_ms": stats(step), "decode_ms": stats(dec),
          "perception_ms": stats(per), "planning_ms": stats(pla),
-         "obstacles_in_memory_at_end": len(core.memory)}
+         "step_cpu_ms": stats(cpu), "obstacles_in_memory_at_end": len(core.memory)}
     t = Table(title=f"swarm bench agent: {planner}, safety {safety}, 128 x 128, {frames} real frames")
     t.add_column("part")
     t.add_column("p50 [ms]", justify="right")
     t.add_column("p99 [ms]", justify="right")
     for label, key in (("decode state + camera", "decode_ms"), ("perception + memory", "perception_ms"),
-                       ("planning + safety filter" if safety != "off" else "planning", "planning_ms"), ("whole step", "step_ms")):
+                       ("planning + safety filter" if safety != "off" else "planning", "planning_ms"), ("whole step", "step_ms"),
+                       ("whole step, this thread's CPU time (no waiting for a core)", "step_cpu_ms")):
         t.add_row(label, f"{r[key]['p50']:.3f}", f"{r[key]['p99']:.3f}")
     console.print(t)
     console.print(f"target: perception + planning p50 < 1 ms, p99 < 3 ms; "
