@@ -585,11 +585,12 @@ def bench_mc_report(
     files: Annotated[list[Path], typer.Argument(help="JSON files written by swarm bench mc --json")],
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+    markdown: Annotated[Path | None, typer.Option(help="write the tables as Markdown to this file")] = None,
 ) -> None:
     """The tables, issue 9's targets and the plots of several bench mc runs merged (a grid run in parts)."""
     from tools.bench_mc import report
 
-    report(list(files), json_path=json_, plots_dir=plots)
+    report(list(files), json_path=json_, plots_dir=plots, markdown_path=markdown)
 
 
 def main(argv: list[str] | None = None) -> None:

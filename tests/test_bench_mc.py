@@ -108,7 +108,8 @@ def test_targets_compare_the_same_layouts_and_name_each_miss():
     runs[0] = _rec("oapf", "cbf", 3, 0, path=47.0, form=0.4, uav_hits=1, success=False)
     (row,) = bench_mc.targets(runs)
     assert row["success"] == [1, 1]  # a tie holds: at least ORCA's
-    assert row["holds"] == {"no_collision": False, "success": True, "path": False, "formation": None}
+    assert row["paired_layouts"] == 0  # nothing left to compare path and formation on
+    assert row["holds"] == {"no_collision": False, "success": True, "path": None, "formation": None}
     (single,) = bench_mc.targets([_rec("oapf", "cbf", 1, 0), _rec("orca", "off", 1, 0)])
     assert single["holds"]["formation"] is None  # one UAV has no formation
 
@@ -119,13 +120,17 @@ def test_mc_report_merges_parts_of_a_grid_and_refuses_what_cannot_be_merged(proc
     b = bench_mc.run(["orca"], ["off"], [1], ["random-4"], range(0, 2), workers=1, world_sets=SHORT,
                      json_path=tmp_path / "b.json")
     out = procs.run("bench", "mc-report", str(tmp_path / "a.json"), str(tmp_path / "b.json"),
-                    "--json", str(tmp_path / "r.json"), "--plots", str(tmp_path / "plots"), timeout=120)
+                    "--json", str(tmp_path / "r.json"), "--plots", str(tmp_path / "plots"),
+                    "--markdown", str(tmp_path / "r.md"), timeout=120)
     assert out.returncode == 0, out.stdout[-3000:]
     r = json.loads((tmp_path / "r.json").read_text())
     assert len(r["runs"]) == 4 and {c["planner"] for c in r["cells"]} == {"oapf", "orca"}
     assert {(c["planner"], c["scenario"], c["runs"]) for c in r["pooled"]} == {("oapf", "all", 2), ("orca", "all", 2)}
     (row,) = r["targets"]["oapf/cbf vs orca/off"]
     assert row["layouts"] == 2 and row["success"] == [a["cells"][0]["success"], b["cells"][0]["success"]]
+    md = (tmp_path / "r.md").read_text()
+    assert "| oapf | cbf | 1 | all | 2 |" in md and "| orca | off | 1 | random-4 | 2 |" in md
+    assert "Targets, oapf/cbf vs orca/off" in md and "| 1 | 2 | " in md
     assert "issue 9 targets" in out.stdout and (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
     # the same run twice, other --set values, and a file that is no bench mc output: one line each
     (tmp_path / "junk.json").write_text("[1, 2]")

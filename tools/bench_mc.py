@@ -248,7 +248,8 @@ def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
             baseline: tuple[str, str] = ("orca", "off")) -> list[dict]:
     """Issue 9's targets per n, of `method` against `baseline` on the same layouts: no run of
     `method` with a collision, success at least the baseline's, path per UAV within PATH_TARGET,
-    formation hold share at least the baseline's (n > 1). Only layouts both methods ran count."""
+    formation hold share at least the baseline's (n > 1). Only layouts both methods ran count;
+    a target that no layout can judge (no paired layout, or one UAV's formation) is None."""
     rows = []
     for n in sorted({r["n"] for r in runs}):
         ma = {(r["scenario"], r["seed"]): r for r in runs if (r["planner"], r["safety"]) == method and r["n"] == n}
@@ -265,7 +266,7 @@ def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
             "n": n, "layouts": len(common), "collision_runs": collided, "success": list(success),
             "paired_layouts": pair["layouts"], "path_per_uav_m": path, "formation_hold_share": form,
             "holds": {"no_collision": collided == 0, "success": success[0] >= success[1],
-                      "path": path is not None and path["change"] <= PATH_TARGET,
+                      "path": None if path is None else path["change"] <= PATH_TARGET,
                       "formation": None if form is None else form["a"] >= form["b"]}})
     return rows
 
@@ -382,7 +383,7 @@ def load_runs(paths: list[Path]) -> list[dict]:
 
 
 def report(paths: list[Path], json_path: Path | None = None, plots_dir: Path | None = None,
-           console: Console | None = None) -> dict:
+           markdown_path: Path | None = None, console: Console | None = None) -> dict:
     """`swarm bench mc-report`: the tables, targets and plots of `bench mc` over merged files."""
     console = console or Console(width=None if sys.stdout.isatty() else 200)
     runs = load_runs(paths)
@@ -400,9 +401,46 @@ def report(paths: list[Path], json_path: Path | None = None, plots_dir: Path | N
     out = {"files": [str(p) for p in paths], "runs": runs, "cells": cs, "pooled": pool, "targets": tg}
     if json_path is not None:
         write_json(json_path, out)
+    if markdown_path is not None:
+        markdown_path.write_text(markdown(out), encoding="utf-8")
+        console.print(f"wrote {markdown_path}")
     if plots_dir is not None:
         write_plots(console, cs, runs, plots_dir)
     return out
+
+
+def markdown(rep: dict) -> str:
+    """The report's tables as Markdown (for docs/safety.md): pooled cells, every cell, targets."""
+    head = ("| planner | safety | n | scenario | runs | success | runs with a collision (obstacle / UAV) "
+            "| min separation median / min [m] | min clearance median / min [m] | path per UAV [m] "
+            "| heading changes per UAV | formation hold share | interventions (ticks) | infeasible (ticks, runs) |")
+    rule = "|" + "---|" * head.count(" | ") + "---|"
+
+    def cell_rows(cs: list[dict]) -> list[str]:
+        return [f"| {c['planner']} | {c['safety']} | {c['n']} | {c['scenario']} | {c['runs']} | {c['success']} "
+                f"| {c['collision_runs']} ({c['obstacle_collision_runs']} / {c['uav_collision_runs']}) "
+                f"| {_fmt(c['min_separation_m']['median'], '.2f')} / {_fmt(c['min_separation_m']['min'], '.3f')} "
+                f"| {_fmt(c['min_clearance_m']['median'], '.2f')} / {_fmt(c['min_clearance_m']['min'], '.3f')} "
+                f"| {_fmt(c['path_per_uav_m']['mean'], '.2f')} | {_fmt(c['heading_changes_per_uav']['mean'], '.1f')} "
+                f"| {_fmt(c['formation_hold_share']['mean'], '.3f')} | {c['filter_interventions']['total']} "
+                f"| {c['filter_infeasible']['total']} ({c['filter_infeasible']['runs']}) |" for c in cs]
+    out = ["Pooled over the scenarios:", "", head, rule, *cell_rows(rep["pooled"]), "",
+           "Per cell:", "", head, rule, *cell_rows(rep["cells"])]
+    for name, rows in rep["targets"].items():
+        if not rows:
+            continue
+        out += ["", f"Targets, {name} (the same layouts; path and formation paired over the layouts where "
+                "both brought every UAV to its slot):", "",
+                "| n | layouts | collision runs | success | paired layouts | path per UAV [m] | formation hold share | holds |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            p, f = r["path_per_uav_m"], r["formation_hold_share"]
+            path = "-" if p is None else f"{p['a']:.2f} vs {p['b']:.2f} ({100 * p['change']:+.2f} %)"
+            form = "-" if f is None else f"{f['a']:.3f} vs {f['b']:.3f}"
+            held = ", ".join(f"{k} {'yes' if v else '**no**'}" for k, v in r["holds"].items() if v is not None)
+            out.append(f"| {r['n']} | {r['layouts']} | {r['collision_runs']} | {r['success'][0]} vs {r['success'][1]} "
+                       f"| {r['paired_layouts']} | {path} | {form} | {held} |")
+    return "\n".join(out) + "\n"
 
 
 def _natural(text: str) -> tuple:
