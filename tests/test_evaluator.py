@@ -79,6 +79,15 @@ def test_the_tick_limit_ends_a_run_that_never_arrives():
     assert max_ticks_for(sc, WorldParams()) == math.ceil(3.0 * 45.0 / 2.0 / 0.1)
 
 
+def test_the_filters_narrower_sub_goal_margin_changes_the_flight():
+    """What the bit-exact cbf run below relies on: an agent that planned with the paper's margin
+    under the filter would fly another path on the paper scenario."""
+    sc = scenario.load("paper", 3)
+    narrow = simulate(sc, EvalOptions(planner="oapf", safety="cbf", max_ticks=120))
+    paper = simulate(sc, EvalOptions(planner="oapf", safety="cbf", planner_params=planner_params("off"), max_ticks=120))
+    assert [[u.pos for u in r.uav] for r in narrow] != [[u.pos for u in r.uav] for r in paper]
+
+
 def test_in_process_runs_are_deterministic():
     sc = scenario.load("paper", 3)
     a = simulate(sc, EvalOptions(planner="oapf", max_ticks=40))
@@ -124,3 +133,5 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
                            f"(tick, uav, distributed, in-process): {first_cmd}")
     assert [[u.mode for u in r.uav] for r in dist] == [[u.mode for u in r.uav] for r in ours]
     assert [[u.filter for u in r.uav] for r in dist] == [[u.filter for u in r.uav] for r in ours]
+    meta = json.loads((run_dir / "meta.json").read_text())  # the parameters the agents were given
+    assert meta["planner_params"]["m_safe_m"] == planner_params(safety, psets).m_safe_m
