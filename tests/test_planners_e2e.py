@@ -52,14 +52,16 @@ def test_baseline_planners_reach_their_slots_without_collision(swarm, planner):
     assert len(run.ticks()) == s["ticks"] > 0
 
 
-def test_set_k_rep_reaches_the_agents(swarm):
+def test_set_m_safe_reaches_the_agents(swarm):
+    """With the filter on (the default) the sub-goal margin is 0.3 m; --set m_safe_m=1.5 gives the
+    agents the paper's back. (k_rep, once used here, barely changes this flight at 0.3 m.)"""
     paths = {}
-    for name, sets in (("default", {}), ("k_rep_300", {"k_rep": 300})):
+    for name, sets in (("default", {}), ("m_safe_1.5", {"m_safe_m": 1.5})):
         run = swarm(n=1, planner="oapf", scenario="paper", set=sets)
         s = run.wait_done(timeout=RUN_TIMEOUT_S)
         assert s["success"] is True, (name, s["reason"])
         paths[name] = [r.uav[0].pos for r in run.ticks()]
-    a, b = paths["default"], paths["k_rep_300"]
-    # identical until the obstacle is seen, then a weaker repulsion bends the path less
+    a, b = paths["default"], paths["m_safe_1.5"]
+    # identical until the obstacle is seen, then the wider margin puts the sub-goal further out
     gap = max(math.dist(pa, pb) for pa, pb in zip(a, b))
-    assert gap > 0.05, f"--set k_rep=300 left the trajectory unchanged (max gap {gap} m)"
+    assert gap > 0.05, f"--set m_safe_m=1.5 left the trajectory unchanged (max gap {gap} m)"
