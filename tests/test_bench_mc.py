@@ -134,8 +134,12 @@ def test_mc_report_merges_parts_of_a_grid_and_refuses_what_cannot_be_merged(proc
     assert "issue 9 targets" in out.stdout and (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
     # the same run twice, other --set values, and a file that is no bench mc output: one line each
     (tmp_path / "junk.json").write_text("[1, 2]")
+    cut = json.loads((tmp_path / "a.json").read_text())
+    del cut["runs"][0]["collisions"]
+    (tmp_path / "cut.json").write_text(json.dumps(cut))
     for files, needle in (([tmp_path / "a.json", tmp_path / "a.json"], "both hold the run"),
                           ([tmp_path / "junk.json"], "is not a `swarm bench mc --json` file"),
+                          ([tmp_path / "cut.json"], "is not a `swarm bench mc --json` file"),
                           ([tmp_path / "missing.json"], "cannot read it")):
         out = procs.run("bench", "mc-report", *map(str, files), timeout=60)
         assert out.returncode == 1 and needle in out.stdout and "Traceback" not in out.stdout, out.stdout

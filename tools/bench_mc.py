@@ -211,10 +211,7 @@ def _execute(tasks: list[Task], workers: int, dask_address: str | None, on_done)
 
 def pooled(runs: list[dict]) -> list[dict]:
     """cell_summary per (planner, safety, n) over every scenario (scenario "all")."""
-    by: dict[tuple, list[dict]] = {}
-    for r in runs:
-        by.setdefault((r["planner"], r["safety"], r["n"]), []).append(r)
-    return [{**cell_summary(rs), "scenario": "all"} for rs in by.values()]
+    return [{**cell_summary(rs), "scenario": "all"} for rs in _group(runs, ("planner", "safety", "n"))]
 
 
 def _all_arrived(r: dict) -> bool:
@@ -257,8 +254,7 @@ def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
         common = set(ma) & set(mb)
         if not common:
             continue
-        pair = paired([r for k, r in ma.items() if k in common] + [r for k, r in mb.items() if k in common],
-                      method, baseline, n)
+        pair = paired(runs, method, baseline, n)  # its layouts are within `common`
         collided = sum(bool(ma[k]["collisions"]["obstacle"] or ma[k]["collisions"]["uav"]) for k in common)
         success = (sum(ma[k]["success"] for k in common), sum(mb[k]["success"] for k in common))
         path, form = pair["path_per_uav_m"], pair["formation_hold_share"]
@@ -271,6 +267,15 @@ def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
     return rows
 
 
+def _target_texts(r: dict, no: str) -> tuple[str, str, str]:
+    """(path, formation, holds) of one targets() row as text; `no` is how a miss is written."""
+    p, f = r["path_per_uav_m"], r["formation_hold_share"]
+    path = "-" if p is None else f"{p['a']:.2f} vs {p['b']:.2f} ({100 * p['change']:+.2f} %)"
+    form = "-" if f is None else f"{f['a']:.3f} vs {f['b']:.3f}"
+    held = ", ".join(f"{k} {'yes' if v else no}" for k, v in r["holds"].items() if v is not None)
+    return path, form, held
+
+
 def print_targets(console: Console, rows: list[dict], method: str, baseline: str) -> None:
     if not rows:
         return
@@ -278,12 +283,8 @@ def print_targets(console: Console, rows: list[dict], method: str, baseline: str
     for col in ("n", "layouts", "collision runs", "success", "paired", "path/UAV [m]", "formation", "holds"):
         t.add_column(col, justify="right" if col != "holds" else "left")
     for r in rows:
-        p, f = r["path_per_uav_m"], r["formation_hold_share"]
-        held = ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in r["holds"].items() if v is not None)
         t.add_row(str(r["n"]), str(r["layouts"]), str(r["collision_runs"]), f"{r['success'][0]} vs {r['success'][1]}",
-                  str(r["paired_layouts"]),
-                  "-" if p is None else f"{p['a']:.2f} vs {p['b']:.2f} ({100 * p['change']:+.2f} %)",
-                  "-" if f is None else f"{f['a']:.3f} vs {f['b']:.3f}", held)
+                  str(r["paired_layouts"]), *_target_texts(r, "NO"))
     console.print(t)
 
 
@@ -365,6 +366,8 @@ def load_runs(paths: list[Path]) -> list[dict]:
             grid_sets = (tuple(data["grid"]["planner_sets"]), tuple(data["grid"]["world_sets"]))
             file_runs = data["runs"]
             keys = [_run_key(r) for r in file_runs]
+            if any(set(RUN_FIELDS) - set(r) for r in file_runs):
+                raise KeyError("a run lacks a field")
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read it ({exc.strerror})") from None
         except (ValueError, KeyError, TypeError):
@@ -434,10 +437,7 @@ def markdown(rep: dict) -> str:
                 "| n | layouts | collision runs | success | paired layouts | path per UAV [m] | formation hold share | holds |",
                 "|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            p, f = r["path_per_uav_m"], r["formation_hold_share"]
-            path = "-" if p is None else f"{p['a']:.2f} vs {p['b']:.2f} ({100 * p['change']:+.2f} %)"
-            form = "-" if f is None else f"{f['a']:.3f} vs {f['b']:.3f}"
-            held = ", ".join(f"{k} {'yes' if v else '**no**'}" for k, v in r["holds"].items() if v is not None)
+            path, form, held = _target_texts(r, "**no**")
             out.append(f"| {r['n']} | {r['layouts']} | {r['collision_runs']} | {r['success'][0]} vs {r['success'][1]} "
                        f"| {r['paired_layouts']} | {path} | {form} | {held} |")
     return "\n".join(out) + "\n"
