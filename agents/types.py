@@ -28,7 +28,9 @@ class Neighbour:
 @dataclass(frozen=True)
 class MemObstacle:
     """A remembered obstacle: footprint centre and circumradius on the flight plane, and the
-    horizontal bounding box of what was seen, all in the world frame [m]."""
+    horizontal bounding box of what was seen, all in the world frame [m]. `hull_xy`, where
+    perception found flat faces (a box), is the footprint as a convex polygon, (K, 2) vertices
+    counter-clockwise [m]; None for a round footprint (the circle is then the footprint)."""
 
     key: int  # stable identity within one agent's memory
     centre_xy: np.ndarray
@@ -39,3 +41,4 @@ class MemObstacle:
     # grade 0 bounding-box fallback, 1 circle fit to a view cut by the image side, 2 circle fit
     estimate_grade: int = 0
     estimate_px: int = 0  # pixels of the observation that gave the footprint
+    hull_xy: np.ndarray | None = None
