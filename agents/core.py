@@ -15,10 +15,12 @@ from agents.neighbours import heard_radius_m
 from agents.params import PlannerParams
 from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, PlannerState, PlanOutput
-from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED, SAFETY_MODES, cbf_filter
+from agents.safety import SAFETY_MODES, cbf_filter
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.errors import ConfigError
 from swarm.core.messages import (
+    FILTER_INFEASIBLE,
+    FILTER_INTERVENED,
     MAX_UAVS,
     SEG_OBSTACLE_BASE,
     Camera,
@@ -57,7 +59,7 @@ def neighbour_reach_m(p: PlannerParams) -> float:
 class StepResult:
     vel_cmd_xy: tuple[float, float]  # the command sent, after the safety filter [m/s]
     plan: PlanOutput  # plan.vel_cmd_xy: the planner's command before the filter
-    filter_flags: int = 0  # agents.safety FLAG_* bits
+    filter_flags: int = 0  # swarm.core.messages FILTER_* bits
 
 
 def check_safety(safety: str) -> str:
@@ -83,10 +85,13 @@ class AgentCore:
         self._steps = 0
         self.pstate = PlannerState()
         self._prev_xy: tuple[float, float] | None = None
+        self._best_goal_m = math.inf  # nearest the UAV has come to its target (jam_bias) [m]
+        self._stuck_ticks = 0  # steps since it last came jam_progress_m nearer than that
+        self._bias_left = 0  # steps the right-hand bias still holds
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
 
     STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
-                    "_steps", "pstate", "_prev_xy")  # what changes from tick to tick
+                    "_steps", "pstate", "_prev_xy", "_best_goal_m", "_stuck_ticks", "_bias_left")  # what changes from tick to tick
 
     def state(self) -> dict[str, object]:
         """What this core carries from one tick to the next (agents/checkpoint.py saves it)."""
@@ -150,10 +155,29 @@ class AgentCore:
         cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
         if self.safety == "off":
             return StepResult(cmd, out)
-        res = cbf_filter(own.pos_xy, own.vel_xy, np.array(cmd), predicted, memory, self.p)
-        self.filter_interventions += bool(res.flags & FLAG_INTERVENED)
-        self.filter_infeasible += bool(res.flags & FLAG_INFEASIBLE)
+        v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
+        res = cbf_filter(own.pos_xy, own.vel_xy, v_nom, predicted, memory, self.p)
+        self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
+        self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)
+
+    def _jammed(self, own: Own) -> bool:
+        """True while the right-hand bias holds. It starts once the UAV has not come
+        jam_progress_m nearer its target for jam_ticks steps (stopped, or rocking to and fro)
+        with the target farther than jam_goal_m, and holds for jam_hold_ticks steps."""
+        goal_m = math.dist(own.pos_xy, own.target_xy)
+        if goal_m < self._best_goal_m - self.p.jam_progress_m:
+            self._best_goal_m, self._stuck_ticks = goal_m, 0
+        else:
+            self._stuck_ticks += 1
+        far = goal_m > self.p.jam_goal_m
+        if far and self._stuck_ticks >= self.p.jam_ticks:
+            self._best_goal_m, self._stuck_ticks, self._bias_left = goal_m, 0, self.p.jam_hold_ticks
+        if far and self._bias_left > 0:
+            self._bias_left -= 1
+            return True
+        self._bias_left = 0
+        return False
 
     def debug(self, hdr: Header, res: StepResult) -> Debug:
         out = res.plan
@@ -165,6 +189,18 @@ class AgentCore:
                      res.vel_cmd_xy, None if sub is None else _vec(sub),
                      float(min(1.0, max(risks, default=0.0))), tuple(out.neighbours), obstacles,
                      self.safety, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
+
+
+def jam_bias(v_nom: np.ndarray, jammed: bool, params: PlannerParams) -> np.ndarray:
+    """The planner's command turned jam_turn_deg to the right (clockwise) while `jammed`, else
+    as it is. Barrier certificates and potential fields stall under exact symmetry (two UAVs
+    head-on each brake to a stop); every UAV turning the same way makes them pass on the same
+    side, and the filter still keeps every barrier on the turned command."""
+    if not jammed:
+        return v_nom
+    a = -math.radians(params.jam_turn_deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([c * v_nom[0] - s * v_nom[1], s * v_nom[0] + c * v_nom[1]])
 
 
 def _vec(v) -> tuple[float, float]:

@@ -57,6 +57,11 @@ class PlannerParams(VehicleParams):
     cbf_margin_obs_m: float = 0.1  # filter: keep r_uav + this from an obstacle footprint [m]
     cbf_gain: float = 0.5  # filter: discrete barrier gain inside a margin, h(k+1) >= (1 - gain) h(k) [1]
     cbf_brake_share: float = 0.8  # filter: share of a_max a barrier's braking curve plans with [1]
+    jam_progress_m: float = 0.5  # filter: coming this much nearer the target resets the jam count [m]
+    jam_ticks: int = 30  # filter: this many steps without that progress, target far, start the bias [ticks]
+    jam_goal_m: float = 1.0  # filter: the target counts as far beyond this [m]
+    jam_turn_deg: float = 30.0  # filter: the jammed command is turned this far to the right [deg]
+    jam_hold_ticks: int = 20  # filter: the bias holds this long once started [ticks]
     orca_horizon_s: float = 3.0  # ORCA time horizon against other UAVs [s]
     orca_horizon_obst_s: float = 2.0  # ORCA time horizon against obstacles [s]
     orca_max_neighbours: int = 10  # ORCA neighbours considered
@@ -65,7 +70,7 @@ class PlannerParams(VehicleParams):
         super().__post_init__()
         for name in ("r_comm_m", "d_m", "d_o_m", "tau_s", "k_nn",
                      "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
-                     "e_cap", "cbf_gain", "orca_horizon_s", "orca_horizon_obst_s",
+                     "e_cap", "cbf_gain", "jam_progress_m", "jam_ticks", "jam_goal_m", "jam_hold_ticks", "orca_horizon_s", "orca_horizon_obst_s",
                      "orca_max_neighbours"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner parameter {name}={getattr(self, name)!r} must be > 0")

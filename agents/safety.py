@@ -1,19 +1,23 @@
 """The safety filter: a stage after any planner (perceive -> plan -> filter -> command).
 
 Pure: it sees only what the agent knows (its own state, the neighbours it heard, its obstacle
-memory) and returns the velocity command to send. Not in the paper; ALGORITHM.md "Beyond the
-paper" fixes it and docs/safety.md maps each equation to its function here.
+memory) and returns the velocity command to send. Not in the paper; docs/safety.md states each
+equation, maps it to its function here and proves the priority rule.
 
 `cbf`: v_safe = argmin |v - v_nom|^2 subject to, for every barrier near enough to bind,
 
     -n . v <= s_allowed                        (closing speed along the barrier normal n)
 
 with s_allowed from `approach_limit` (braking distance under a share of a_max; inside the
-margin the discrete barrier gain), split between two UAVs by `neighbour_budget`; and to the world's kinematics,
-|v| <= v_max and |v - v_now| <= a_max dt, as inscribed polygons (so the answer is flown exactly).
-Solved by quadprog (Goldfarb-Idnani, dense; the fastest of quadprog / osqp on this 2-variable
-problem, see docs/safety.md). Infeasible: `relaxed_qp`, the flyable command that violates the
-barriers least (it brakes at a_max along the barrier normals: away from a hazard it is inside).
+margin the discrete barrier gain), split between two UAVs by `neighbour_budget`; and to the
+world's kinematics, |v| <= v_max and |v - v_now| <= a_max dt, as inscribed polygons (so the
+answer is flown exactly). Solved by quadprog (Goldfarb-Idnani, dense; the fastest of quadprog /
+osqp on this 2-variable problem, see docs/safety.md).
+
+Static obstacles never yield, neighbours also avoid: where no command keeps every barrier, the
+obstacle barriers and the kinematic limits stay hard and only the neighbour barriers are
+relaxed (`prioritised_qp`, lexicographic). Where even the obstacle barriers alone cannot be
+kept, `backup` sends the flyable command that violates them least (braking along their normals).
 """
 
 from __future__ import annotations
@@ -24,14 +28,14 @@ from dataclasses import dataclass
 import numpy as np
 import quadprog
 
+from agents.geometry import polygon_distance
 from agents.params import PlannerParams
 from agents.types import MemObstacle, Neighbour
+from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED
 
 SAFETY_MODES = ("off", "cbf")
 POLYGON_SIDES = 32  # sides of the polygons inscribed in the speed and acceleration discs
 INTERVENTION_MPS = 0.01  # a change of the command larger than this counts as an intervention [m/s]
-FLAG_INTERVENED = 1  # Command.filter_flags / UavRow.filter bits
-FLAG_INFEASIBLE = 2
 
 _DIRS = np.array([[math.cos(2 * math.pi * k / POLYGON_SIDES), math.sin(2 * math.pi * k / POLYGON_SIDES)]
                   for k in range(POLYGON_SIDES)])
@@ -44,12 +48,13 @@ class Barrier:
 
     normal_xy: tuple[float, float]  # unit, pointing away from the hazard
     allowed_mps: float  # largest closing speed towards the hazard [m/s] (negative: must back off)
+    hard: bool = False  # a static obstacle's: never relaxed for a neighbour's
 
 
 @dataclass(frozen=True)
 class FilterResult:
     vel_cmd_xy: tuple[float, float]  # [m/s]
-    flags: int  # FLAG_INTERVENED | FLAG_INFEASIBLE bits
+    flags: int  # swarm.core.messages FILTER_* bits
     barriers: int  # barriers near enough to bind this tick
 
 
@@ -77,14 +82,21 @@ def approach_limit(h_m: float, a_mps2: float, params: PlannerParams) -> float:
 
 
 def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) -> Barrier | None:
-    """h_k = |p - c| - R - (r_uav + margin_obs), n = unit(p - c); one UAV brakes at a_max."""
-    offset = pos_xy - ob.centre_xy
-    dist = math.hypot(float(offset[0]), float(offset[1]))
-    if dist == 0.0:
-        return None  # centre on the obstacle's centre: no direction to back off along
-    h = dist - ob.radius_m - params.r_uav_m - params.cbf_margin_obs_m
-    n = offset / dist
-    return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params))
+    """h_k = d(p, F_k) - (r_uav + margin_obs), one UAV braking at a_max; hard.
+
+    F_k is the remembered footprint: the polygon `hull_xy` where perception found flat faces
+    (d signed, n = unit(p - nearest point of F_k), from the corner at a corner), else the circle
+    (d = |p - c| - R, n = unit(p - c))."""
+    if ob.hull_xy is not None:
+        dist, n = polygon_distance(pos_xy, ob.hull_xy)
+    else:
+        offset = pos_xy - ob.centre_xy
+        centre_m = math.hypot(float(offset[0]), float(offset[1]))
+        if centre_m == 0.0:
+            return None  # centre on the obstacle's centre: no direction to back off along
+        dist, n = centre_m - ob.radius_m, offset / centre_m
+    h = dist - params.r_uav_m - params.cbf_margin_obs_m
+    return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params), hard=True)
 
 
 def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) -> Barrier | None:
@@ -146,30 +158,67 @@ def solve_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: Pl
         return None
 
 
-RELAX_WEIGHT = 1e-6  # weight of |v - v_nom|^2 against the violation^2 in relaxed_qp's first stage [1]
+RELAX_WEIGHT = 1e-6  # weight of |v - v_nom|^2 against the slacks^2 in a relaxed first stage [1]
+SLACK_EPS_MPS = 1e-9  # slack added to the first stage's, so rounding keeps the second feasible [m/s]
 
 
-def relaxed_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: PlannerParams) -> np.ndarray:
-    """The flyable command that violates the barriers least, where no command keeps them all.
-
-    First stage: min sigma^2 + w |v - v_nom|^2 (w = RELAX_WEIGHT) over the kinematic polygons
-    (hard; they always intersect, as |v_now| <= v_max) and -n . v <= s_allowed + sigma,
-    sigma >= 0 (one slack: the worst violation). Second stage: solve_qp with every s_allowed
-    raised by that sigma, the command nearest v_nom among those as safe as can be flown (the
-    first stage's v where rounding leaves it infeasible). Inside a margin this backs off at
-    a_max along the barrier normal instead of stopping there, so a pair that got inside each
-    other's margin separates rather than holding still."""
+def _slack_qp(v_nom: np.ndarray, v_now: np.ndarray, hard: list[Barrier], soft: list[Barrier],
+              params: PlannerParams) -> np.ndarray | None:
+    """min sum s_j^2 + w |v - v_nom|^2 over x = (v, s) with the `hard` rows and the kinematic
+    polygons kept, and -n_j . v <= s_allowed,j + s_j, s_j >= 0 for each `soft` barrier j (w =
+    RELAX_WEIGHT). Returns x, or None where the hard rows alone are infeasible."""
+    m = len(soft)
     kc, kb = _kinematic_rows(v_now, params)
-    normals = np.array([b.normal_xy for b in bs]).reshape(-1, 2)
-    c = np.vstack([np.hstack([normals, np.ones((len(bs), 1))]),
+    rows = [np.hstack([np.array([b.normal_xy for b in hard]).reshape(-1, 2), np.zeros((len(hard), m))]),
+            np.hstack([np.array([b.normal_xy for b in soft]).reshape(-1, 2), np.eye(m)]),
+            np.hstack([np.zeros((m, 2)), np.eye(m)]),
+            np.hstack([kc, np.zeros((len(kc), m))])]
+    b = np.concatenate([[-bb.allowed_mps for bb in hard], [-bb.allowed_mps for bb in soft], np.zeros(m), kb])
+    g = np.diag([RELAX_WEIGHT, RELAX_WEIGHT] + [1.0] * m)
+    a = np.concatenate([RELAX_WEIGHT * v_nom.astype(float), np.zeros(m)])
+    try:
+        return quadprog.solve_qp(g, a, np.vstack(rows).T, b, 0)[0]
+    except ValueError:  # quadprog's "constraints are inconsistent, no solution"
+        return None
+
+
+def prioritised_qp(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier],
+                   params: PlannerParams) -> np.ndarray | None:
+    """The command where `solve_qp` is infeasible, lexicographically:
+
+    1. the neighbour barriers' slacks s_j >= 0 as small as can be (min sum s_j^2) with every
+       obstacle barrier and both kinematic polygons kept hard;
+    2. the command nearest v_nom with the neighbour barriers relaxed by those slacks (the first
+       stage's v where rounding leaves this infeasible).
+
+    None where stage 1 is infeasible: the obstacle barriers alone cannot be kept (`backup`)."""
+    hard = [b for b in bs if b.hard]
+    soft = [b for b in bs if not b.hard]
+    x = _slack_qp(v_nom, v_now, hard, soft, params)
+    if x is None:
+        return None
+    relaxed = [Barrier(b.normal_xy, b.allowed_mps + max(0.0, float(s)) + SLACK_EPS_MPS) for b, s in zip(soft, x[2:])]
+    v = solve_qp(v_nom, v_now, hard + relaxed, params)
+    return x[:2] if v is None else v
+
+
+def backup(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: PlannerParams) -> np.ndarray:
+    """The flyable command that violates the obstacle barriers least, where no command keeps
+    them all (the UAV is already closer to a footprint than one braking step allows): one slack
+    sigma >= 0 on every obstacle row, min sigma^2 + w |v - v_nom|^2, then the command nearest
+    v_nom among those as safe. It brakes at a_max along the obstacle normals, away from the
+    footprint it is inside; neighbour barriers are left out."""
+    hard = [b for b in bs if b.hard]
+    kc, kb = _kinematic_rows(v_now, params)
+    c = np.vstack([np.hstack([np.array([b.normal_xy for b in hard]).reshape(-1, 2), np.ones((len(hard), 1))]),
                    np.hstack([kc, np.zeros((len(kc), 1))]),
                    [[0.0, 0.0, 1.0]]]).T
-    b = np.concatenate([[-bb.allowed_mps for bb in bs], kb, [0.0]])
+    b = np.concatenate([[-bb.allowed_mps for bb in hard], kb, [0.0]])
     g = np.diag([RELAX_WEIGHT, RELAX_WEIGHT, 1.0])
     a = np.array([RELAX_WEIGHT * float(v_nom[0]), RELAX_WEIGHT * float(v_nom[1]), 0.0])
-    x = quadprog.solve_qp(g, a, c, b, 0)[0]
-    sigma = max(0.0, float(x[2])) + 1e-9
-    v = solve_qp(v_nom, v_now, [Barrier(bb.normal_xy, bb.allowed_mps + sigma) for bb in bs], params)
+    x = quadprog.solve_qp(g, a, c, b, 0)[0]  # feasible: the kinematic polygons always intersect
+    sigma = max(0.0, float(x[2])) + SLACK_EPS_MPS
+    v = solve_qp(v_nom, v_now, [Barrier(bb.normal_xy, bb.allowed_mps + sigma, True) for bb in hard], params)
     return x[:2] if v is None else v
 
 
@@ -177,17 +226,20 @@ def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighb
                memory: tuple[MemObstacle, ...], params: PlannerParams) -> FilterResult:
     """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
     world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
-    least violating flyable command, `relaxed_qp`."""
+    prioritised answer that keeps every obstacle barrier; else the obstacle `backup`."""
     bs = barriers(pos_xy, neighbours, memory, params)
     if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
         return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
     v = solve_qp(v_nom, vel_xy, bs, params)
     flags = 0
     if v is None:
-        v = relaxed_qp(v_nom, vel_xy, bs, params)
-        flags |= FLAG_INFEASIBLE
+        flags |= FILTER_INFEASIBLE
+        v = prioritised_qp(v_nom, vel_xy, bs, params)
+        if v is None:
+            flags |= FILTER_BACKUP
+            v = backup(v_nom, vel_xy, bs, params)
     if math.hypot(float(v[0] - v_nom[0]), float(v[1] - v_nom[1])) > INTERVENTION_MPS:
-        flags |= FLAG_INTERVENED
+        flags |= FILTER_INTERVENED
     return FilterResult((float(v[0]), float(v[1])), flags, len(bs))
 
 

@@ -16,6 +16,7 @@ from agents.planners import PLANNERS, PlannerState
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
+from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED
 from world.kinematics import Kin, step_kinematics
 
 P = PlannerParams()
@@ -69,7 +70,7 @@ def test_a_head_on_pair_keeps_d_uu():
     assert separation(unfiltered) < 2 * P.r_uav_m  # straight lines collide without the filter
     path, flags = fly(starts, targets, "straight", True, ticks=60)
     assert separation(path) >= D_UU - 0.02
-    assert (flags & safety.FLAG_INTERVENED).any()
+    assert (flags & FILTER_INTERVENED).any()
 
 
 def test_a_uav_aimed_at_a_wall_stops_before_it():
@@ -78,7 +79,7 @@ def test_a_uav_aimed_at_a_wall_stops_before_it():
     clearance = np.hypot(path[:, 0, 0] - 10.0, path[:, 0, 1]) - 3.0
     assert clearance.min() >= P.r_uav_m + P.cbf_margin_obs_m - 0.02
     assert np.hypot(*(path[-1, 0] - path[-2, 0])) < 1e-3  # at rest in front of it
-    assert not (flags & safety.FLAG_INFEASIBLE).any()  # braked in time, never cornered
+    assert not (flags & FILTER_INFEASIBLE).any()  # braked in time, never cornered
 
 
 def test_no_barrier_near_leaves_the_command_unchanged():
@@ -100,7 +101,7 @@ def test_infeasible_brakes_at_the_acceleration_limit():
     wall = cylinder(0.5, 0.0, 0.1)
     v_now = np.array([2.0, 0.0])
     res = safety.cbf_filter(np.zeros(2), v_now, np.array([2.0, 0.0]), (), (wall,), P)
-    assert res.flags & safety.FLAG_INFEASIBLE and res.flags & safety.FLAG_INTERVENED
+    assert res.flags == FILTER_INFEASIBLE | FILTER_BACKUP | FILTER_INTERVENED
     assert res.vel_cmd_xy == pytest.approx((2.0 - P.a_max_mps2 * P.dt_s * safety._INSCRIBED, 0.0))
 
 
@@ -165,8 +166,8 @@ def test_the_filter_flags_reach_the_record_and_the_summary():
     rows = [TickRow(k, k * 0.1, (UavRow(0, (0.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", f),
                                  UavRow(1, (5.0, 0.0), (0.0, 0.0), 0.0, (0.0, 0.0), "flying", 0)), ())
             for k, f in enumerate((0, 1, 3, 1))]
-    assert metrics.filter_counts(rows, safety.FLAG_INTERVENED) == {"total": 3, "per_uav": {"0": 3, "1": 0}}
-    assert metrics.filter_counts(rows, safety.FLAG_INFEASIBLE)["total"] == 1
+    assert metrics.filter_counts(rows, FILTER_INTERVENED) == {"total": 3, "per_uav": {"0": 3, "1": 0}}
+    assert metrics.filter_counts(rows, FILTER_INFEASIBLE)["total"] == 1
     assert TickRow.from_json(rows[2].to_json()) == rows[2]
     old = rows[2].to_json().replace(',"filter":3', "").replace(',"filter":0', "")
     assert TickRow.from_json(old).uav[0].filter == 0  # records written before the filter read as 0
@@ -212,10 +213,10 @@ def test_the_agent_filters_its_plan_and_reports_it_in_command_flags_and_debug():
     oncoming = {1: NeighbourState(Header("r", "uav-1", 5, 4, 0.4), 1, (1.2, 0.0, 3.0), (-2.0, 0.0, 0.0))}
     res = core.plan(state, oncoming)
     assert res.plan.vel_cmd_xy[0] == pytest.approx(2.0)  # the planner flies on
-    assert res.filter_flags & safety.FLAG_INTERVENED and res.vel_cmd_xy[0] < 2.0 - P.a_max_mps2 * P.dt_s * 0.9
+    assert res.filter_flags & FILTER_INTERVENED and res.vel_cmd_xy[0] < 2.0 - P.a_max_mps2 * P.dt_s * 0.9
     d = codec.decode(codec.encode(core.debug(hdr, res)), Debug)
     assert d.safety == "cbf" and d.vel_plan_xy == pytest.approx((2.0, 0.0)) and d.vel_cmd_xy == res.vel_cmd_xy
-    assert d.filter_interventions == 1 and d.filter_infeasible == int(bool(res.filter_flags & safety.FLAG_INFEASIBLE))
+    assert d.filter_interventions == 1 and d.filter_infeasible == int(bool(res.filter_flags & FILTER_INFEASIBLE))
     off = AgentCore(0, "straight", P).plan(state, oncoming)
     assert off.vel_cmd_xy == pytest.approx((2.0, 0.0)) and off.filter_flags == 0
 
@@ -229,8 +230,8 @@ def test_a_converging_pair_shares_the_braking_and_passes():
     starts, vels = [(18.543, -2.852), (17.699, -4.234)], [(0.984, -1.741), (1.987, -0.231)]
     targets = [(28.4, -20.3), (37.6, -6.5)]
     path, flags = fly(starts, targets, "straight", True, ticks=200, vels=vels)
-    assert (flags & safety.FLAG_INFEASIBLE).astype(bool).sum() <= 2
-    assert (flags & safety.FLAG_INTERVENED).any()
+    assert (flags & FILTER_INFEASIBLE).astype(bool).sum() <= 2
+    assert (flags & FILTER_INTERVENED).any()
     assert separation(path) >= D_UU - 0.02
     for i in range(2):
         assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
@@ -243,7 +244,7 @@ def test_a_pair_at_rest_inside_each_others_margin_backs_out_and_passes():
     # hold them there for good. The least violating command backs them apart, then they pass.
     starts, targets = [(0.0, 0.0), (0.55, 0.14)], [(8.0, 1.5), (-7.45, -1.36)]
     path, flags = fly(starts, targets, "straight", True, ticks=200)
-    assert (flags[0] & safety.FLAG_INFEASIBLE).all()  # the start is infeasible for both
+    assert (flags[0] & FILTER_INFEASIBLE).all()  # the start is infeasible for both
     assert separation(path) >= math.dist(*starts) - 0.01  # never closer than they started
     for i in range(2):
         assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m

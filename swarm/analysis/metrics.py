@@ -27,8 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.params import PlannerParams
-from agents.safety import FLAG_INFEASIBLE, FLAG_INTERVENED
-from swarm.core.messages import EventKind
+from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED, EventKind
 from swarm.core.record import CollisionWith, TickRow
 from swarm.core.scenario import Obstacle, Scenario
 
@@ -165,7 +164,7 @@ def min_clearance_m(traj: dict[int, np.ndarray], obstacles: Sequence[Obstacle]) 
 
 def filter_counts(rows: Sequence[TickRow], flag: int) -> dict:
     """{"total", "per_uav"}: recorded commands whose safety filter flags have bit `flag`
-    (agents.safety FLAG_INTERVENED or FLAG_INFEASIBLE), as the agents reported them."""
+    (swarm.core.messages FILTER_* bits), as the agents reported them."""
     per: dict[str, int] = {}
     for row in rows:
         for u in row.uav:
@@ -274,8 +273,9 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
                             "resampled_0_5m_per_uav": per_hc_arc},
         "total_turning_rad": {"total": sum(per_turn.values()), "per_uav": per_turn},
         **formation_metrics(rows, scenario, dt_s, d_m, phi_tol_m, avoid_range_m),
-        "filter_interventions": filter_counts(rows, FLAG_INTERVENED),
-        "filter_infeasible": filter_counts(rows, FLAG_INFEASIBLE),
+        "filter_interventions": filter_counts(rows, FILTER_INTERVENED),
+        "filter_infeasible": filter_counts(rows, FILTER_INFEASIBLE),
+        "filter_backup": filter_counts(rows, FILTER_BACKUP),
         "ticks": len(rows),
         "sim_time_s": rows[-1].t_sim if rows else 0.0,
         "dt_s": dt_s,

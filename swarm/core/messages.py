@@ -107,6 +107,11 @@ class Camera:
 
 SEG_OBSTACLE_BASE = 1000
 
+# Command.filter_flags bits, set by the safety filter (agents/safety.py) and counted from the record
+FILTER_INTERVENED = 1  # it changed the planner's command by more than 1 cm/s
+FILTER_INFEASIBLE = 2  # no command kept every barrier: neighbour barriers were relaxed
+FILTER_BACKUP = 4  # not even the obstacle barriers alone could be kept: the braking backup was sent
+
 
 @dataclass(frozen=True, slots=True)
 class Command:
@@ -118,8 +123,8 @@ class Command:
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
     rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
-    # the safety filter on this command (agents/safety.py): bit 1 changed it, bit 2 infeasible (least violating command)
-    filter_flags: int = field(default=0, metadata=_num(0, 3))
+    # the safety filter on this command (agents/safety.py), FILTER_* bits
+    filter_flags: int = field(default=0, metadata=_num(0, FILTER_INTERVENED | FILTER_INFEASIBLE | FILTER_BACKUP))
 
 
 @dataclass(frozen=True, slots=True)
