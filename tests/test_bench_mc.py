@@ -68,6 +68,14 @@ def test_bench_mc_runs_the_grid_and_writes_runs_cells_and_plots(procs, tmp_path)
     assert "ETA" in out.stdout and "orca" in out.stdout
 
 
+def test_bench_mc_runs_the_seeded_families(tmp_path):
+    refs = ["random-boxes-4", "crossing-2", "circle-3"]
+    r = bench_mc.run(["straight"], ["off"], [2], refs, range(0, 2), workers=1, world_sets=SHORT,
+                     json_path=tmp_path / "mc.json")
+    assert sorted((x["scenario"], x["seed"]) for x in r["runs"]) == sorted((s, k) for s in refs for k in (0, 1))
+    assert {c["scenario"]: c["runs"] for c in r["cells"]} == dict.fromkeys(refs, 2)
+
+
 def test_bad_flags_are_one_line_and_exit_1(procs):
     out = procs.run("bench", "mc", "--seeds", "9:3", timeout=60)
     assert out.returncode == 1 and "error: --seeds '9:3'" in out.stdout and "Traceback" not in out.stdout

@@ -91,7 +91,7 @@ def test_random_layouts_keep_every_rule_of_the_family(count, seed):
             assert math.dist((a.x_m, a.y_m), (b.x_m, b.y_m)) - a.radius_m - b.radius_m >= 2 * 0.3 + 1.0
     assert any(abs(o.y_m) < o.radius_m for o in obs)  # one on the leader's straight line
     for s, t in zip(sc.starts_xy, sc.targets_xy):
-        assert scenario._solvable(s, t, [(o.x_m, o.y_m, o.radius_m) for o in obs])
+        assert scenario._solvable(s, t, obs)
 
 
 def test_random_layouts_depend_on_seed_and_count_only():
@@ -100,10 +100,15 @@ def test_random_layouts_depend_on_seed_and_count_only():
     assert a.obstacles != scenario.load("random-6", 1, 4).obstacles
 
 
-def test_the_solvability_check_sees_a_wall():
-    wall = [(20.0, y, 0.8) for y in range(-40, 41)]
-    assert not scenario._solvable((0.0, 0.0), (45.0, 0.0), [(x, float(y), r) for x, y, r in wall])
-    assert scenario._solvable((0.0, 0.0), (45.0, 0.0), [(20.0, 0.0, 1.5)])
+def test_the_solvability_check_sees_a_closed_ring_and_a_gap_in_it():
+    ring = [scenario.Obstacle("cylinder", 45.0 + 5 * math.cos(a), 5 * math.sin(a), 8.0, radius_m=0.8)
+            for a in (2 * math.pi * k / 40 for k in range(40))]  # 0.79 m apart: closed
+    assert not scenario._solvable((0.0, 0.0), (45.0, 0.0), ring)
+    assert scenario._solvable((0.0, 0.0), (45.0, 0.0), ring[3:])  # a 0.9 m wide way in
+    boxes = [scenario.Obstacle("box", 45.0 + 5 * math.cos(a), 5 * math.sin(a), 8.0, size_m=(1.0, 2.0, 8.0), yaw_rad=a)
+             for a in (2 * math.pi * k / 20 for k in range(20))]  # turned boxes, 2 m long on 1.57 m apart
+    assert not scenario._solvable((0.0, 0.0), (45.0, 0.0), boxes)
+    assert scenario._solvable((0.0, 0.0), (45.0, 0.0), [scenario.Obstacle("cylinder", 20.0, 0.0, 8.0, radius_m=1.5)])
 
 
 @settings(max_examples=120, deadline=None)
