@@ -138,10 +138,10 @@ def _stop_on_sigterm() -> None:
 @user_errors
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
-    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
     planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
-    seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario; also picks chaos targets")] = 0,
+    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also picks chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
     until_done: Annotated[bool, typer.Option(
@@ -264,9 +264,9 @@ def join(
 @user_errors
 def world(
     run: RunOpt,
-    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), random-4|6|10, or a .toml path")] = "paper",
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
     n: Annotated[int | None, typer.Option(help="number of UAVs (default: the scenario's)")] = None,
-    seed: Annotated[int, typer.Option(help="layout seed of a random-K scenario")] = 0,
+    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N)")] = 0,
     clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     connect: ConnectOpt = None,
@@ -559,7 +559,7 @@ def bench_paper(
 @bench_app.command("mc")
 @user_errors
 def bench_mc(
-    scenarios: Annotated[str, typer.Option(help="comma-separated: random-4, random-6, random-10, paper, open, .toml paths")] = "random-4,random-6,random-10",
+    scenarios: Annotated[str, typer.Option(help="comma-separated: random-K and random-boxes-K (K = 4, 6, 10), crossing-G (G = 2, 3, 4), circle-N (N = 2 to 50; --n overrides N), paper, open, .toml paths")] = "random-4,random-6,random-10",
     seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
     n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
     planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
