@@ -92,7 +92,7 @@ def test_separation_and_clearance():
     box = Obstacle("box", 0.0, 10.0, 8.0, size_m=(2.0, 4.0, 8.0))  # faces at y = 8 and 12
     assert metrics.min_clearance_m(traj, [cyl]) == pytest.approx(3.0)  # (1, 0) to x = 4
     assert metrics.min_clearance_m(traj, [box]) == pytest.approx(5.0)  # (0, 3) to y = 8
-    assert metrics.surface_distance_m(np.array([0.0, 10.0]), box) == pytest.approx(-1.0)  # inside
+    assert box.surface_distance_m((0.0, 10.0)) == pytest.approx(-1.0)  # inside
 
 
 # --- formation -------------------------------------------------------------------------------

@@ -116,18 +116,6 @@ def total_turning_rad(path: np.ndarray) -> float:
 
 # --- separation, clearance, collisions -----------------------------------------------------
 
-def surface_distance_m(p_xy: np.ndarray, ob: Obstacle) -> float:
-    """Signed distance from a point to an obstacle's footprint surface [m] (negative inside)."""
-    if ob.shape == "cylinder":
-        return math.hypot(p_xy[0] - ob.x_m, p_xy[1] - ob.y_m) - ob.radius_m
-    c, s = math.cos(-ob.yaw_rad), math.sin(-ob.yaw_rad)
-    dx, dy = p_xy[0] - ob.x_m, p_xy[1] - ob.y_m
-    lx, ly = c * dx - s * dy, s * dx + c * dy
-    qx, qy = abs(lx) - ob.size_m[0] / 2, abs(ly) - ob.size_m[1] / 2
-    outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
-    return outside + min(max(qx, qy), 0.0)
-
-
 def clearance_per_tick_m(pos: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
     """(T,) smallest UAV-centre to footprint-surface distance on each tick of `pos` (T, N, 2) [m];
     inf without obstacles."""
@@ -136,7 +124,7 @@ def clearance_per_tick_m(pos: np.ndarray, obstacles: Sequence[Obstacle]) -> np.n
         if ob.shape == "cylinder":
             d = np.hypot(pos[..., 0] - ob.x_m, pos[..., 1] - ob.y_m) - ob.radius_m
         else:
-            d = np.array([[surface_distance_m(p, ob) for p in tick] for tick in pos]).reshape(pos.shape[:2])
+            d = np.array([[ob.surface_distance_m(p) for p in tick] for tick in pos]).reshape(pos.shape[:2])
         if d.size:
             out = np.minimum(out, d.min(axis=1))
     return out
@@ -158,7 +146,7 @@ def min_clearance_m(traj: dict[int, np.ndarray], obstacles: Sequence[Obstacle]) 
     best = math.inf
     for path in traj.values():
         for ob in obstacles:
-            best = min(best, min(surface_distance_m(p, ob) for p in path))
+            best = min(best, min(ob.surface_distance_m(p) for p in path))
     return best
 
 
