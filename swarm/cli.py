@@ -519,12 +519,13 @@ def bench_agent(
     planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
     safety: SafetyOpt = "cbf",
+    neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
 ) -> None:
     """Per-step cost of one agent: decode, perception, planning, safety filter."""
     from agents.core import check_safety
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety))
+    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety), neighbours=neighbours)
 
 
 @bench_app.command("faults")

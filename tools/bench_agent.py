@@ -2,13 +2,16 @@
 camera and state messages, perception (with memory merge) and planning.
 
 Frames are real PyBullet renders of the paper scenario along the lead UAV's straight line, so
-obstacles enter and leave the view as they do in flight. Beside the wall-clock split, the whole
+obstacles enter and leave the view as they do in flight. `neighbours` heard UAVs fly beside it
+(`_crowd`: 0.9 to 4.9 m away, closing at 0.5 m/s), so every one of them is a barrier the filter
+weighs each step. Beside the wall-clock split, the whole
 step's CPU time of this thread (time.thread_time): on a shared machine the wall-clock p99 is
 mostly time spent waiting for a core, which the CPU time leaves out.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -22,7 +25,7 @@ from agents.planners import PLANNERS
 from swarm.core import codec, scenario
 from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
-from swarm.core.messages import Camera, Header, UavMode, UavState
+from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
 from swarm.core.record import write_json
 from tools.common import stats
 from world.frames import camera_msg, state_msg
@@ -47,7 +50,24 @@ def _frames(count: int) -> list[tuple[bytes, bytes]]:
     return out
 
 
-def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = "cbf") -> dict:
+GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))  # spreads the crowd's bearings evenly
+
+
+def _crowd(state: UavState, count: int, hdr: Header) -> dict[int, NeighbourState]:
+    """`count` neighbour states around the UAV of `state`: neighbour j at 0.9 + 4 j / count m,
+    bearing j times the golden angle, flying the UAV's velocity plus 0.5 m/s towards it."""
+    x, y, z = state.pos_world
+    out = {}
+    for j in range(count):
+        r, a = 0.9 + 4.0 * j / count, GOLDEN_RAD * j
+        ux, uy = math.cos(a), math.sin(a)
+        vx, vy = state.vel_world[0] - 0.5 * ux, state.vel_world[1] - 0.5 * uy
+        out[j + 1] = NeighbourState(hdr, j + 1, (x + r * ux, y + r * uy, z), (vx, vy, 0.0))
+    return out
+
+
+def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = "cbf",
+        neighbours: int = 0) -> dict:
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
     console = Console()
@@ -63,17 +83,17 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
         t1 = time.perf_counter()
         core.remember(cam, frozenset())
         t2 = time.perf_counter()
-        core.plan(state, {})  # planner, then the safety filter when it is on
+        core.plan(state, _crowd(state, neighbours, state.header))  # planner, then the safety filter when it is on
         t3 = time.perf_counter()
         cpu.append((time.thread_time() - c0) * 1e3)
         dec.append((t1 - t0) * 1e3)
         per.append((t2 - t1) * 1e3)
         pla.append((t3 - t2) * 1e3)
         step.append((t3 - t0) * 1e3)
-    r = {"planner": planner, "safety": safety, "frames": frames, "step_ms": stats(step), "decode_ms": stats(dec),
+    r = {"planner": planner, "safety": safety, "frames": frames, "neighbours": neighbours, "step_ms": stats(step), "decode_ms": stats(dec),
          "perception_ms": stats(per), "planning_ms": stats(pla),
          "step_cpu_ms": stats(cpu), "obstacles_in_memory_at_end": len(core.memory)}
-    t = Table(title=f"swarm bench agent: {planner}, safety {safety}, 128 x 128, {frames} real frames")
+    t = Table(title=f"swarm bench agent: {planner}, safety {safety}, 128 x 128, {frames} real frames, {neighbours} neighbours")
     t.add_column("part")
     t.add_column("p50 [ms]", justify="right")
     t.add_column("p99 [ms]", justify="right")
