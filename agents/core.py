@@ -131,7 +131,7 @@ class AgentCore:
             if o.label < SEG_OBSTACLE_BASE:
                 self._bodies[o.label] = (self._steps, MemObstacle(
                     -o.label, o.centre_xy, o.radius_m, o.box_min_world[:2].copy(),
-                    o.box_max_world[:2].copy(), o.grade, o.pixel_count))
+                    o.box_max_world[:2].copy(), o.grade, o.pixel_count, o.hull_xy))
         for label in list(self._bodies):
             seen, _ = self._bodies[label]
             if label - 1 in heard_ids or self._steps - seen > self.p.body_memory_ticks:

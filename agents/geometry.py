@@ -1,10 +1,11 @@
 """Planar geometry of obstacle footprints: convex polygons in the world frame, (K, 2) vertices
-counter-clockwise [m]. Pure numpy."""
+counter-clockwise [m]. Pure numpy (OpenCV for the enclosing circle's centre)."""
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 
@@ -74,3 +75,49 @@ def box_polygon(centre_xy: tuple[float, float], size_xy: tuple[float, float], ya
     hx, hy = size_xy[0] / 2.0, size_xy[1] / 2.0
     local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
     return local @ np.array([[c, s], [-s, c]]) + np.asarray(centre_xy, dtype=float)
+
+
+def thinnest_direction(hull_xy: np.ndarray) -> tuple[float, np.ndarray]:
+    """(width [m], unit normal) of a convex polygon's thinnest direction: the smallest extent
+    across one of its edges, and that edge's outward normal (CCW order). A segment has width 0
+    across its own normal; a point has width 0 and the normal (1, 0)."""
+    if len(hull_xy) == 1:
+        return 0.0, np.array([1.0, 0.0])
+    if len(hull_xy) == 2:
+        return 0.0, _edge_normal(hull_xy[1] - hull_xy[0])
+    e = np.roll(hull_xy, -1, axis=0) - hull_xy
+    length = np.hypot(e[:, 0], e[:, 1])
+    normals = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.where(length > 0.0, length, 1.0)[:, None]
+    # depth of every vertex behind every edge's line, >= 0 for a convex polygon
+    depth = np.einsum("ik,ik->i", hull_xy, normals)[:, None] - normals @ hull_xy.T
+    width = np.where(length > 0.0, depth.max(axis=1), math.inf)
+    k = int(np.argmin(width))
+    return float(width[k]), normals[k]
+
+
+def enclosing_circle(hull_xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """(centre, radius [m]) of the smallest circle around a polygon's vertices. OpenCV finds the
+    centre (in float32, about the first vertex); the radius is the farthest vertex's distance
+    from it in float64, so the circle covers every vertex exactly."""
+    origin = hull_xy[0]
+    (cx, cy), _ = cv2.minEnclosingCircle((hull_xy - origin).astype(np.float32))
+    centre = origin + np.array([cx, cy], dtype=float)
+    d = hull_xy - centre
+    return centre, float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).max()))
+
+
+def polygon_overlap_m(a_xy: np.ndarray, b_xy: np.ndarray) -> float:
+    """How far two convex polygons (>= 2 vertices each: a segment counts its normal) overlap [m]:
+    the smallest overlap of their projections on the edge normals of both (separating axis
+    theorem). Positive exactly when their interiors intersect (then it is the depth to push them
+    apart), else <= 0."""
+    axes = []
+    for poly in (a_xy, b_xy):
+        e = np.roll(poly, -1, axis=0) - poly
+        length = np.hypot(e[:, 0], e[:, 1])
+        keep = length > 0.0
+        axes.append(np.stack([e[keep, 1], -e[keep, 0]], axis=1) / length[keep, None])
+    n = np.concatenate(axes)
+    pa, pb = n @ a_xy.T, n @ b_xy.T
+    overlap = np.minimum(pa.max(axis=1), pb.max(axis=1)) - np.maximum(pa.min(axis=1), pb.min(axis=1))
+    return float(overlap.min())

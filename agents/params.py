@@ -51,6 +51,11 @@ class PlannerParams(VehicleParams):
     min_component_px: int = 10  # perception ignores connected components with fewer pixels
     ground_z_min_m: float = 0.05  # perception drops points lower than this (ground) [m]
     fit_radius_max_m: float = 5.0  # a fitted footprint circle larger than this is implausible [m]
+    flat_rms_max_m: float = 0.02  # a view is flat-faced (a box) within this RMS of two lines, not of a circle [m]
+    # a shorter view is never flat-faced: over 0.9 m an arc of radius fit_radius_max_m bulges
+    # from its chord by L^2 / (8 R) = 2 cm, no more than flat_rms_max_m [m]
+    flat_length_min_m: float = 0.9
+    box_unseen_depth_m: float = 1.0  # a flat-faced footprint thinner than this is swept back to it [m]
     body_memory_ticks: int = 15  # an unheard UAV body stays an obstacle this long after last seen [ticks]
     # --- the safety filter and the ORCA baseline (ALGORITHM.md "Beyond the paper", docs/safety.md) ---
     cbf_margin_uav_m: float = 0.1  # filter: D_uu = 2 r_uav + this between UAV centres [m]
@@ -65,6 +70,7 @@ class PlannerParams(VehicleParams):
         super().__post_init__()
         for name in ("r_comm_m", "d_m", "d_o_m", "tau_s", "k_nn",
                      "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
+                     "flat_rms_max_m", "flat_length_min_m", "box_unseen_depth_m",
                      "e_cap", "cbf_gain", "orca_horizon_s", "orca_horizon_obst_s",
                      "orca_max_neighbours"):
             if not getattr(self, name) > 0:

@@ -3,7 +3,8 @@ the agent's obstacle memory. Pure functions of typed inputs.
 
 Pipeline: metric z-depth -> back-projection with the intrinsics -> world-frame points ->
 connected components per segmentation label (OpenCV, 8-connectivity) -> components whose
-nearest point is within dis_threshold -> 3-D bounding box and a footprint circle.
+nearest point is within dis_threshold -> 3-D bounding box and a footprint: a circle, and for a
+flat-faced (box) view also a convex polygon (`footprint`).
 
 Camera conventions (swarm.core.messages.Camera): the optical axis is horizontal along cam_yaw_rad;
 pixel (u, v) = (column, row) with u to the right and v downwards, and its centre at the integer
@@ -21,6 +22,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from agents.geometry import (
+    convex_hull,
+    enclosing_circle,
+    polygon_distance,
+    polygon_overlap_m,
+    thinnest_direction,
+)
 from agents.params import PlannerParams
 from agents.types import MemObstacle
 from swarm.core.messages import SEG_OBSTACLE_BASE, Camera
@@ -41,13 +49,14 @@ class Observation:
     closest_xy: np.ndarray  # visible point nearest to the camera (horizontally)
     nearest_m: float  # horizontal distance from the camera to closest_xy
     pixel_count: int
-    fitted: bool  # footprint from the circle fit (else from the bounding box)
+    fitted: bool  # footprint from the circle fit (else from the bounding box or hull_xy)
     clipped: bool  # the component touches the image's left or right side: part may be unseen
+    hull_xy: np.ndarray | None = None  # flat-faced view: footprint polygon (K, 2), CCW (box_hull)
 
     @property
     def grade(self) -> int:
-        """Quality of the footprint estimate (MemObstacle.estimate_grade): 0 box fallback,
-        1 circle fit to a clipped view, 2 circle fit to a whole view."""
+        """Quality of the circle estimate (MemObstacle.estimate_grade): 0 not fitted (bounding
+        box fallback, or a flat-faced view), 1 circle fit to a clipped view, 2 to a whole view."""
         if not self.fitted:
             return GRADE_BOX
         return GRADE_FIT_CLIPPED if self.clipped else GRADE_FIT
@@ -105,26 +114,101 @@ def box_footprint(box_min_xy: np.ndarray, box_max_xy: np.ndarray) -> tuple[np.nd
     return (box_min_xy + box_max_xy) / 2.0, math.hypot(*(box_max_xy - box_min_xy)) / 2.0
 
 
-def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, nearest_m: float,
+def segments_rms_m(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, split_xy: np.ndarray) -> float:
+    """RMS distance [m] of the points (x, y) to two straight lines: the total-least-squares line
+    of the points left of the camera's ray through `split_xy` and that of the points right of it.
+
+    With `split_xy` the nearest seen point, a box seen on two faces splits at its corner (a
+    camera that sees both faces is outside both faces' lines, where a rectangle's nearest point
+    is that corner) and each face fits its line to the depth noise; one face fits both lines; a
+    cylinder's arc fits neither half (the residual grows with the half-arc's sagitta).
+    """
+    ux, uy = split_xy[0] - cam_xy[0], split_xy[1] - cam_xy[1]
+    left = ux * (y - cam_xy[1]) - uy * (x - cam_xy[0]) >= 0.0
+    ssr = 0.0
+    for half in (left, ~left):
+        px, py = x[half], y[half]
+        if len(px) < 2:
+            continue
+        qx, qy = px - px.mean(), py - py.mean()
+        sxx, sxy, syy = float(qx @ qx), float(qx @ qy), float(qy @ qy)
+        # the scatter's smaller eigenvalue: the summed squared distances to the best line
+        ssr += max(0.0, (sxx + syy) / 2.0 - math.hypot((sxx - syy) / 2.0, sxy))
+    return math.sqrt(ssr / len(x))
+
+
+def box_hull(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, unseen_depth_m: float) -> np.ndarray:
+    """Footprint polygon of a flat-faced view, (K, 2) counter-clockwise [m].
+
+    The convex hull of the seen points (x, y): they lie on the faces turned to the camera, so
+    the hull's near side is those faces and it covers everything seen. Two faces seen whole give
+    the triangle of the L, which spans the box's diagonal; the part behind it stays unknown.
+    Where the hull is thinner than `unseen_depth_m` (one face seen, or a second one only
+    glimpsed), it is swept away from the camera along the normal of its thinnest direction until
+    it is `unseen_depth_m` thick there, so the polygon has an inside and the UAV is on the seen
+    side of it.
+
+    Cost: a component's pixels repeat few distinct points (a column of a vertical face is one
+    point), and of the points that share an x only the lowest and highest can be vertices; OpenCV
+    picks the vertices among those in float32 about their mean (a seen point may fall inside the
+    hull by float32 rounding, about a micrometre), and `agents.geometry.convex_hull` orders them.
+    """
+    order = np.argsort(x, kind="stable")
+    xs, ys = x[order], y[order]
+    starts = np.flatnonzero(np.concatenate(([True], xs[1:] != xs[:-1])))
+    cand = np.concatenate([np.stack([xs[starts], np.minimum.reduceat(ys, starts)], axis=1),
+                           np.stack([xs[starts], np.maximum.reduceat(ys, starts)], axis=1)])
+    idx = cv2.convexHull((cand - cand.mean(axis=0)).astype(np.float32), returnPoints=False).ravel()
+    hull = convex_hull(cand[idx])
+    width, normal = thinnest_direction(hull)
+    if width < unseen_depth_m:
+        away = hull.mean(axis=0) - cam_xy
+        if len(hull) == 1:  # a single point: sweep along the view ray
+            normal = away / max(math.hypot(*away), 1e-12)
+        elif normal @ away < 0.0:
+            normal = -normal
+        hull = convex_hull(np.concatenate([hull, hull + (unseen_depth_m - width) * normal]))
+    return hull
+
+
+def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, closest_xy: np.ndarray, nearest_m: float,
               box_min_xy: np.ndarray, box_max_xy: np.ndarray,
-              params: PlannerParams) -> tuple[np.ndarray, float, bool]:
-    """(centre, radius, fitted) of the footprint of the visible points (x, y) [m].
+              params: PlannerParams) -> tuple[np.ndarray, float, bool, np.ndarray | None]:
+    """(centre, radius, fitted, hull) of the footprint of the visible points (x, y) [m];
+    `closest_xy` is the one nearest to the camera, `nearest_m` its distance.
 
     The camera sees only the front surface of a cylinder, so the centre comes from a circle fit
-    to that arc. The fit is rejected (bounding-box circumcircle instead) when it is degenerate,
-    its radius exceeds fit_radius_max, or its centre is not behind the visible surface. The
-    radius is at least the farthest visible point's distance from the centre, so the footprint
-    covers everything seen even where the obstacle is not round (a box's corner).
+    to that arc. The fit is rejected when it is degenerate, its radius exceeds fit_radius_max,
+    or its centre is not behind the visible surface.
+
+    Flat or round: the view is flat-faced (a box) when it is at least flat_length_min_m long
+    (its bounding box's diagonal) and its points lie within flat_rms_max_m (RMS) of two straight
+    lines split at the nearest point (`segments_rms_m`) but not within flat_rms_max_m (RMS
+    radial residual) of an accepted circle fit. A shorter view does not tell the two apart (an
+    arc too flat for the circle fit bulges from its chord by no more than the noise; a UAV's
+    sphere, 0.6 m across, stays round). Its hull is `box_hull` and its circle the smallest one
+    around that hull, so planners that use circles still cover the whole polygon; `fitted` is
+    False. Otherwise the circle fit, if accepted, with a radius at
+    least the farthest visible point's distance from its centre (it covers everything seen);
+    else the bounding box's circumcircle. No hull in either case.
     """
     fit = fit_circle_kasa(x, y)
+    circle_rms_m, circle = math.inf, None
     if fit is not None:
         centre, radius = fit
-        behind = math.hypot(*(centre - cam_xy)) > nearest_m
-        if radius <= params.fit_radius_max_m and behind:
-            reach = float(np.sqrt(((x - centre[0]) ** 2 + (y - centre[1]) ** 2).max()))
-            return centre, max(radius, reach), True
+        if radius <= params.fit_radius_max_m and math.hypot(*(centre - cam_xy)) > nearest_m:
+            dist = np.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2)
+            circle_rms_m = math.sqrt(float(np.mean((dist - radius) ** 2)))
+            circle = centre, max(radius, float(dist.max()))
+    if (math.hypot(*(box_max_xy - box_min_xy)) >= params.flat_length_min_m and circle_rms_m > params.flat_rms_max_m
+            and segments_rms_m(x, y, cam_xy, closest_xy) <= params.flat_rms_max_m):
+        hull = box_hull(x, y, cam_xy, params.box_unseen_depth_m)
+        centre, radius = enclosing_circle(hull)
+        return centre, radius, False, hull
+    if circle is not None:
+        return circle[0], circle[1], True, None
     centre, radius = box_footprint(box_min_xy, box_max_xy)
-    return centre, radius, False
+    return centre, radius, False, None
 
 
 def _observe(label: int, points: np.ndarray, clipped: bool, cam_xy: np.ndarray,
@@ -140,9 +224,9 @@ def _observe(label: int, points: np.ndarray, clipped: bool, cam_xy: np.ndarray,
         return None
     box_min = np.array([x.min(), y.min(), z.min()])
     box_max = np.array([x.max(), y.max(), z.max()])
-    centre, radius, fitted = footprint(x, y, cam_xy, nearest_m, box_min[:2], box_max[:2], params)
     closest = np.array([x[i_near], y[i_near]])
-    return Observation(label, box_min, box_max, centre, radius, closest, nearest_m, len(x), fitted, clipped)
+    centre, radius, fitted, hull = footprint(x, y, cam_xy, closest, nearest_m, box_min[:2], box_max[:2], params)
+    return Observation(label, box_min, box_max, centre, radius, closest, nearest_m, len(x), fitted, clipped, hull)
 
 
 def perceive(cam: Camera, params: PlannerParams, live_neighbour_ids: frozenset[int]) -> tuple[Observation, ...]:
@@ -185,23 +269,36 @@ def perceive(cam: Camera, params: PlannerParams, live_neighbour_ids: frozenset[i
 
 
 def _overlap_m(obs: Observation, ob: MemObstacle) -> float:
-    """How far two footprint circles overlap [m] (positive when they do)."""
+    """How far two footprints overlap [m] (positive when they do): two polygons by separating
+    axes, a circle and a polygon by how far the circle reaches past the polygon's boundary,
+    two circles by their radii against their distance."""
+    if obs.hull_xy is not None and ob.hull_xy is not None:
+        return polygon_overlap_m(obs.hull_xy, ob.hull_xy)
+    if ob.hull_xy is not None:
+        return obs.radius_m - polygon_distance(obs.centre_xy, ob.hull_xy)[0]
+    if obs.hull_xy is not None:
+        return ob.radius_m - polygon_distance(ob.centre_xy, obs.hull_xy)[0]
     return obs.radius_m + ob.radius_m - math.hypot(*(obs.centre_xy - ob.centre_xy))
 
 
 def _merged(ob: MemObstacle, obs: Observation) -> MemObstacle:
     """`ob` updated by an overlapping observation: union bounding box; the footprint of the
     better estimate (higher grade, then more pixels; ties keep the remembered one); a box
-    footprint is recomputed from the union box."""
+    footprint is recomputed from the union box. A polygon, once known, stays and grows: the
+    convex hull of both polygons' vertices, and the circle is the smallest one around it."""
     box_min = np.minimum(ob.box_min_xy, obs.box_min_world[:2])
     box_max = np.maximum(ob.box_max_xy, obs.box_max_world[:2])
     if (obs.grade, obs.pixel_count) > (ob.estimate_grade, ob.estimate_px):
         centre, radius, grade, px = obs.centre_xy, obs.radius_m, obs.grade, obs.pixel_count
     else:
         centre, radius, grade, px = ob.centre_xy, ob.radius_m, ob.estimate_grade, ob.estimate_px
-    if grade == GRADE_BOX:
+    hulls = [h for h in (ob.hull_xy, obs.hull_xy) if h is not None]
+    hull = convex_hull(np.concatenate(hulls)) if hulls else None
+    if hull is not None:
+        centre, radius = enclosing_circle(hull)
+    elif grade == GRADE_BOX:
         centre, radius = box_footprint(box_min, box_max)
-    return MemObstacle(ob.key, centre, radius, box_min, box_max, grade, px)
+    return MemObstacle(ob.key, centre, radius, box_min, box_max, grade, px, hull)
 
 
 def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observation, ...],
@@ -209,10 +306,11 @@ def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observatio
     """Fold one frame's observations into the obstacle memory (world frame), in order.
 
     An observation whose footprint overlaps remembered footprints updates the one it overlaps
-    most (ties: lowest key); otherwise it becomes a new obstacle with key `next_key`. Returns
-    the memory sorted by key and the next unused key. Nothing is forgotten: an obstacle beside
-    or behind the UAV, out of the camera's view, still repels it. (`params` is part of the
-    interface; the present rule needs none of them.)
+    most (`_overlap_m`: by the polygons where there are any, else the circles; ties: lowest
+    key); otherwise it becomes a new obstacle with key `next_key`. Returns the memory sorted by
+    key and the next unused key. Nothing is forgotten: an obstacle beside or behind the UAV, out
+    of the camera's view, still repels it. (`params` is part of the interface; the present rule
+    needs none of them.)
     """
     merged = list(memory)
     for obs in observations:
@@ -224,7 +322,7 @@ def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observatio
         if best is None:
             box_min, box_max = obs.box_min_world[:2].copy(), obs.box_max_world[:2].copy()
             merged.append(MemObstacle(next_key, obs.centre_xy, obs.radius_m, box_min, box_max,
-                                      obs.grade, obs.pixel_count))
+                                      obs.grade, obs.pixel_count, obs.hull_xy))
             next_key += 1
         else:
             merged[best[1]] = _merged(merged[best[1]], obs)

@@ -14,9 +14,11 @@ from agents.planners import MemObstacle
 from swarm.core.messages import Command, Header, NeighbourState, UavState
 
 
-def _obstacle(key: int, x: float, y: float, r: float) -> MemObstacle:
+def _obstacle(key: int, x: float, y: float, r: float, hull: bool = False) -> MemObstacle:
+    """A remembered cylinder, or with `hull` a box: its footprint polygon too."""
+    square = np.array([[x - r, y - r], [x + r, y - r], [x + r, y + r], [x - r, y + r]]) if hull else None
     return MemObstacle(key, np.array([x, y]), np.float64(r), np.array([x - r, y - r], dtype=np.float32),
-                       np.array([x + r, y + r], dtype=np.float32), 2, 1234)
+                       np.array([x + r, y + r], dtype=np.float32), 2, 1234, square)
 
 
 def _state(tick: int, x: float, y: float) -> UavState:
@@ -40,7 +42,7 @@ def _round_trip(tmp_path, core: AgentCore, sent=None) -> checkpoint.AgentCheckpo
 
 def test_values_come_back_with_their_types(tmp_path):
     core = AgentCore(0, "oapf", PlannerParams(), "cbf")
-    core.static_memory = (_obstacle(0, 14.0, 1.2, 1.5), _obstacle(1, 25.0, -2.0, 1.0))
+    core.static_memory = (_obstacle(0, 14.0, 1.2, 1.5), _obstacle(1, 25.0, -2.0, 1.0, hull=True))
     core._bodies = {3: (5, _obstacle(-3, 4.0, 4.0, 0.4))}
     core._prev_xy = (1.25, -0.5)
     hdr = Header("r", "uav-0", 41, 9, 0.9)
@@ -53,9 +55,10 @@ def test_values_come_back_with_their_types(tmp_path):
     for a, b in zip(core.static_memory + (core._bodies[3][1],),
                     restored["static_memory"] + (restored["_bodies"][3][1],)):
         assert a.key == b.key and type(a.radius_m) is type(b.radius_m) and a.radius_m == b.radius_m
-        for name in ("centre_xy", "box_min_xy", "box_max_xy"):
+        for name in ("centre_xy", "box_min_xy", "box_max_xy", "hull_xy"):
             x, y = getattr(a, name), getattr(b, name)
-            assert x.dtype == y.dtype and np.array_equal(x, y), name
+            assert (x is None and y is None) or (x.dtype == y.dtype and np.array_equal(x, y)), name
+    assert restored["static_memory"][0].hull_xy is None and restored["static_memory"][1].hull_xy.shape == (4, 2)
     assert restored["_bodies"][3][0] == 5 and restored["_prev_xy"] == (1.25, -0.5)
 
 

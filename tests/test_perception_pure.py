@@ -11,6 +11,14 @@ import numpy as np
 import pytest
 
 from agents import planners as pl
+from agents.geometry import (
+    box_polygon,
+    convex_hull,
+    enclosing_circle,
+    polygon_distance,
+    polygon_overlap_m,
+    thinnest_direction,
+)
 from agents.params import PlannerParams
 from agents.perception import (
     GRADE_BOX,
@@ -19,8 +27,10 @@ from agents.perception import (
     Observation,
     back_project,
     fit_circle_kasa,
+    footprint,
     merge_memory,
     perceive,
+    segments_rms_m,
 )
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Own
@@ -212,14 +222,19 @@ def test_components_per_label_and_tiny_ones_ignored():
     assert SEG_OBSTACLE_BASE + 7 not in labels
 
 
-def test_flat_wall_falls_back_to_bounding_box():
+def test_flat_wall_is_a_polygon_swept_back_from_the_camera():
     cam = render([], walls=[(14.0, SEG_OBSTACLE_BASE + 2)])  # a wall 4 m ahead, facing the camera
     o = perceive(cam, P, frozenset())[0]
-    assert not o.fitted
-    centre = (o.box_min_world[:2] + o.box_max_world[:2]) / 2
-    np.testing.assert_allclose(o.centre_xy, centre)
-    assert o.radius_m == pytest.approx(math.hypot(*(o.box_max_world[:2] - o.box_min_world[:2])) / 2)
+    assert not o.fitted and o.grade == GRADE_BOX and o.hull_xy is not None
+    # the seen face, x = 14, swept box_unseen_depth_m away from the camera (+x)
+    (x0, y0), (x1, y1) = o.hull_xy.min(axis=0), o.hull_xy.max(axis=0)
+    assert (x0, x1) == pytest.approx((14.0, 14.0 + P.box_unseen_depth_m), abs=1e-3)
+    assert (y0, y1) == pytest.approx((o.box_min_world[1], o.box_max_world[1]))
+    assert len(o.hull_xy) == 4
+    np.testing.assert_allclose(o.centre_xy, [14.0 + P.box_unseen_depth_m / 2, (y0 + y1) / 2], atol=1e-3)
+    assert o.radius_m == pytest.approx(math.hypot(P.box_unseen_depth_m, y1 - y0) / 2, abs=1e-3)
     assert o.nearest_m == pytest.approx(4.0, abs=1e-3)
+    assert polygon_distance(np.array(CAM_XYZ[:2]), o.hull_xy)[0] == pytest.approx(4.0, abs=1e-3)
 
 
 def test_perceive_is_deterministic():
@@ -231,6 +246,126 @@ def test_perceive_is_deterministic():
     for oa, ob in zip(a, b, strict=True):
         assert oa.centre_xy.tobytes() == ob.centre_xy.tobytes() and oa.radius_m == ob.radius_m
     # its speed is a benchmark's business (`swarm bench agent`), not a timed assertion here
+
+
+# --- flat or round: footprint polygons -------------------------------------------------------
+
+EYE = np.array([0.0, 0.0])
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    return v / np.hypot(v[..., 0], v[..., 1])[..., None]
+
+
+def noisy(points: np.ndarray, noise_m: float, seed: int = 0) -> np.ndarray:
+    """`points` (N, 2) moved along their view rays from EYE by uniform noise up to +-noise_m (depth noise)."""
+    rng = np.random.default_rng(seed)
+    return points + noise_m * rng.uniform(-1.0, 1.0, len(points))[:, None] * unit(points - EYE)
+
+
+def seen_faces(centre, size, yaw_rad, step_m=0.02, noise_m=0.001) -> tuple[np.ndarray, int]:
+    """Points every step_m on the faces of a box turned to EYE (the footprint a camera sees),
+    and how many faces those are."""
+    poly = box_polygon(centre, size, yaw_rad)
+    out = []
+    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        normal = np.array([b[1] - a[1], a[0] - b[0]])  # outward (CCW)
+        if normal @ (EYE - (a + b) / 2) > 0:
+            t = np.linspace(0.0, 1.0, int(math.dist(a, b) / step_m) + 1)[:, None]
+            out.append(a + t * (b - a))
+    return noisy(np.unique(np.concatenate(out), axis=0), noise_m), len(out)
+
+
+def seen_arc(centre, radius, step_m=0.02, noise_m=0.001) -> np.ndarray:
+    """Points every step_m on the arc of a circle that EYE sees."""
+    c = np.asarray(centre, dtype=float)
+    phi, half = math.atan2(*(EYE - c)[::-1]), math.acos(radius / math.dist(EYE, c))
+    a = np.linspace(phi - half, phi + half, int(2 * half * radius / step_m) + 1)
+    return noisy(c + radius * np.stack([np.cos(a), np.sin(a)], axis=1), noise_m)
+
+
+def footprint_of(pts: np.ndarray, params: PlannerParams = P):
+    x, y = pts[:, 0], pts[:, 1]
+    i = int(np.argmin(np.hypot(x, y)))
+    return footprint(x, y, EYE, pts[i], float(np.hypot(x[i], y[i])), pts.min(axis=0), pts.max(axis=0), params)
+
+
+def test_two_lines_fit_the_faces_of_a_box_not_an_arc():
+    for (pts, _) in (seen_faces((4.0, 1.0), (3.0, 2.0), 0.7), seen_faces((4.0, 0.0), (3.0, 2.0), 0.0)):  # L, a face
+        i = int(np.argmin(np.hypot(*pts.T)))
+        assert segments_rms_m(pts[:, 0], pts[:, 1], EYE, pts[i]) < 0.001  # the 1 mm depth noise
+    for radius in (0.3, 1.0, 2.0):
+        pts = seen_arc((4.0, 1.0), radius)
+        i = int(np.argmin(np.hypot(*pts.T)))
+        assert segments_rms_m(pts[:, 0], pts[:, 1], EYE, pts[i]) > P.flat_rms_max_m
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 20.0, 45.0, 70.0, 90.0])
+@pytest.mark.parametrize("centre", [(4.5, 0.8), (3.5, -2.5)])
+def test_a_box_is_flat_and_its_polygon_covers_what_was_seen(centre, yaw_deg):
+    size = (3.0, 2.0)
+    truth = box_polygon(centre, size, math.radians(yaw_deg))
+    pts, faces = seen_faces(centre, size, math.radians(yaw_deg))
+    c, r, fitted, hull = footprint_of(pts)
+    assert hull is not None and not fitted
+    assert all(polygon_distance(p, hull)[0] <= 1e-9 for p in pts)  # every seen point
+    area = 0.5 * np.sum(hull[:, 0] * np.roll(hull[:, 1], -1) - np.roll(hull[:, 0], -1) * hull[:, 1])
+    assert area > 0  # counter-clockwise
+    assert max(polygon_distance(v, truth)[0] for v in hull) <= 0.002  # never outside the box
+    assert polygon_distance(EYE, hull)[0] == pytest.approx(polygon_distance(EYE, truth)[0], abs=0.002)
+    assert np.hypot(*(hull - c).T).max() == pytest.approx(r)  # the circle is the smallest around it
+    if faces == 2:  # a corner seen: the L's triangle spans the diagonal, its circle is the box's
+        np.testing.assert_allclose(c, centre, atol=0.01)
+        assert r == pytest.approx(math.hypot(*size) / 2, abs=0.01)
+
+
+def test_one_face_is_swept_away_from_the_camera_by_the_unseen_depth():
+    pts, faces = seen_faces((5.0, 0.3), (2.0, 3.0), 0.0)  # the face x = 4, seen head-on
+    assert faces == 1
+    _, _, _, hull = footprint_of(pts)
+    np.testing.assert_allclose(hull[:, 0].min(), 4.0, atol=0.002)
+    np.testing.assert_allclose(hull[:, 0].max(), 4.0 + P.box_unseen_depth_m, atol=0.002)
+    assert hull[:, 1].min() == pytest.approx(-1.2, abs=0.002) and hull[:, 1].max() == pytest.approx(1.8, abs=0.002)
+    _, _, _, deep = footprint_of(pts, dataclasses.replace(P, box_unseen_depth_m=2.5))
+    np.testing.assert_allclose(deep[:, 0].max(), 6.5, atol=0.002)
+
+
+@pytest.mark.parametrize("radius", [0.3, 0.6, 1.0, 1.5, 2.5])
+def test_a_cylinder_is_round(radius):
+    c, r, fitted, hull = footprint_of(seen_arc((4.0, -1.0), radius))
+    assert hull is None and fitted
+    np.testing.assert_allclose(c, [4.0, -1.0], atol=0.02)
+
+
+def test_round_when_too_short_or_fitting_neither():
+    # a face shorter than flat_length_min_m: too short to tell from an arc
+    short, _ = seen_faces((4.0, 0.0), (0.5, 0.6), 0.0)
+    assert math.hypot(*np.ptp(short, axis=0)) < P.flat_length_min_m
+    assert footprint_of(short)[3] is None
+    # a sphere's footprint fills a half-disc: no two lines, and a circle fits about as badly
+    rng = np.random.default_rng(1)
+    a, rho = rng.uniform(math.pi / 2, 3 * math.pi / 2, 400), 0.6 * np.sqrt(rng.uniform(0, 1, 400))
+    disc = np.array([4.0, 0.0]) + rho[:, None] * np.stack([np.cos(a), np.sin(a)], axis=1)
+    assert footprint_of(disc)[3] is None
+    # neither fits and the circle is rejected: the bounding box's circumcircle
+    c, r, fitted, hull = footprint_of(disc, dataclasses.replace(P, fit_radius_max_m=0.1))
+    assert hull is None and not fitted
+    np.testing.assert_allclose(c, (disc.min(axis=0) + disc.max(axis=0)) / 2)
+    assert r == pytest.approx(math.hypot(*np.ptp(disc, axis=0)) / 2)
+
+
+def test_polygon_helpers():
+    rect = box_polygon((1.0, 2.0), (4.0, 1.0), 0.0)
+    width, normal = thinnest_direction(rect)
+    assert width == pytest.approx(1.0) and abs(normal[1]) == pytest.approx(1.0)
+    assert thinnest_direction(np.array([[0.0, 0.0], [2.0, 0.0]]))[0] == 0.0
+    centre, radius = enclosing_circle(np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 2.0]]))  # right triangle
+    np.testing.assert_allclose(centre, [1.5, 1.0], atol=1e-6)
+    assert radius == pytest.approx(math.hypot(3, 2) / 2, abs=1e-6)
+    square = box_polygon((0.0, 0.0), (2.0, 2.0), 0.0)
+    assert polygon_overlap_m(square, square + [1.5, 0.2]) == pytest.approx(0.5)
+    assert polygon_overlap_m(square, square + [2.0, 0.0]) == pytest.approx(0.0)
+    assert polygon_overlap_m(square, box_polygon((2.6, 2.6), (2.0, 2.0), math.pi / 4)) < 0.0  # corner to corner, apart
 
 
 # --- obstacle memory --------------------------------------------------------------------------
@@ -300,6 +435,66 @@ def test_merges_into_the_most_overlapping_and_keeps_key_order():
 def test_split_views_of_one_new_obstacle_merge_in_one_frame():
     mem, key = merge_memory((), (obs_at(5, 0, 1.0, px=300), obs_at(5.05, 0, 1.0, px=200)), P, 0)
     assert len(mem) == 1 and key == 1
+
+
+def flat_obs(hull: np.ndarray, px: int = 500) -> Observation:
+    centre, radius = enclosing_circle(hull)
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    return Observation(1000, np.array([*lo, 0.1]), np.array([*hi, 8.0]), centre, radius, hull[0], 3.0, px,
+                       False, False, hull)
+
+
+def test_views_of_a_box_merge_into_the_hull_of_both():
+    front = box_polygon((4.5, 0.0), (1.0, 3.0), 0.0)  # face x = 4 swept 1 m
+    side = box_polygon((5.5, -1.0), (3.0, 1.0), 0.0)  # face y = -1.5 swept 1 m: overlaps at the corner
+    mem, key = merge_memory((), (flat_obs(front),), P, 0)
+    mem, key = merge_memory(mem, (flat_obs(side, px=300),), P, key)
+    assert len(mem) == 1 and key == 1
+    np.testing.assert_array_equal(mem[0].hull_xy, convex_hull(np.concatenate([front, side])))
+    centre, radius = enclosing_circle(mem[0].hull_xy)
+    np.testing.assert_array_equal(mem[0].centre_xy, centre)
+    assert mem[0].radius_m == radius
+    np.testing.assert_allclose(mem[0].box_min_xy, [4.0, -1.5])
+    np.testing.assert_allclose(mem[0].box_max_xy, [7.0, 1.5])
+
+
+def test_boxes_whose_circles_overlap_but_polygons_do_not_stay_apart():
+    # two walls along a 2 m corridor: their circumcircles overlap across it, the walls do not
+    left, right = box_polygon((6.0, 1.5), (8.0, 1.0), 0.0), box_polygon((6.0, -1.5), (8.0, 1.0), 0.0)
+    a, b = flat_obs(left), flat_obs(right)
+    assert a.radius_m + b.radius_m > math.dist(a.centre_xy, b.centre_xy)
+    mem, key = merge_memory((), (a, b), P, 0)
+    assert len(mem) == 2 and key == 2
+    np.testing.assert_array_equal(mem[0].hull_xy, left)
+    np.testing.assert_array_equal(mem[1].hull_xy, right)
+
+
+def test_a_circle_beside_a_polygon_is_kept_apart_by_the_polygon():
+    wall = convex_hull(box_polygon((6.0, 0.0), (8.0, 1.0), 0.0))  # circumradius 4.03 m
+    pole = obs_at(6.0, 1.6, 0.5)  # 0.6 m off the wall's side, well inside its circle
+    mem, key = merge_memory((), (flat_obs(wall), pole), P, 0)
+    assert len(mem) == 2 and key == 2 and mem[1].hull_xy is None and mem[1].radius_m == 0.5
+    touching = obs_at(6.0, 0.9, 0.5)  # reaches 0.1 m into the wall: the same obstacle
+    mem, key = merge_memory(mem, (touching,), P, key)
+    assert len(mem) == 2 and key == 2
+    np.testing.assert_array_equal(mem[0].hull_xy, wall)
+
+
+def test_a_polygon_once_known_stays():
+    hull = convex_hull(box_polygon((5.0, 0.0), (2.0, 2.0), 0.3))
+    round_first, _ = merge_memory((), (obs_at(5.0, 0.0, 1.2, px=400),), P, 0)
+    assert round_first[0].hull_xy is None
+    mem, _ = merge_memory(round_first, (flat_obs(hull, px=100),), P, 1)
+    assert mem[0].estimate_grade == GRADE_FIT and mem[0].estimate_px == 400  # the grade rule as before
+    np.testing.assert_array_equal(mem[0].hull_xy, hull)
+    centre, radius = enclosing_circle(hull)
+    np.testing.assert_array_equal(mem[0].centre_xy, centre)
+    better_round = obs_at(5.0, 0.0, 1.0, px=900)
+    mem, _ = merge_memory(mem, (better_round,), P, 1)
+    assert mem[0].estimate_px == 900
+    np.testing.assert_array_equal(mem[0].hull_xy, hull)  # the round estimate changes neither
+    np.testing.assert_array_equal(mem[0].centre_xy, centre)
+    assert mem[0].radius_m == radius
 
 
 def test_memory_from_a_fly_past_remembers_obstacles_behind():

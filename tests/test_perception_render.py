@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from agents.geometry import box_polygon, polygon_distance
 from agents.params import PlannerParams
 from agents.perception import Observation, merge_memory, perceive
 from swarm.core import codec, scenario
@@ -272,3 +273,143 @@ def test_memory_over_a_real_fly_past_keeps_one_entry():
     assert math.dist(ob.centre_xy, (cx, cy)) <= CENTRE_TOL_M
     assert abs(ob.radius_m - r) <= RADIUS_TOL_M
     assert ob.estimate_grade == 2  # a whole, fitted view was kept
+
+
+# -- boxes: remembered as convex polygons --------------------------------------------------------
+
+BOX_SIZE = (3.0, 2.0, 8.0)
+VERTEX_TOL_M = 0.1  # a hull vertex outside the true box by more than this must be swept, unseen
+DIST_TOL_M = 0.05  # camera and UAV to the hull against the true box (pixel sampling cuts corners)
+COVER_TOL_M = 0.05  # a point of a seen face from the hull, plus the face's length in one pixel there
+PIXEL_RAD = 2.0 * math.tan(math.radians(HALF_FOV_DEG)) / WP.cam_width_px  # one pixel's angle near the axis
+
+
+def truth_polygon(box) -> np.ndarray:
+    bx, by, size, yaw = box
+    return box_polygon((bx, by), size[:2], yaw)
+
+
+def seen_face_points(truth: np.ndarray, eye: np.ndarray, n: int = 30) -> list[tuple[np.ndarray, float]]:
+    """Points along the edges of the true footprint that face the camera, each with how far the
+    polygon may miss it: COVER_TOL_M plus the length of face one pixel spans there (a face seen
+    at a grazing angle ends within a pixel that is not sampled)."""
+    out = []
+    for a, b in zip(truth, np.roll(truth, -1, axis=0), strict=True):
+        if np.array([b[1] - a[1], a[0] - b[0]]) @ (eye - (a + b) / 2) > 0:  # outward normal towards the eye
+            along = (b - a) / math.dist(a, b)
+            for q in a + np.linspace(0.0, 1.0, n)[:, None] * (b - a):
+                sight = q - eye
+                grazing = abs(sight[0] * along[1] - sight[1] * along[0]) / math.hypot(*sight)  # sin(incidence)
+                out.append((q, COVER_TOL_M + PIXEL_RAD * math.hypot(*sight) / grazing))
+    return out
+
+
+def hidden_behind(v: np.ndarray, truth: np.ndarray, eye: np.ndarray) -> bool:
+    """The sight line from the eye to `v` passes through the true box."""
+    return any(polygon_distance(eye + t * (v - eye), truth)[0] < 0.0 for t in np.linspace(0.0, 1.0, 200))
+
+
+def check_polygon(hull: np.ndarray, truth: np.ndarray, eyes: list[np.ndarray], centre, radius) -> None:
+    """The footprint polygon against the true box seen from `eyes` (also the circle around it)."""
+    area = 0.5 * np.sum(hull[:, 0] * np.roll(hull[:, 1], -1) - np.roll(hull[:, 0], -1) * hull[:, 1])
+    assert area > 0.0, "counter-clockwise, with an inside"
+    for v in hull:
+        d = polygon_distance(v, truth)[0]
+        assert d <= VERTEX_TOL_M or (d <= P.box_unseen_depth_m and any(hidden_behind(v, truth, e) for e in eyes)), \
+            f"vertex {v} is {d:.3f} m outside the box, and in sight"
+    for e in eyes:
+        for q, tol in seen_face_points(truth, e):
+            miss = polygon_distance(q, hull)[0]
+            assert miss <= tol, f"the point {q} of a seen face is {miss:.3f} m outside the polygon (> {tol:.3f})"
+    assert np.hypot(*(hull - centre).T).max() <= radius + 1e-9, "the circle covers the polygon"
+
+
+def looking_at(target_xy, bearing_rad: float, dist_m: float) -> tuple[float, float, float]:
+    """Pose of a UAV whose eye is `dist_m` from `target_xy`, in direction `bearing_rad` from it,
+    looking at it."""
+    yaw = bearing_rad + math.pi
+    ex, ey = target_xy[0] + dist_m * math.cos(bearing_rad), target_xy[1] + dist_m * math.sin(bearing_rad)
+    return ex - EYE_M * math.cos(yaw), ey - EYE_M * math.sin(yaw), yaw
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 20.0, 45.0, 70.0])
+@pytest.mark.parametrize("centre_m,offset_deg", [(4.5, 0.0), (5.5, 12.0), (6.5, -15.0)])
+def test_a_box_seen_once_is_a_polygon_on_its_seen_faces(yaw_deg, centre_m, offset_deg):
+    pose = (1.0, -2.0, 0.4)  # the box's centre at centre_m from the eye, offset_deg from the heading
+    e = eye_xy(pose)
+    a = pose[2] + math.radians(offset_deg)
+    box = (float(e[0] + centre_m * math.cos(a)), float(e[1] + centre_m * math.sin(a)), BOX_SIZE, math.radians(yaw_deg))
+    truth = truth_polygon(box)
+    sc = scenario.parse(toml([pose[:2]], boxes=[box]), "test.toml")
+    (o,) = perceive(render(sc, {0: pose}), P, frozenset())
+    assert o.hull_xy is not None and not o.fitted and not o.clipped
+    assert 2.5 <= polygon_distance(e, truth)[0] <= 5.5
+    check_polygon(o.hull_xy, truth, [e], o.centre_xy, o.radius_m)
+    for p in (e, np.array(pose[:2])):  # the camera and the UAV's centre
+        assert polygon_distance(p, o.hull_xy)[0] == pytest.approx(polygon_distance(p, truth)[0], abs=DIST_TOL_M)
+    assert o.nearest_m == pytest.approx(polygon_distance(e, truth)[0], abs=DIST_TOL_M)
+
+
+@pytest.mark.parametrize("radius", [0.3, 1.0, 2.0])
+def test_cylinders_get_no_polygon_from_any_view(radius):
+    sc = scenario.parse(toml([(-20.0, 0.0)], [(0.0, 0.0, radius)]), "test.toml")
+    seen = 0
+    with WorldSim(sc, WorldParams()) as w:
+        for dist in (1.0, 3.0, 5.5):
+            for offset in np.arange(-55.0, 56.0, 5.0):  # out to beyond the image sides: slivers
+                x, y, yaw = looking_at((0.0, 0.0), 0.7, dist + radius)
+                yaw += math.radians(offset)
+                w.set_kin(0, Kin((x, y), (0.0, 0.0), yaw))
+                for o in perceive(camera_msg(HDR, 0, w.render(0)), P, frozenset()):
+                    seen += 1
+                    assert o.hull_xy is None, (dist, offset, o)
+                    assert o.fitted or o.clipped, (dist, offset, o)
+    assert seen >= 50
+
+
+def test_a_box_seen_from_two_sides_merges_into_one_polygon():
+    box = (10.0, 0.0, BOX_SIZE, math.radians(20.0))  # face normals at 20, 110, 200 and 290 degrees
+    truth = truth_polygon(box)
+    sc = scenario.parse(toml([(0.0, -6.0)], boxes=[box]), "test.toml")
+    poses = [looking_at((10.0, 0.0), math.radians(b), 4.8) for b in (245.0, 155.0)]  # two corners: three faces
+    runs = []
+    for _ in range(2):
+        memory, key = (), 0
+        with WorldSim(sc, WorldParams()) as w:
+            for pose in poses:
+                w.set_kin(0, Kin(pose[:2], (0.0, 0.0), pose[2]))
+                obs = perceive(camera_msg(HDR, 0, w.render(0)), P, frozenset())
+                assert len(obs) == 1 and obs[0].hull_xy is not None
+                memory, key = merge_memory(memory, obs, P, key)
+                assert len(memory) == 1 and key == 1
+        runs.append(memory[0])
+    ob = runs[0]
+    check_polygon(ob.hull_xy, truth, [eye_xy(p) for p in poses], ob.centre_xy, ob.radius_m)
+    assert runs[0].hull_xy.tobytes() == runs[1].hull_xy.tobytes() and runs[0].radius_m == runs[1].radius_m
+    # three faces seen: the polygon is nearly the whole box, and its circle the box's
+    assert math.dist(ob.centre_xy, box[:2]) <= 0.1
+    assert ob.radius_m == pytest.approx(math.hypot(*BOX_SIZE[:2]) / 2, abs=0.1)
+
+
+def test_memory_over_a_fly_past_a_box_keeps_one_growing_polygon():
+    box = (10.0, 2.5, BOX_SIZE, math.radians(20.0))
+    truth = truth_polygon(box)
+    sc = scenario.parse(toml([(0.0, 0.0)], boxes=[box]), "test.toml")
+    memory, next_key, eyes, areas = (), 0, [], []
+    with WorldSim(sc, WorldParams()) as w:
+        for x in np.arange(0.0, 14.01, 0.5):
+            pose = (float(x), -1.0, 0.0)
+            w.set_kin(0, Kin(pose[:2], (2.0, 0.0), 0.0))
+            obs = perceive(camera_msg(HDR, 0, w.render(0)), P, frozenset())
+            memory, next_key = merge_memory(memory, obs, P, next_key)
+            if obs:
+                assert all(o.hull_xy is not None for o in obs if not o.clipped), x
+                eyes += [eye_xy(pose)] * any(not o.clipped for o in obs)
+            if memory:
+                assert len(memory) == 1 and memory[0].key == 0, (x, memory)
+                hull = memory[0].hull_xy
+                areas.append(0.5 * np.sum(hull[:, 0] * np.roll(hull[:, 1], -1) - np.roll(hull[:, 0], -1) * hull[:, 1]))
+    assert next_key == 1 and len(eyes) >= 2  # near the box its views are cut by the image side
+    assert all(b >= a - 1e-9 for a, b in zip(areas, areas[1:], strict=False)), "the polygon only grows"
+    (ob,) = memory
+    check_polygon(ob.hull_xy, truth, eyes, ob.centre_xy, ob.radius_m)
