@@ -415,7 +415,14 @@ ORCA_POLYGON_SIDES = 12  # sides of the polygon circumscribing a remembered foot
 
 
 def footprint_polygon(ob: MemObstacle) -> list[tuple[float, float]]:
-    """The regular polygon circumscribing the footprint circle, counter-clockwise (RVO2's order)."""
+    """The obstacle's footprint as a convex polygon, counter-clockwise (RVO2's order): its
+    hull where perception found flat faces, else the regular polygon circumscribing its circle.
+    RVO2 computes in float32: a hull vertex equal to the one before it there is dropped (an edge
+    of zero length has no direction)."""
+    if ob.hull_xy is not None:
+        single = ob.hull_xy.astype(np.float32)
+        distinct = np.any(single != np.roll(single, 1, axis=0), axis=1)
+        return [(float(x), float(y)) for x, y in ob.hull_xy[distinct]]
     k = ORCA_POLYGON_SIDES
     r = ob.radius_m / math.cos(math.pi / k)
     cx, cy = float(ob.centre_xy[0]), float(ob.centre_xy[1])
@@ -430,7 +437,7 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     at v_lim = min(v_max, |t - p| / tau)); each heard neighbour within r_comm is an agent (nearest
     first) at its predicted position with its reported velocity as its velocity and preferred
     velocity; each remembered
-    obstacle is the polygon circumscribing its footprint (RVO2 keeps the UAV's radius from it).
+    obstacle is its `footprint_polygon` (RVO2 keeps the UAV's radius from it).
     Neighbour distance r_comm, orca_max_neighbours, horizons orca_horizon_s (UAVs) and
     orca_horizon_obst_s (obstacles); RVO2 steps once with dt and agent 0's new velocity is the
     command. RVO2 computes in float32."""

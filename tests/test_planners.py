@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 
 from agents import planners as pl
+from agents.geometry import box_polygon, convex_hull, enclosing_circle, polygon_distance
 from agents.params import PlannerParams
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core import scenario
+from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
+from world.kinematics import Kin, step_kinematics
 
 P = PlannerParams()
 
@@ -403,3 +406,30 @@ def test_closed_loop_single_uav_reaches_target_without_collision(name):
 def test_closed_loop_path_lengths_keep_the_papers_order():
     lengths = {name: fly(name)[0][0] for name in ("tapf", "iapf", "oapf")}
     assert lengths["oapf"] < lengths["iapf"] < lengths["tapf"]
+
+
+# --- ORCA with footprint polygons ------------------------------------------------------------
+
+def test_orca_flies_a_corridor_between_box_polygons_that_circles_would_close():
+    walls = []
+    for key, y in enumerate((1.5, -1.5)):  # 8 m x 1 m walls either side of a 2 m corridor along x
+        hull = convex_hull(box_polygon((8.0, y), (8.0, 1.0), 0.0))
+        centre, radius = enclosing_circle(hull)
+        walls.append(MemObstacle(key, centre, radius, hull.min(axis=0), hull.max(axis=0), 0, 500, hull))
+    assert walls[0].radius_m + walls[1].radius_m > 3.0 + 2 * P.r_uav_m  # the circles overlap across it
+    assert pl.footprint_polygon(walls[0]) == [(float(x), float(y)) for x, y in walls[0].hull_xy]
+
+    def fly(memory: tuple[MemObstacle, ...]) -> tuple[tuple[float, float], float]:
+        k, state, wp, clearance = Kin((0.0, 0.0), (0.0, 0.0), 0.0), PlannerState(), WorldParams(), math.inf
+        for _ in range(200):
+            out = pl.orca(own(k.pos_xy, (16.0, 0.0), k.vel_xy, start=(0.0, 0.0)), (), memory, state, P)
+            state = out.state
+            k = step_kinematics(k, (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1])), wp)
+            clearance = min(clearance, *(polygon_distance(np.array(k.pos_xy), w.hull_xy)[0] for w in walls))
+        return k.pos_xy, clearance
+
+    end, clearance = fly(tuple(walls))
+    assert math.dist(end, (16.0, 0.0)) < P.eps_goal_m  # through the corridor
+    assert clearance >= P.r_uav_m - 0.02
+    round_end, _ = fly(tuple(dataclasses.replace(w, hull_xy=None) for w in walls))
+    assert round_end[0] < 4.0  # the 12-gons round the circles close it
