@@ -137,12 +137,17 @@ def segments_rms_m(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, split_xy: n
     return math.sqrt(ssr / len(x))
 
 
-def box_hull(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, unseen_depth_m: float) -> np.ndarray:
+def box_hull(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, unseen_depth_m: float,
+             corner_xy: np.ndarray | None = None) -> np.ndarray:
     """Footprint polygon of a flat-faced view, (K, 2) counter-clockwise [m].
 
     The convex hull of the seen points (x, y): they lie on the faces turned to the camera, so
-    the hull's near side is those faces and it covers everything seen. Two faces seen whole give
-    the triangle of the L, which spans the box's diagonal; the part behind it stays unknown.
+    the hull's near side is those faces and it covers everything seen. With `corner_xy`, the
+    seen point nearest the camera (a box seen on two faces is nearest at their corner q), the
+    parallelogram of the two faces is added: the fourth corner e1 + e2 - q, e1 and e2 the seen
+    ends of the faces, each the point farthest from q on its side of the camera's ray through
+    q. A box's footprint is a rectangle, so that corner lies inside the box (on it where both
+    faces were seen whole); on one face seen, e1, q and e2 are collinear and it adds nothing.
     Where the hull is thinner than `unseen_depth_m` (one face seen, or a second one only
     glimpsed), it is swept away from the camera along the normal of its thinnest direction until
     it is `unseen_depth_m` thick there, so the polygon has an inside and the UAV is on the seen
@@ -159,7 +164,10 @@ def box_hull(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, unseen_depth_m: f
     cand = np.concatenate([np.stack([xs[starts], np.minimum.reduceat(ys, starts)], axis=1),
                            np.stack([xs[starts], np.maximum.reduceat(ys, starts)], axis=1)])
     idx = cv2.convexHull((cand - cand.mean(axis=0)).astype(np.float32), returnPoints=False).ravel()
-    hull = convex_hull(cand[idx])
+    vertices = cand[idx]
+    if corner_xy is not None:
+        vertices = np.concatenate([vertices, _far_corner(vertices, cam_xy, corner_xy)])
+    hull = convex_hull(vertices)
     width, normal = thinnest_direction(hull)
     if width < unseen_depth_m:
         away = hull.mean(axis=0) - cam_xy
@@ -171,6 +179,20 @@ def box_hull(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, unseen_depth_m: f
     return hull
 
 
+def _far_corner(points: np.ndarray, cam_xy: np.ndarray, corner_xy: np.ndarray) -> np.ndarray:
+    """(0 or 1, 2): e1 + e2 - q for `box_hull`, e1 and e2 the points farthest from q = `corner_xy`
+    on either side of the camera's ray through q; none where one side has no point."""
+    ux, uy = corner_xy[0] - cam_xy[0], corner_xy[1] - cam_xy[1]
+    left = ux * (points[:, 1] - cam_xy[1]) - uy * (points[:, 0] - cam_xy[0]) >= 0.0
+    ends = []
+    for half in (points[left], points[~left]):
+        if not len(half):
+            return np.zeros((0, 2))
+        d = np.hypot(half[:, 0] - corner_xy[0], half[:, 1] - corner_xy[1])
+        ends.append(half[int(np.argmax(d))])
+    return (ends[0] + ends[1] - corner_xy)[None, :]
+
+
 def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, closest_xy: np.ndarray, nearest_m: float,
               box_min_xy: np.ndarray, box_max_xy: np.ndarray,
               params: PlannerParams) -> tuple[np.ndarray, float, bool, np.ndarray | None]:
@@ -179,7 +201,7 @@ def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, closest_xy: np.n
 
     The camera sees only the front surface of a cylinder, so the centre comes from a circle fit
     to that arc. The fit is rejected when it is degenerate, its radius exceeds fit_radius_max,
-    or its centre is not behind the visible surface.
+    or its centre is not behind the visible surface (beyond the nearest point along the ray).
 
     Flat or round: the view is flat-faced (a box) when it is at least flat_length_min_m long
     (its bounding box's diagonal) and its points lie within flat_rms_max_m (RMS) of two straight
@@ -196,13 +218,15 @@ def footprint(x: np.ndarray, y: np.ndarray, cam_xy: np.ndarray, closest_xy: np.n
     circle_rms_m, circle = math.inf, None
     if fit is not None:
         centre, radius = fit
-        if radius <= params.fit_radius_max_m and math.hypot(*(centre - cam_xy)) > nearest_m:
+        # behind: beyond the nearest seen point along the camera's ray to it (a circle through
+        # a flat face seen obliquely can have its centre on the camera's side)
+        if radius <= params.fit_radius_max_m and float((centre - closest_xy) @ (closest_xy - cam_xy)) > 0.0:
             dist = np.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2)
             circle_rms_m = math.sqrt(float(np.mean((dist - radius) ** 2)))
             circle = centre, max(radius, float(dist.max()))
     if (math.hypot(*(box_max_xy - box_min_xy)) >= params.flat_length_min_m and circle_rms_m > params.flat_rms_max_m
             and segments_rms_m(x, y, cam_xy, closest_xy) <= params.flat_rms_max_m):
-        hull = box_hull(x, y, cam_xy, params.box_unseen_depth_m)
+        hull = box_hull(x, y, cam_xy, params.box_unseen_depth_m, closest_xy)
         centre, radius = enclosing_circle(hull)
         return centre, radius, False, hull
     if circle is not None:
@@ -307,8 +331,9 @@ def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observatio
 
     An observation whose footprint overlaps remembered footprints updates the one it overlaps
     most (`_overlap_m`: by the polygons where there are any, else the circles; ties: lowest
-    key); otherwise it becomes a new obstacle with key `next_key`. Returns the memory sorted by
-    key and the next unused key. Nothing is forgotten: an obstacle beside or behind the UAV, out
+    key); otherwise it becomes a new obstacle with key `next_key`. A polygon that has grown to
+    overlap other remembered polygons takes them in (`_absorb`: one box seen in parts is one
+    obstacle). Returns the memory sorted by key and the next unused key. Nothing is forgotten: an obstacle beside or behind the UAV, out
     of the camera's view, still repels it. (`params` is part of the interface; the present rule
     needs none of them.)
     """
@@ -326,4 +351,29 @@ def merge_memory(memory: tuple[MemObstacle, ...], observations: tuple[Observatio
             next_key += 1
         else:
             merged[best[1]] = _merged(merged[best[1]], obs)
+            merged = _absorb(merged, best[1])
     return tuple(sorted(merged, key=lambda ob: ob.key)), next_key
+
+
+def _absorb(memory: list[MemObstacle], i: int) -> list[MemObstacle]:
+    """`memory` with every other polygon that overlaps polygon `i` folded into it, until none
+    does: the union of their hulls and bounding boxes, the smallest circle around the hull, the
+    lowest key of them, the better estimate grade. Round footprints are left as they are."""
+    ob = memory[i]
+    if ob.hull_xy is None:
+        return memory
+    while True:
+        others = [j for j, o in enumerate(memory)
+                  if j != i and o.hull_xy is not None and polygon_overlap_m(ob.hull_xy, o.hull_xy) > 0.0]
+        if not others:
+            return memory
+        parts = [ob] + [memory[j] for j in others]
+        hull = convex_hull(np.concatenate([o.hull_xy for o in parts]))
+        centre, radius = enclosing_circle(hull)
+        grade, px = max((o.estimate_grade, o.estimate_px) for o in parts)
+        ob = MemObstacle(min(o.key for o in parts), centre, radius,
+                         np.min([o.box_min_xy for o in parts], axis=0), np.max([o.box_max_xy for o in parts], axis=0),
+                         grade, px, hull)
+        memory = [o for j, o in enumerate(memory) if j != i and j not in others]
+        memory.append(ob)
+        i = len(memory) - 1

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyrvo
 
+from agents.geometry import polygon_distance
 from agents.neighbours import select_neighbours
 from agents.params import PlannerParams
 from agents.types import MemObstacle, Neighbour, Own
@@ -134,10 +135,22 @@ def safe_distance(ob: MemObstacle, params: PlannerParams) -> float:
 
 
 def closest_footprint_point(pos_xy: np.ndarray, ob: MemObstacle) -> tuple[np.ndarray, float]:
-    """The footprint circle's point nearest to `pos_xy`, and the signed distance to it [m]
-    (negative inside the footprint)."""
+    """The footprint's point nearest to `pos_xy`, and the signed distance to it [m] (negative
+    inside the footprint): of the polygon where perception found flat faces, else of the circle."""
+    if ob.hull_xy is not None:
+        dist, n = polygon_distance(pos_xy, ob.hull_xy)
+        return pos_xy - dist * n, dist
     offset = pos_xy - ob.centre_xy
     return ob.centre_xy + ob.radius_m * unit(offset), _norm(offset) - ob.radius_m
+
+
+def away_from_footprint(pos_xy: np.ndarray, ob: MemObstacle) -> np.ndarray:
+    """Unit direction out of the footprint at `pos_xy`: the polygon's normal (agents.geometry),
+    else unit(p - c), which equals unit(p - closest point) outside the circle and still points
+    outwards inside it."""
+    if ob.hull_xy is not None:
+        return polygon_distance(pos_xy, ob.hull_xy)[1]
+    return unit(pos_xy - ob.centre_xy)
 
 
 def heading_xy(own: Own, params: PlannerParams) -> np.ndarray:
@@ -214,15 +227,14 @@ def repulsion_eq9(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) ->
     """Eq 9: k_rep (1/rho - 1/d_o) (1/rho^2) n for rho <= d_o, else 0 [m/s].
 
     rho: distance to the closest footprint point, floored at rho_min (finite inside a
-    footprint); n = unit(p - c), which equals unit(p - closest point) outside the footprint and
-    still points outwards inside it.
+    footprint); n = `away_from_footprint`.
     """
     _, rho = closest_footprint_point(pos_xy, ob)
     if rho > params.d_o_m:
         return np.zeros(2)
     rho = max(rho, params.rho_min_m)
     magnitude = params.k_rep * (1.0 / rho - 1.0 / params.d_o_m) / rho**2
-    return magnitude * unit(pos_xy - ob.centre_xy)
+    return magnitude * away_from_footprint(pos_xy, ob)
 
 
 def repulsion_weight(risk: float, pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) -> float:
@@ -271,11 +283,14 @@ def active_goal(own: Own, state: PlannerState) -> np.ndarray:
 def release_sub_goal(own: Own, memory: tuple[MemObstacle, ...], state: PlannerState,
                      params: PlannerParams) -> PlannerState:
     """Drop the sub-goal when reached (|p - p_aux| < eps_aux), when its obstacle's risk towards
-    the real target t is 0, or when its obstacle is no longer remembered."""
+    the real target t is 0, when its obstacle is no longer remembered, or when it lies inside a
+    remembered footprint (the memory grew over it since it was made: it cannot be reached)."""
     if state.sub_goal_xy is None:
         return state
     owner = next((ob for ob in memory if ob.key == state.sub_goal_owner), None)
     if owner is None or _norm(own.pos_xy - state.sub_goal_xy) < params.eps_aux_m:
+        return PlannerState()
+    if any(closest_footprint_point(state.sub_goal_xy, ob)[1] < 0.0 for ob in memory):
         return PlannerState()
     if collision_risk_eq11(own.pos_xy, own.target_xy, own.target_xy, owner, params) == 0.0:
         return PlannerState()
