@@ -314,9 +314,23 @@ def test_a_box_is_flat_and_its_polygon_covers_what_was_seen(centre, yaw_deg):
     assert max(polygon_distance(v, truth)[0] for v in hull) <= 0.002  # never outside the box
     assert polygon_distance(EYE, hull)[0] == pytest.approx(polygon_distance(EYE, truth)[0], abs=0.002)
     assert np.hypot(*(hull - c).T).max() == pytest.approx(r)  # the circle is the smallest around it
-    if faces == 2:  # a corner seen: the L's triangle spans the diagonal, its circle is the box's
+    if faces == 2:  # a corner seen: the two faces complete the rectangle, the whole box
         np.testing.assert_allclose(c, centre, atol=0.01)
         assert r == pytest.approx(math.hypot(*size) / 2, abs=0.01)
+        assert max(polygon_distance(v, hull)[0] for v in truth) <= 0.01  # every true corner covered
+
+
+def test_absorbing_polygons_that_a_grown_one_overlaps():
+    """A box first seen as two separate slabs (two faces, far apart in time) that a later view
+    of its corner joins: one obstacle, the lowest key, the hull of all three."""
+    a = box_polygon((4.5, 0.0), (1.0, 3.0), 0.0)  # the face x = 4, swept 1 m
+    b = box_polygon((7.0, 2.0), (3.0, 1.0), 0.0)  # the face y = 2.5 seen from beyond: apart from a
+    mem, key = merge_memory((), (flat_obs(a), flat_obs(b)), P, 0)
+    assert len(mem) == 2
+    corner = box_polygon((5.0, 1.75), (2.0, 1.5), 0.0)  # overlaps b most, and a
+    mem, key = merge_memory(mem, (flat_obs(corner),), P, key)
+    assert len(mem) == 1 and mem[0].key == 0 and key == 2
+    np.testing.assert_array_equal(mem[0].hull_xy, convex_hull(np.concatenate([a, corner, b])))
 
 
 def test_one_face_is_swept_away_from_the_camera_by_the_unseen_depth():

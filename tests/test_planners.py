@@ -433,3 +433,33 @@ def test_orca_flies_a_corridor_between_box_polygons_that_circles_would_close():
     assert clearance >= P.r_uav_m - 0.02
     round_end, _ = fly(tuple(dataclasses.replace(w, hull_xy=None) for w in walls))
     assert round_end[0] < 4.0  # the 12-gons round the circles close it
+
+
+# --- box footprints ---------------------------------------------------------------------------
+
+def box_ob(x: float, y: float, sx: float, sy: float, key: int = 0) -> MemObstacle:
+    hull = box_polygon((x, y), (sx, sy), 0.0)
+    c, r = enclosing_circle(hull)
+    return MemObstacle(key, c, r, hull.min(axis=0), hull.max(axis=0), 0, 500, hull)
+
+
+def test_eq9_acts_from_a_box_face_not_from_its_circumcircle():
+    # beside the outer face x = 8 of a 6 m box: 0.4 m from the face, inside the 4.24 m circle
+    box = box_ob(5.0, 5.0, 6.0, 6.0)
+    pos = v(8.4, 3.5)
+    closest, rho = pl.closest_footprint_point(pos, box)
+    np.testing.assert_allclose(closest, [8.0, 3.5])
+    assert rho == pytest.approx(0.4)
+    push = pl.repulsion_eq9(pos, box, P)
+    assert push[0] > 0 and abs(push[1]) < 1e-9  # straight out of the face
+    round_ = MemObstacle(0, box.centre_xy, box.radius_m, box.box_min_xy, box.box_max_xy, 2)
+    assert pl.closest_footprint_point(pos, round_)[1] < 0  # the circle would put it inside
+
+
+def test_a_sub_goal_the_memory_grew_over_is_dropped():
+    wall = box_ob(5.0, 0.0, 2.0, 6.0, key=0)
+    me = own(pos=(0.0, 0.0), target=(10.0, 0.0))
+    held = PlannerState(v(5.0, -2.0), 0)  # made when only part of the wall was known
+    assert pl.release_sub_goal(me, (wall,), held, P).sub_goal_xy is None
+    clear = PlannerState(v(5.0, -4.0), 0)  # outside the footprint: kept
+    assert pl.release_sub_goal(me, (wall,), clear, P) is clear
