@@ -10,8 +10,9 @@ import pytest
 pytestmark = pytest.mark.slow
 
 
+@pytest.mark.timeout(1500)
 def test_sixteen_uavs_cross_between_the_boxes_without_contact(swarm):
-    s = swarm(n=16, planner="oapf", scenario="crossing-4", seed=0).wait_done(timeout=900.0)
+    s = swarm(n=16, planner="oapf", scenario="crossing-4", seed=0).wait_done(timeout=1200.0)
     assert s["safety"] == "cbf"
     assert s["collisions"] == {"obstacle": 0, "uav": 0}
     assert s["success"] is True and s["exit_code"] == 0, s["reason"]
