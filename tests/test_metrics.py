@@ -196,3 +196,15 @@ def test_summary_counts_collision_events_and_success_needs_no_collision():
     assert s["ticks"] == 3 and s["sim_time_s"] == pytest.approx(0.2)
     clean = metrics.summarise(rows[:1] + [TickRow(1, 0.1, rows[-1].uav, ())], sc, 0.1)
     assert clean["success"] is True
+
+
+def test_command_change_counts_flying_ticks_only():
+    def row(k, cmds, modes=("flying", "flying")):
+        return TickRow(k, k * 0.1, [UavRow(i, (0.0, 0.0), (0.0, 0.0), 0.0, c, m)
+                                    for i, (c, m) in enumerate(zip(cmds, modes))], [])
+    rows = [row(0, [(2.0, 0.0), (0.0, 0.0)]), row(1, [(0.0, 0.0), (0.0, 0.5)]),
+            row(2, [(2.0, 0.0), (0.0, 0.0)], ("flying", "arrived")), row(3, [None, None])]
+    c = metrics.command_change_mps(rows)
+    # UAV 0 flips 2 -> 0 -> 2 m/s (two changes of 2.0), UAV 1 changes once by 0.5 before arriving
+    assert c["max"] == 2.0 and c["p50"] == 2.0 and 0.5 < c["p99"] <= 2.0
+    assert metrics.command_change_mps(rows[:1]) == {"p50": None, "p99": None, "max": None}

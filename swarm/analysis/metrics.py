@@ -160,6 +160,21 @@ def filter_counts(rows: Sequence[TickRow], flag: int) -> dict:
     return {"total": sum(per.values()), "per_uav": dict(sorted(per.items(), key=lambda kv: int(kv[0])))}
 
 
+def command_change_mps(rows: Sequence[TickRow]) -> dict:
+    """{"p50", "p99", "max"} of |cmd_k - cmd_(k-1)| [m/s] over the ticks a UAV was flying on both
+    (a vehicle cannot follow a command that flips from tick to tick); None without such ticks."""
+    prev: dict[int, tuple[float, float]] = {}
+    changes: list[float] = []
+    for row in rows:
+        now = {u.id: u.cmd for u in row.uav if u.mode == "flying" and u.cmd is not None}
+        changes += [math.dist(c, prev[i]) for i, c in now.items() if i in prev]
+        prev = now
+    if not changes:
+        return {"p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(changes, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": max(changes)}
+
+
 def collision_counts(rows: Sequence[TickRow]) -> dict[str, int]:
     counts = {kind.value: 0 for kind in CollisionWith}
     for row in rows:
@@ -264,6 +279,7 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
         "filter_interventions": filter_counts(rows, FILTER_INTERVENED),
         "filter_infeasible": filter_counts(rows, FILTER_INFEASIBLE),
         "filter_backup": filter_counts(rows, FILTER_BACKUP),
+        "command_change_mps": command_change_mps(rows),
         "ticks": len(rows),
         "sim_time_s": rows[-1].t_sim if rows else 0.0,
         "dt_s": dt_s,
