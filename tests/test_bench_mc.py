@@ -156,3 +156,12 @@ def test_mc_report_merges_parts_of_a_grid_and_refuses_what_cannot_be_merged(proc
     (tmp_path / "c.json").write_text(json.dumps(other))
     with pytest.raises(ConfigError, match="report runs of one parameter set at a time"):
         bench_mc.load_runs([tmp_path / "a.json", tmp_path / "c.json"])
+
+
+def test_targets_pair_the_formation_over_layouts_that_have_one():
+    # a circle swap has no formation edge: its share is None and must not end the report
+    runs = [_rec("oapf", "cbf", 5, 0, form=None, scenario="circle-8"), _rec("orca", "off", 5, 0, form=None, scenario="circle-8"),
+            _rec("oapf", "cbf", 5, 1, form=0.6), _rec("orca", "off", 5, 1, form=0.4)]
+    row = bench_mc.targets(runs)[0]
+    assert row["paired_layouts"] == 2 and row["formation_hold_share"] == {"a": 0.6, "b": 0.4}
+    assert bench_mc.targets(runs[:2])[0]["formation_hold_share"] is None

@@ -232,9 +232,12 @@ def paired(runs: list[dict], a: tuple[str, str], b: tuple[str, str], n: int) -> 
         pa = statistics.fmean(ra[k]["path_length_m"]["total"] / n for k in both)
         pb = statistics.fmean(rb[k]["path_length_m"]["total"] / n for k in both)
         out["path_per_uav_m"] = {"a": pa, "b": pb, "change": pa / pb - 1.0}
-        if n > 1:
-            out["formation_hold_share"] = {"a": statistics.fmean(ra[k]["formation_hold_share"] for k in both),
-                                           "b": statistics.fmean(rb[k]["formation_hold_share"] for k in both)}
+        # a layout whose slots have no formation edge (eq 3) has no share: pair over the others
+        shared = [k for k in both if ra[k]["formation_hold_share"] is not None
+                  and rb[k]["formation_hold_share"] is not None]
+        if n > 1 and shared:
+            out["formation_hold_share"] = {"a": statistics.fmean(ra[k]["formation_hold_share"] for k in shared),
+                                           "b": statistics.fmean(rb[k]["formation_hold_share"] for k in shared)}
     return out
 
 
@@ -327,15 +330,15 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
         bar = progress.add_task("runs", total=len(tasks))
         runs = _execute(tasks, workers, dask_address, lambda rec: progress.advance(bar))
     cs = cells(runs, tasks)
-    print_cells(console, cs)
-    print_targets(console, targets(runs), "oapf/cbf", "orca/off")
     out = {"grid": {"planners": planners, "safety": safety, "n": ns, "scenarios": scenario_refs,
                     "seeds": [seeds.start, seeds.stop], "planner_sets": list(planner_sets),
                     "world_sets": list(world_sets), "workers": None if dask_address else workers,
                     "dask": dask_address, "wall_time_s": time.perf_counter() - t0},
            "runs": runs, "cells": cs}
-    if json_path is not None:
+    if json_path is not None:  # first: the runs are kept whatever the report below does
         write_json(json_path, out)
+    print_cells(console, cs)
+    print_targets(console, targets(runs), "oapf/cbf", "orca/off")
     if plots_dir is not None:
         write_plots(console, cs, runs, plots_dir)
     return out
