@@ -91,7 +91,8 @@ class AgentCore:
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
 
     STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
-                    "_steps", "pstate", "_prev_xy", "_best_goal_m", "_stuck_ticks", "_bias_left")  # what changes from tick to tick
+                    "_steps", "pstate", "_prev_xy",
+                    "_best_goal_m", "_stuck_ticks", "_bias_left")  # what changes from tick to tick
 
     def state(self) -> dict[str, object]:
         """What this core carries from one tick to the next (agents/checkpoint.py saves it)."""
