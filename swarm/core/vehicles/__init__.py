@@ -1,0 +1,1 @@
+"""Built-in vehicle presets (swarm/core/airframe.py reads them)."""
