@@ -12,9 +12,18 @@ import sys
 import numpy as np
 import pytest
 
+from agents.geometry import box_polygon, polygon_distance
+from agents.params import PlannerParams
+from agents.perception import perceive
+from swarm.core import scenario
+from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
+from swarm.core.messages import Header
 from swarm.core.noise import MEMORY_AGE_S, OFF, ON, NoiseSpec, estimate_margins_m, parse_noise
+from world.frames import camera_msg
+from world.kinematics import Kin
 from world.noise import StateNoise, noisy_depth
+from world.sim import CAM_FORWARD_OFFSET_M, WorldSim
 
 KEYS = ("pos", "bias", "bias_time", "vel", "vel_bias", "depth0", "depth_k", "dropout")
 
@@ -204,3 +213,49 @@ def test_depth_is_a_pure_function_and_off_is_identity():
     assert np.all(a[depth == 0] == 0)
     for args in ((9, 2, 3), (1, 9, 3), (1, 2, 9)):
         assert not np.array_equal(a, noisy_depth(depth, ON, *args))
+
+
+# -- perception of a box through the "on" depth noise ---------------------------------------------
+
+def box_view(face_m: float, box_yaw: float) -> tuple[object, np.ndarray, np.ndarray]:
+    """(camera frame, true footprint, eye) of a 3 x 2 m box straight ahead of a UAV at the
+    origin heading 0.4 rad, its nearest face `face_m` from the eye, rotated `box_yaw` [rad]."""
+    yaw_m = 0.4
+    unit = np.array([math.cos(yaw_m), math.sin(yaw_m)])
+    eye = (WorldParams().r_uav_m + CAM_FORWARD_OFFSET_M) * unit
+    lo, hi = face_m, face_m + 3.0  # bisect the centre's distance
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        truth = box_polygon(tuple(eye + mid * unit), (3.0, 2.0), box_yaw)
+        lo, hi = (mid, hi) if polygon_distance(eye, truth)[0] < face_m else (lo, mid)
+    cx, cy = (float(v) for v in eye + mid * unit)
+    text = (f"altitude = 3.0\nstarts = [[0.0, 0.0]]\ntargets = [[500.0, 500.0]]\n[[obstacles]]\n"
+            f'shape = "box"\nx = {cx!r}\ny = {cy!r}\nsize = [3.0, 2.0, 8.0]\nyaw = {box_yaw!r}\n')
+    with WorldSim(scenario.parse(text, "box.toml"), WorldParams()) as w:
+        w.set_kin(0, Kin((0.0, 0.0), (0.0, 0.0), yaw_m))
+        return camera_msg(Header("r", "world", 1, 0, 0.0), 0, w.render(0)), truth, eye
+
+
+def polygon_cover(cam, depth_mm: np.ndarray, truth: np.ndarray, eye: np.ndarray) -> tuple[np.ndarray, float]:
+    """(how far each point of the faces turned to the eye lies outside the perceived polygon,
+    the eye's distance to the polygon) [m]."""
+    (o,) = perceive(dataclasses.replace(cam, depth_mm=depth_mm), PlannerParams(), frozenset())
+    assert o.hull_xy is not None, "not flat-faced"
+    faces = [a + t * (b - a) for a, b in zip(truth, np.roll(truth, -1, axis=0))
+             if np.array([b[1] - a[1], a[0] - b[0]]) @ (eye - (a + b) / 2) > 0 for t in np.linspace(0.0, 1.0, 11)]
+    return np.array([polygon_distance(q, o.hull_xy)[0] for q in faces]), polygon_distance(eye, o.hull_xy)[0]
+
+
+@pytest.mark.parametrize("box_yaw", [0.4, 0.75], ids=["one-face", "two-faces"])
+@pytest.mark.parametrize("face_m", [2.5, 3.5])
+def test_a_box_stays_flat_faced_and_covered_under_on_depth_noise(face_m, box_yaw):
+    """At 2-4 m sigma(z) is 0.5-1 cm against flat_rms_max_m 2 cm (measured: the two-line RMS
+    at most 1.1 cm at 3 m, 1.7 cm at 4 m). Against the noiseless frame, the polygon must not
+    uncover any point of a seen face, nor be farther from the camera (noise pulls it nearer).
+    (A face seen at a grazing angle is missed near its far end in the noiseless frame too.)"""
+    cam, truth, eye = box_view(face_m, box_yaw)
+    clean, clean_dist = polygon_cover(cam, cam.depth_mm, truth, eye)
+    for tick in range(3):
+        noisy, noisy_dist = polygon_cover(cam, noisy_depth(cam.depth_mm, ON, 5, tick, 0), truth, eye)
+        assert np.all(noisy <= np.maximum(clean, 0.0) + 0.005), (tick, noisy - clean)
+        assert noisy_dist <= clean_dist + 0.005

@@ -82,9 +82,11 @@ def noisy_depth(depth_mm: np.ndarray, spec: NoiseSpec, seed: int, tick: int, uav
         return depth_mm
     rng = np.random.default_rng([seed, STREAM_DEPTH, tick, uav_id])
     z_mm = depth_mm.astype(float)
-    sigma_mm = spec.depth_sigma0_m * 1e3 + spec.depth_k_per_m * 1e-3 * z_mm * z_mm
-    noisy = np.clip(np.rint(z_mm + sigma_mm * rng.standard_normal(z_mm.shape)), 1.0, 65535.0)
-    noisy[(depth_mm == 0) | (rng.random(z_mm.shape) < spec.depth_dropout)] = 0.0
+    noisy = rng.standard_normal(z_mm.shape)  # then in place: a quarter less time than new arrays
+    noisy *= z_mm * z_mm * (spec.depth_k_per_m * 1e-3) + spec.depth_sigma0_m * 1e3  # sigma(z) [mm]
+    noisy += z_mm
+    np.clip(np.rint(noisy, out=noisy), 1.0, 65535.0, out=noisy)
     out = noisy.astype(np.uint16)
+    out[(depth_mm == 0) | (rng.random(z_mm.shape) < spec.depth_dropout)] = 0
     out.flags.writeable = False
     return out
