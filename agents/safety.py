@@ -81,8 +81,19 @@ def approach_limit(h_m: float, a_mps2: float, params: PlannerParams) -> float:
     return a_b * (math.sqrt((dt / 2.0) ** 2 + 2.0 * h_m / a_b) - dt / 2.0)
 
 
+def flight_margin_obs_m(params: PlannerParams) -> float:
+    """What a real flight adds against an obstacle: the UAV's tracking error bound and its
+    estimate's error against the map (both 0 for a kinematic point without noise) [m]."""
+    return params.margin_track_m + params.margin_est_obs_m
+
+
+def flight_margin_pair_m(params: PlannerParams) -> float:
+    """What a real flight adds between two UAVs: both tracking errors and the pair's estimate error [m]."""
+    return 2.0 * params.margin_track_m + params.margin_est_pair_m
+
+
 def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) -> Barrier | None:
-    """h_k = d(p, F_k) - (r_uav + margin_obs), one UAV braking at a_max; hard.
+    """h_k = d(p, F_k) - (r_uav + margin_obs + flight margin), one UAV braking at a_max; hard.
 
     F_k is the remembered footprint: the polygon `hull_xy` where perception found flat faces
     (d signed, n = unit(p - nearest point of F_k), from the corner at a corner), else the circle
@@ -95,12 +106,13 @@ def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams)
         if centre_m == 0.0:
             return None  # centre on the obstacle's centre: no direction to back off along
         dist, n = centre_m - ob.radius_m, offset / centre_m
-    h = dist - params.r_uav_m - params.cbf_margin_obs_m
+    h = dist - params.r_uav_m - params.cbf_margin_obs_m - flight_margin_obs_m(params)
     return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params), hard=True)
 
 
 def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) -> Barrier | None:
-    """h_ij = |p_i - p_j| - D_uu - a_max dt^2, D_uu = 2 r_uav + margin_uav, n = unit(p_i - p_j).
+    """h_ij = |p_i - p_j| - D_uu - a_max dt^2 - flight margin, D_uu = 2 r_uav + margin_uav,
+    n = unit(p_i - p_j).
 
     p_j is j's state of the previous tick moved on with its velocity then; j's velocity may have
     changed by a_max dt since, so p_j is known to a_max dt^2. The closing speed both can brake
@@ -110,7 +122,8 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) 
     dist = math.hypot(float(offset[0]), float(offset[1]))
     if dist == 0.0:
         return None
-    h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - params.a_max_mps2 * params.dt_s**2
+    h = (dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - params.a_max_mps2 * params.dt_s**2
+         - flight_margin_pair_m(params))
     n = offset / dist
     pair = approach_limit(h, 2.0 * params.a_max_mps2, params)
     closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i, tick k-1
@@ -228,6 +241,9 @@ def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighb
     world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
     prioritised answer that keeps every obstacle barrier; else the obstacle `backup`."""
     bs = barriers(pos_xy, neighbours, memory, params)
+    # the world's reference starts from within the speed limit (world/quadrotor.py); a flown or
+    # estimated velocity beyond it (an overshoot, a gust, noise) counts as at the limit
+    vel_xy = _clip_norm(np.asarray(vel_xy, dtype=float), params.v_max_mps)
     if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
         return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
     v = solve_qp(v_nom, vel_xy, bs, params)

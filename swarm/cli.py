@@ -118,6 +118,27 @@ def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
+DynamicsOpt = Annotated[str, typer.Option(help="how the UAVs fly: quadrotor (rigid bodies under a flight controller) or kinematic (ideal points)")]
+VehicleOpt = Annotated[str, typer.Option(help="vehicle preset (x500, cf2x) or a vehicle .toml: body, rotors, controller and the planner's v_max, a_max, r_uav")]
+WindOpt = Annotated[str, typer.Option(help="calm, light, moderate, severe, or a SPEC such as speed=6,dir=90,turbulence=moderate,gusts=on (quadrotor only)")]
+NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-grade state estimate, noisy depth) or a SPEC such as pos=0.05,bias=0.1")]
+
+
+def flight_of(dynamics: str, vehicle: str, wind: str, noise: str, seed: int, sc) -> tuple:
+    """(Flight, the world's flight arguments) of the flight options; ConfigError for bad ones."""
+    from swarm.core.flight import flight
+
+    fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
+    return fl, ("--dynamics", dynamics, "--vehicle", vehicle, "--wind", wind, "--noise", noise)
+
+
+def flown_params(fl, sc, wsets: tuple[str, ...]) -> WorldParams:
+    """The world parameters of a flight: the vehicle's limits and margins, then --set."""
+    from swarm.core import flight
+
+    return flight.apply(fl, WorldParams(), sc.altitude_m, wsets)
+
+
 SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
 
 
@@ -171,6 +192,10 @@ def up(
         help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
     safety: SafetyOpt = "cbf",
+    dynamics: DynamicsOpt = "quadrotor",
+    vehicle: VehicleOpt = "x500",
+    wind: WindOpt = "calm",
+    noise: NoiseOpt = "off",
 ) -> None:
     """Fly a swarm: a world server and one agent process per UAV.
 
@@ -195,6 +220,7 @@ def up(
         raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
     sc = scenarios.load(scenario, n, seed)
     psets, wsets = split_sets(set_ or [])
+    fl, flight_args = flight_of(dynamics, vehicle, wind, noise, seed, sc)
     endpoints = tuple(listen or [DEFAULT_ENDPOINT])
     if endpoints[0].startswith("tls/"):
         raise ConfigError(f"--listen {endpoints[0]}: the processes on this machine dial the first "
@@ -203,7 +229,7 @@ def up(
         scenario_ref=scenario, scenario=sc, n=n, planner=planner, clock=clock, seed=seed,
         run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
         timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
-        world_sets=wsets, world_params=apply_overrides(WorldParams(), wsets),
+        world_sets=wsets, world_params=flown_params(fl, sc, wsets), flight=fl, flight_args=flight_args,
         restart=restarts[restart], max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=_workers(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
@@ -279,6 +305,10 @@ def world(
         help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    dynamics: DynamicsOpt = "quadrotor",
+    vehicle: VehicleOpt = "x500",
+    wind: WindOpt = "calm",
+    noise: NoiseOpt = "off",
 ) -> None:
     """The world server alone (python -m swarm world).
 
@@ -295,6 +325,7 @@ def world(
     if clock not in modes:
         raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
     sc = scenarios.load(scenario, n, seed)
+    fl, _ = flight_of(dynamics, vehicle, wind, noise, seed, sc)
     folder = run_dir or Path("runs") / run
     if not resume:  # a world started by `swarm up` finds only the supervisor's meta.json and logs
         prepare_run_dir(folder, flag="--run-dir" if run_dir else "--run",
@@ -302,7 +333,7 @@ def world(
     opts = WorldOptions(
         run=run, scenario=sc, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
-        params=apply_overrides(WorldParams(), set_ or []),
+        params=flown_params(fl, sc, tuple(set_ or [])), flight=fl,
         barrier=BarrierTimes(barrier_timeout_s=barrier_timeout, restart_wait_s=restart_wait),
         start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
@@ -528,6 +559,22 @@ def bench_agent(
     run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety), neighbours=neighbours)
 
 
+@bench_app.command("step")
+@user_errors
+def bench_step(
+    json_: JsonOpt = None,
+    vehicle: Annotated[list[str] | None, typer.Option(help="vehicle preset or file (repeatable; default every preset)")] = None,
+    periods: Annotated[int, typer.Option(min=10, help="control periods timed for the cost")] = 200,
+) -> None:
+    """Each vehicle's velocity step, hover, wind hold and the cost of its dynamics."""
+    from swarm.core.airframe import load_vehicle
+    from tools.bench_step import run
+
+    for v in vehicle or []:
+        load_vehicle(v)  # a bad name or file: one line, before anything runs
+    run(vehicles=vehicle, periods=periods, json_path=json_)
+
+
 @bench_app.command("faults")
 @user_errors
 def bench_faults(
@@ -570,14 +617,20 @@ def bench_mc(
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
     dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
     set_: SetOpt = None,
+    dynamics: Annotated[str, typer.Option(help="comma-separated: quadrotor, kinematic")] = "quadrotor",
+    wind: Annotated[str, typer.Option(help="comma-separated winds: calm, light, moderate, severe (quadrotor only)")] = "calm",
+    noise: Annotated[str, typer.Option(help="comma-separated: off, on")] = "off",
+    vehicle: VehicleOpt = "x500",
 ) -> None:
-    """Monte Carlo: planners x safety x n x scenarios x seeds through the in-process evaluator."""
+    """Monte Carlo: dynamics x wind x noise x planners x safety x n x scenarios x seeds through the in-process evaluator."""
     from tools.bench_mc import parse_list, parse_ns, parse_seeds, run
 
     psets, wsets = split_sets(set_ or [])
     run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
         scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
-        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets)
+        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
+        dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),
+        noises=parse_list(noise, "--noise"), vehicle=vehicle)
 
 
 @bench_app.command("mc-report")

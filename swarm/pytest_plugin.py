@@ -45,24 +45,26 @@ def swarm(request, tmp_path):
 def swarm_evaluator():
     def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str = "oapf",
                  safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
-                 until_done: bool = True):
-        from agents.params import planner_params
+                 until_done: bool = True, dynamics: str = "quadrotor", vehicle: str = "x500",
+                 wind: str = "calm", noise: str = "off"):
         from swarm.cli import split_sets
         from swarm.core import scenario as scenarios
-        from swarm.core.config import WorldParams, apply_overrides
+        from swarm.core.flight import flight
         from swarm.runtime import evaluator
 
-        if swarm is not None:
+        if swarm is not None:  # swarm up's defaults where the Swarm did not say
             o = swarm.options
             n, scenario, planner = o["n"], o["scenario"], o["planner"]
             seed, set, until_done = o.get("seed", 0), o.get("set"), o.get("until_done", True)
-            safety = o.get("safety", "cbf")  # swarm up's default
+            safety = o.get("safety", "cbf")
+            dynamics, vehicle = o.get("dynamics", "quadrotor"), o.get("vehicle", "x500")
+            wind, noise = o.get("wind", "calm"), o.get("noise", "off")
         items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
         psets, wsets = split_sets(items)
-        opts = evaluator.EvalOptions(planner=planner, planner_params=planner_params(safety, psets),
-                                     world_params=apply_overrides(WorldParams(), wsets), until_done=until_done,
-                                     safety=safety)
-        return evaluator.evaluate(scenarios.load(str(scenario), n, seed), opts)
+        sc = scenarios.load(str(scenario), n, seed)
+        fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
+        return evaluator.evaluate(sc, evaluator.options(sc, planner=planner, safety=safety, fl=fl, planner_sets=psets,
+                                                        world_sets=wsets, until_done=until_done))
 
     return evaluate
 

@@ -12,7 +12,8 @@ from tools import bench_mc
 RUN_KEYS = {"planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
             "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
             "formation_hold_share", "filter_interventions", "filter_infeasible", "sim_time_s",
-            "wall_time_s"}
+            "wall_time_s", "dynamics", "wind", "noise", "filter_backup", "tracking_error_mps",
+            "tilt_max_deg", "estimate_error_m"}
 SHORT = ("time_limit_factor=0.2",)  # a fifth of the tick limit: the schema, not the outcome
 
 
@@ -57,7 +58,7 @@ def test_bench_mc_runs_the_grid_and_writes_runs_cells_and_plots(procs, tmp_path)
             assert run["filter_interventions"] == 0 == run["filter_infeasible"]
     assert len(r["cells"]) == 2 * 2 * 2 * 2
     for cell in r["cells"]:
-        runs = [x for x in r["runs"] if all(x[k] == cell[k] for k in ("planner", "safety", "n", "scenario"))]
+        runs = [x for x in r["runs"] if all(x[k] == cell[k] for k in bench_mc.CELL_KEYS)]
         assert cell["runs"] == len(runs) == (2 if cell["scenario"] == "random-4" else 1)
         assert cell["success"] == sum(x["success"] for x in runs)
     # the same seed gives the same layout and so the same run, whatever the process
@@ -139,7 +140,7 @@ def test_mc_report_merges_parts_of_a_grid_and_refuses_what_cannot_be_merged(proc
     md = (tmp_path / "r.md").read_text()
     assert "| oapf | cbf | 1 | all | 2 |" in md and "| orca | off | 1 | random-4 | 2 |" in md
     assert "Targets, oapf/cbf vs orca/off" in md and "| 1 | 2 | " in md
-    assert "issue 9 targets" in out.stdout and (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
+    assert "targets: oapf/cbf against orca/off" in out.stdout and (tmp_path / "plots" / "mc_min_separation.png").stat().st_size > 0
     # the same run twice, other --set values, and a file that is no bench mc output: one line each
     (tmp_path / "junk.json").write_text("[1, 2]")
     cut = json.loads((tmp_path / "a.json").read_text())

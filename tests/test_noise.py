@@ -37,7 +37,7 @@ def test_presets():
     assert (ON.pos_sigma_m, ON.pos_bias_m, ON.bias_time_s, ON.vel_sigma_mps, ON.vel_bias_mps) == (0.02, 0.05, 60.0, 0.03, 0.01)
     assert (ON.depth_sigma0_m, ON.depth_k_per_m, ON.depth_dropout) == (0.002, 0.0005, 0.01)
     assert OFF.label() == "off" and ON.label() == "on"
-    assert json.loads(ON.to_json()) == dataclasses.asdict(ON)
+    assert json.loads(json.dumps(ON.to_json())) == dataclasses.asdict(ON)
 
 
 def test_spec_starts_from_on_and_its_label_reads_back():

@@ -35,19 +35,20 @@ from rich.progress import (
 from rich.table import Table
 
 from agents.core import check_safety
-from agents.params import planner_params
 from agents.planners import PLANNERS
 from swarm.core import scenario as scenarios
-from swarm.core.config import WorldParams, apply_overrides
 from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.flight import flight
 from swarm.core.record import write_json
-from swarm.runtime.evaluator import EvalOptions, evaluate
+from swarm.runtime.evaluator import evaluate, options
 
-RUN_FIELDS = ("planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
-              "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
-              "formation_hold_share", "filter_interventions", "filter_infeasible", "sim_time_s",
-              "wall_time_s")
-CELL_KEYS = ("planner", "safety", "n", "scenario")
+RUN_FIELDS = ("planner", "safety", "n", "scenario", "seed", "dynamics", "wind", "noise", "success", "arrived",
+              "collisions", "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
+              "formation_hold_share", "filter_interventions", "filter_infeasible", "filter_backup",
+              "tracking_error_mps", "tilt_max_deg", "estimate_error_m", "sim_time_s", "wall_time_s")
+CONDITION_KEYS = ("dynamics", "wind", "noise")
+CELL_KEYS = ("planner", "safety", "n", "scenario", *CONDITION_KEYS)
+OLD_RECORD = {"dynamics": "kinematic", "wind": "calm", "noise": "off"}  # what records without them flew
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,10 @@ class Task:
     seed: int
     planner_sets: tuple[str, ...] = ()
     world_sets: tuple[str, ...] = ()
+    dynamics: str = "quadrotor"
+    wind: str = "calm"
+    noise: str = "off"
+    vehicle: str = "x500"
 
 
 def parse_list(text: str, what: str) -> list[str]:
@@ -95,9 +100,11 @@ def parse_ns(text: str) -> list[int]:
 
 
 def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
-         planner_sets: tuple[str, ...] = (), world_sets: tuple[str, ...] = ()) -> list[Task]:
-    """The cross product, in this order (planner, safety, n, scenario, seed); a scenario
-    without a seeded layout gets the first seed only. Every name is checked first."""
+         planner_sets: tuple[str, ...] = (), world_sets: tuple[str, ...] = (),
+         dynamics: list[str] = ("quadrotor",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
+         vehicle: str = "x500") -> list[Task]:
+    """The cross product, in this order (dynamics, wind, noise, planner, safety, n, scenario, seed);
+    a scenario without a seeded layout gets the first seed only. Every name is checked first."""
     for p in planners:
         if p not in PLANNERS:
             raise ConfigError(f"--planners: unknown planner {p!r}; choose from {', '.join(sorted(PLANNERS))}")
@@ -105,7 +112,12 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
         check_safety(s)
     for ref in scenario_refs:  # a broken scenario fails here, before any run starts
         scenarios.load(ref, max(ns), seeds[0])
-    return [Task(p, s, n, ref, seed, planner_sets, world_sets)
+    for d in dynamics:  # and so does a flight that cannot fly
+        for w in winds:
+            for nz in noises:
+                flight(d, vehicle, w, nz, 0)
+    return [Task(p, s, n, ref, seed, planner_sets, world_sets, d, w, nz, vehicle)
+            for d in dynamics for w in winds for nz in noises
             for p in planners for s in safety for n in ns for ref in scenario_refs
             for seed in (seeds if scenarios.seeded(ref) else seeds[:1])]
 
@@ -113,17 +125,19 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
 def run_task(task: Task) -> dict:
     """One run through the in-process evaluator; its record under RUN_FIELDS."""
     t0 = time.perf_counter()
-    pp = planner_params(task.safety, task.planner_sets)
-    wp = apply_overrides(WorldParams(), task.world_sets)
     sc = scenarios.load(task.scenario, task.n, task.seed)
-    ev = evaluate(sc, EvalOptions(planner=task.planner, safety=task.safety, planner_params=pp, world_params=wp))
+    fl = flight(task.dynamics, task.vehicle, task.wind, task.noise, task.seed, sc.altitude_m)
+    ev = evaluate(sc, options(sc, planner=task.planner, safety=task.safety, fl=fl,
+                              planner_sets=task.planner_sets, world_sets=task.world_sets))
     s = ev.summary
     rec = {"planner": task.planner, "safety": task.safety, "n": task.n, "scenario": task.scenario,
-           "seed": task.seed, **{k: s[k] for k in RUN_FIELDS[5:-1]}}
+           "seed": task.seed, "dynamics": task.dynamics, "wind": task.wind, "noise": task.noise,
+           **{k: s[k] for k in RUN_FIELDS[8:-1]}}
     rec["path_length_m"] = {k: s["path_length_m"][k] for k in ("total", "per_uav")}
     rec["heading_changes"] = {k: s["heading_changes"][k] for k in ("total", "per_uav")}
     rec["filter_interventions"] = s["filter_interventions"]["total"]
     rec["filter_infeasible"] = s["filter_infeasible"]["total"]
+    rec["filter_backup"] = s["filter_backup"]["total"]
     rec["wall_time_s"] = time.perf_counter() - t0
     return rec
 
@@ -165,6 +179,12 @@ def cell_summary(runs: list[dict]) -> dict:
                                  "median_per_run": _median([r["filter_interventions"] for r in runs])},
         "filter_infeasible": {"total": sum(r["filter_infeasible"] for r in runs),
                               "runs": sum(r["filter_infeasible"] > 0 for r in runs)},
+        "filter_backup": {"runs": sum(r.get("filter_backup", 0) > 0 for r in runs)},
+        "tracking_error_p99_mps": {"median": _median([r["tracking_error_mps"]["p99"] for r in runs
+                                                      if r.get("tracking_error_mps", {}).get("p99") is not None])},
+        "tilt_max_deg": max((r["tilt_max_deg"] for r in runs if r.get("tilt_max_deg") is not None), default=None),
+        "estimate_error_p99_m": {"median": _median([r["estimate_error_m"]["p99"] for r in runs
+                                                    if r.get("estimate_error_m", {}).get("p99") is not None])},
         "wall_time_s": {"median": _median([r["wall_time_s"] for r in runs])},
     }
 
@@ -172,7 +192,7 @@ def cell_summary(runs: list[dict]) -> dict:
 def cells(runs: list[dict], tasks: list[Task]) -> list[dict]:
     order: dict[tuple, list[dict]] = {}
     for t in tasks:
-        order.setdefault((t.planner, t.safety, t.n, t.scenario), [])
+        order.setdefault((t.planner, t.safety, t.n, t.scenario, t.dynamics, t.wind, t.noise), [])
     for r in runs:
         order[tuple(r[k] for k in CELL_KEYS)].append(r)
     return [cell_summary(rs) for rs in order.values() if rs]
@@ -211,7 +231,7 @@ def _execute(tasks: list[Task], workers: int, dask_address: str | None, on_done)
 
 def pooled(runs: list[dict]) -> list[dict]:
     """cell_summary per (planner, safety, n) over every scenario (scenario "all")."""
-    return [{**cell_summary(rs), "scenario": "all"} for rs in _group(runs, ("planner", "safety", "n"))]
+    return [{**cell_summary(rs), "scenario": "all"} for rs in _group(runs, ("planner", "safety", "n", *CONDITION_KEYS))]
 
 
 def _all_arrived(r: dict) -> bool:
@@ -251,6 +271,18 @@ def targets(runs: list[dict], method: tuple[str, str] = ("oapf", "cbf"),
     formation hold share at least the baseline's (n > 1). Only layouts both methods ran count;
     a target that no layout can judge (no paired layout, or one UAV's formation) is None."""
     rows = []
+    def cond_of(r: dict) -> tuple:
+        return tuple(r.get(k, OLD_RECORD[k]) for k in CONDITION_KEYS)
+
+    for cond in sorted({cond_of(r) for r in runs}):
+        sub = [r for r in runs if cond_of(r) == cond]
+        rows += [{**row, "condition": "/".join(cond)} for row in _targets_of(sub, method, baseline)]
+    return rows
+
+
+def _targets_of(runs: list[dict], method: tuple[str, str], baseline: tuple[str, str]) -> list[dict]:
+    """targets() of runs under one (dynamics, wind, noise)."""
+    rows = []
     for n in sorted({r["n"] for r in runs}):
         ma = {(r["scenario"], r["seed"]): r for r in runs if (r["planner"], r["safety"]) == method and r["n"] == n}
         mb = {(r["scenario"], r["seed"]): r for r in runs if (r["planner"], r["safety"]) == baseline and r["n"] == n}
@@ -282,11 +314,11 @@ def _target_texts(r: dict, no: str) -> tuple[str, str, str]:
 def print_targets(console: Console, rows: list[dict], method: str, baseline: str) -> None:
     if not rows:
         return
-    t = Table(title=f"issue 9 targets: {method} against {baseline} on the same layouts")
-    for col in ("n", "layouts", "collision runs", "success", "paired", "path/UAV [m]", "formation", "holds"):
+    t = Table(title=f"targets: {method} against {baseline} on the same layouts")
+    for col in ("dynamics/wind/noise", "n", "layouts", "collision runs", "success", "paired", "path/UAV [m]", "formation", "holds"):
         t.add_column(col, justify="right" if col != "holds" else "left")
     for r in rows:
-        t.add_row(str(r["n"]), str(r["layouts"]), str(r["collision_runs"]), f"{r['success'][0]} vs {r['success'][1]}",
+        t.add_row(r["condition"], str(r["n"]), str(r["layouts"]), str(r["collision_runs"]), f"{r['success'][0]} vs {r['success'][1]}",
                   str(r["paired_layouts"]), *_target_texts(r, "NO"))
     console.print(t)
 
@@ -316,12 +348,14 @@ def print_cells(console: Console, cs: list[dict],
 def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
         workers: int | None = None, json_path: Path | None = None, plots_dir: Path | None = None,
         dask_address: str | None = None, planner_sets: tuple[str, ...] = (),
-        world_sets: tuple[str, ...] = (), console: Console | None = None) -> dict:
+        world_sets: tuple[str, ...] = (), console: Console | None = None,
+        dynamics: list[str] = ("quadrotor",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
+        vehicle: str = "x500") -> dict:
     console = console or Console(width=None if sys.stdout.isatty() else 200)  # a log keeps whole columns
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ConfigError(f"--workers {workers}; choose 1 or more")
-    tasks = grid(planners, safety, ns, scenario_refs, seeds, planner_sets, world_sets)
+    tasks = grid(planners, safety, ns, scenario_refs, seeds, planner_sets, world_sets, dynamics, winds, noises, vehicle)
     where = f"Dask scheduler {dask_address}" if dask_address else f"{workers} local worker processes"
     console.print(f"swarm bench mc: {len(tasks)} runs on {where}")
     t0 = time.perf_counter()
@@ -331,6 +365,7 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
         runs = _execute(tasks, workers, dask_address, lambda rec: progress.advance(bar))
     cs = cells(runs, tasks)
     out = {"grid": {"planners": planners, "safety": safety, "n": ns, "scenarios": scenario_refs,
+                    "dynamics": list(dynamics), "wind": list(winds), "noise": list(noises), "vehicle": vehicle,
                     "seeds": [seeds.start, seeds.stop], "planner_sets": list(planner_sets),
                     "world_sets": list(world_sets), "workers": None if dask_address else workers,
                     "dask": dask_address, "wall_time_s": time.perf_counter() - t0},
@@ -354,7 +389,12 @@ def write_plots(console: Console, cs: list[dict], runs: list[dict], plots_dir: P
 
 
 def _run_key(r: dict) -> tuple:
-    return (r["planner"], r["safety"], r["n"], r["scenario"], r["seed"])
+    return (r["planner"], r["safety"], r["n"], r["scenario"], r["seed"], *(r[k] for k in CONDITION_KEYS))
+
+
+_NO_FLIGHT_METRICS = {"filter_backup": 0, "tilt_max_deg": None,
+                      "tracking_error_mps": {"p50": None, "p99": None, "max": None},
+                      "estimate_error_m": {"p50": None, "p99": None, "max": None}}  # records from before them
 
 
 def load_runs(paths: list[Path]) -> list[dict]:
@@ -367,7 +407,7 @@ def load_runs(paths: list[Path]) -> list[dict]:
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
             grid_sets = (tuple(data["grid"]["planner_sets"]), tuple(data["grid"]["world_sets"]))
-            file_runs = data["runs"]
+            file_runs = [{**OLD_RECORD, **_NO_FLIGHT_METRICS, **r} for r in data["runs"]]
             keys = [_run_key(r) for r in file_runs]
             if any(set(RUN_FIELDS) - set(r) for r in file_runs):
                 raise KeyError("a run lacks a field")

@@ -20,6 +20,7 @@ class Checkpoint:
     lost: list[int]
     collisions: dict[str, int]
     nbr_cells: tuple[tuple[int, int, int], ...] = ()  # the directory the next tick publishes
+    flight_state: dict[str, list] | None = None  # the quadrotors' full state (world/quadrotor.py)
 
 
 def save_checkpoint(run_dir: Path, ckpt: Checkpoint) -> None:
@@ -28,6 +29,7 @@ def save_checkpoint(run_dir: Path, ckpt: Checkpoint) -> None:
         "kin": {str(i): {"pos": list(k.pos_xy), "vel": list(k.vel_xy), "yaw": k.yaw_rad} for i, k in ckpt.kin.items()},
         "arrived": ckpt.arrived, "lost": ckpt.lost, "collisions": ckpt.collisions,
         "nbr_cells": [list(c) for c in ckpt.nbr_cells],
+        **({} if ckpt.flight_state is None else {"flight_state": ckpt.flight_state}),
     })
 
 
@@ -38,4 +40,4 @@ def load_checkpoint(run_dir: Path) -> Checkpoint | None:
     d = json.loads(path.read_text(encoding="utf-8"))
     kin = {int(i): Kin(tuple(k["pos"]), tuple(k["vel"]), k["yaw"]) for i, k in d["kin"].items()}
     return Checkpoint(d["next_tick"], kin, d["arrived"], d["lost"], d["collisions"],
-                      tuple(tuple(c) for c in d.get("nbr_cells", ())))
+                      tuple(tuple(c) for c in d.get("nbr_cells", ())), d.get("flight_state"))

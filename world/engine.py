@@ -1,11 +1,14 @@
 """The world's tick, written once: what the world server (world/server.py) and the in-process
 evaluator (swarm/runtime/evaluator.py) both do with a tick's commands.
 
-Per tick k: `snapshot` (every UAV's Kin and mode, what tick k tells the agents); `step` (apply the
-commands of the UAVs not held, count new collisions, mark arrivals, track the minimum separation
-and clearance; returns the step's events); `row` (record row k: the snapshot, the commands, their
-safety filter flags and the events); `done`; then `final_row` (the final state); and, for a
-resumable run, `checkpoint` / `restore`.
+Per tick k: `snapshot` (every UAV's true Kin and mode); `estimate` (what tick k tells the agents:
+their state estimates, the truth without noise) and `sense` (each camera frame as the sensor
+returns it); `step` (apply the commands of the UAVs not held, in the wind, count new collisions,
+mark arrivals, track the minimum separation and clearance; returns the step's events); `row`
+(record row k: the truth, the estimates, tilt and wind, the commands, their safety filter flags
+and the events); `done`; then `final_row` (the final state); and, for a resumable run,
+`checkpoint` / `restore`. The flight (swarm/core/flight.py: dynamics, vehicle, wind, noise, seed)
+is fixed at construction; wind and noise are pure functions of the tick and the seed.
 
 No messaging and no timing: the server adds those around it, the evaluator its in-process agents.
 Which UAVs are lost is decided outside (by the server's lockstep barrier) and passed in; the
@@ -14,15 +17,21 @@ evaluator has none.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import numpy as np
+
 from swarm.core.config import WorldParams
+from swarm.core.flight import Flight
 from swarm.core.messages import EventKind, UavMode
 from swarm.core.record import CollisionWith, EventRow, TickRow, UavRow
 from swarm.core.scenario import Scenario
 from world.checkpoint import Checkpoint
 from world.kinematics import Kin
-from world.sim import WorldSim
+from world.noise import StateNoise, noisy_depth
+from world.sim import Frame, WorldSim
+from world.wind import WindField
 
 Snapshot = dict[int, tuple[Kin, UavMode]]  # uav id -> (pose, mode) at the start of a tick
 
@@ -37,11 +46,16 @@ class WorldEngine:
     """The world's state between ticks: the PyBullet world (`sim`), arrivals, collision counts
     and the minimum separation / clearance so far."""
 
-    def __init__(self, scenario: Scenario, params: WorldParams):
+    def __init__(self, scenario: Scenario, params: WorldParams, flight: Flight | None = None):
         self.sc = scenario
         self.p = params
+        self.flight = fl = flight if flight is not None else Flight()
         self.ids = list(range(scenario.n))
-        self.sim = WorldSim(scenario, params)
+        self.wind = WindField(fl.wind, scenario.n, fl.seed, scenario.altitude_m) if fl.quadrotor else None
+        self.noise = StateNoise(fl.noise, scenario.n, fl.seed) if fl.noise.enabled else None
+        self.sim = WorldSim(scenario, params, airframe=fl.vehicle if fl.quadrotor else None,
+                            trim_wind_xy=fl.wind.mean_xy_mps())
+        self._est: tuple[int, dict[int, Kin]] | None = None  # (tick, estimates) of the last `estimate`
         self.arrived: set[int] = set()
         self.collisions = {kind.value: 0 for kind in CollisionWith}
         self.min_sep_m = math.inf  # UAV-UAV centre distance [m]
@@ -57,12 +71,38 @@ class WorldEngine:
     def snapshot(self, lost: frozenset[int] | set[int] = frozenset()) -> Snapshot:
         return {i: (self.sim.kin(i), self.mode(i, lost)) for i in self.ids}
 
+    def estimate(self, tick: int, snapshot: Snapshot) -> dict[int, Kin]:
+        """Every UAV's state estimate at tick `tick` (its true pose where the noise is off)."""
+        if self.noise is None:
+            est = {i: kin for i, (kin, _) in snapshot.items()}
+        else:
+            pos = np.array([snapshot[i][0].pos_xy for i in self.ids], dtype=np.float64)
+            vel = np.array([snapshot[i][0].vel_xy for i in self.ids], dtype=np.float64)
+            e_pos, e_vel = self.noise.estimate(tick, tick * self.p.dt_s, pos, vel)
+            est = {i: Kin((float(e_pos[i, 0]), float(e_pos[i, 1])), (float(e_vel[i, 0]), float(e_vel[i, 1])),
+                          snapshot[i][0].yaw_rad) for i in self.ids}
+        self._est = (tick, est)
+        return est
+
+    def sense(self, tick: int, uav: int, frame: Frame) -> Frame:
+        """UAV `uav`'s frame as its depth camera returns it (noise and dropouts where on)."""
+        if self.noise is None:
+            return frame
+        fl = self.flight
+        return dataclasses.replace(frame, depth_mm=noisy_depth(frame.depth_mm, fl.noise, fl.seed, tick, uav))
+
+    def wind_at(self, tick: int) -> np.ndarray | None:
+        """Each UAV's wind (n, 3) [m/s] at tick `tick`; None for kinematic points."""
+        return None if self.wind is None else self.wind.at(tick * self.p.dt_s)
+
     def step(self, tick: int, cmds: dict[int, tuple[float, float]],
              lost: frozenset[int] | set[int] = frozenset()) -> list[EventRow]:
-        """Tick -> tick + 1: lost and arrived UAVs hold their pose, the others follow their command
-        (or brake without one); returns the collision and arrival events of the step."""
+        """Tick -> tick + 1: lost and arrived UAVs hold (points keep their pose, quadrotors hover),
+        the others follow their command (or brake without one) in the wind; returns the collision
+        and arrival events of the step."""
         held = frozenset(lost) | frozenset(self.arrived)
-        report = self.sim.step({i: c for i, c in cmds.items() if i not in held}, held)
+        wind = None if self.wind is None else (self.wind_at(tick), self.wind_at(tick + 1))
+        report = self.sim.step({i: c for i, c in cmds.items() if i not in held}, held, wind)
         events = []
         for kind, a, b in report.new_collisions:
             other = CollisionWith(kind)
@@ -79,17 +119,26 @@ class WorldEngine:
 
     def row(self, tick: int, snapshot: Snapshot, cmds: dict[int, tuple[float, float]],
             flags: dict[int, int], events: list[EventRow]) -> TickRow:
-        """Record row `tick`: the snapshot, the commands applied (None where none) with their
-        safety filter flags, and the events of the tick."""
+        """Record row `tick`: the snapshot (the truth), the estimates where noisy, each quadrotor's
+        tilt and wind, the commands applied (None where none) with their safety filter flags,
+        and the events of the tick. Call it before `step` (the tilt is the snapshot's)."""
+        est = self._est[1] if self._est is not None and self._est[0] == tick and self.noise is not None else {}
+        tilt = self.sim.tilt_rad()
+        wind = self.wind_at(tick)
         uavs = tuple(UavRow(i, kin.pos_xy, kin.vel_xy, kin.yaw_rad, cmds.get(i), mode.value,
-                            flags.get(i, 0) if i in cmds else 0)
+                            flags.get(i, 0) if i in cmds else 0,
+                            (*est[i].pos_xy, *est[i].vel_xy) if i in est else None,
+                            None if tilt is None else float(tilt[i]),
+                            None if wind is None else (float(wind[i, 0]), float(wind[i, 1])))
                      for i, (kin, mode) in snapshot.items())
         return TickRow(tick, tick * self.p.dt_s, uavs, tuple(events))
 
     def final_row(self, ticks: int, lost: frozenset[int] | set[int] = frozenset()) -> TickRow:
         """The row after the last step: the final state, no commands, so every UAV's last move is
         in the record."""
-        return self.row(ticks, self.snapshot(lost), {}, {}, [])
+        snapshot = self.snapshot(lost)
+        self.estimate(ticks, snapshot)
+        return self.row(ticks, snapshot, {}, {}, [])
 
     def flying(self, lost: frozenset[int] | set[int] = frozenset()) -> list[int]:
         return [i for i in self.ids if i not in lost and i not in self.arrived]
@@ -102,13 +151,15 @@ class WorldEngine:
     def checkpoint(self, next_tick: int, lost: frozenset[int] | set[int],
                    nbr_cells: tuple[tuple[int, int, int], ...]) -> Checkpoint:
         return Checkpoint(next_tick, {i: self.sim.kin(i) for i in self.ids}, sorted(self.arrived),
-                          sorted(lost), dict(self.collisions), nbr_cells)
+                          sorted(lost), dict(self.collisions), nbr_cells, self.sim.flight_state())
 
     def restore(self, ckpt: Checkpoint) -> None:
         """The poses, arrivals and collision counts of `ckpt` (its lost set and neighbour cells
         are the server's)."""
         for i, kin in ckpt.kin.items():
             self.sim.set_kin(i, kin)
+        if ckpt.flight_state is not None:
+            self.sim.restore_flight_state(ckpt.flight_state)
         self.sim.reset_contacts()  # contacts at the checkpoint were counted before the crash
         self.arrived = set(ckpt.arrived)
         self.collisions = dict(ckpt.collisions)

@@ -10,11 +10,17 @@ from world.sim import Frame
 
 
 def state_msg(hdr: Header, uav_id: int, kin: Kin, mode: UavMode, sc: Scenario) -> UavState:
+    """`kin`: what the agent is told of itself (WorldEngine.estimate)."""
     return UavState(hdr, uav_id, (kin.pos_xy[0], kin.pos_xy[1], sc.altitude_m),
                     (kin.vel_xy[0], kin.vel_xy[1], 0.0), kin.yaw_rad,
                     sc.starts_xy[uav_id], sc.targets_xy[uav_id], mode.value)
 
 
-def camera_msg(hdr: Header, uav_id: int, f: Frame) -> Camera:
-    return Camera(hdr, uav_id, f.cam_pos_world, f.cam_yaw_rad, f.fx_px, f.fy_px, f.cx_px, f.cy_px,
+def camera_msg(hdr: Header, uav_id: int, f: Frame, truth: Kin | None = None, est: Kin | None = None) -> Camera:
+    """The frame, its camera placed where the agent believes it is: moved by `est` - `truth`
+    where both are given (the agent maps what it sees in the frame of its own estimate)."""
+    x, y, z = f.cam_pos_world
+    if truth is not None and est is not None:
+        x, y = x + (est.pos_xy[0] - truth.pos_xy[0]), y + (est.pos_xy[1] - truth.pos_xy[1])
+    return Camera(hdr, uav_id, (x, y, z), f.cam_yaw_rad, f.fx_px, f.fy_px, f.cx_px, f.cy_px,
                   f.near_m, f.far_m, f.depth_mm, f.seg)

@@ -22,7 +22,8 @@ The flight controller, in the structure of PX4's multicopter controllers:
 3. attitude: the thrust direction of m (a_sp + g e_z) and the heading give R_d; body rate set-point
    w_d = -K_att e_R, e_R = vee(R_d^T R - R^T R_d) / 2 (K_yaw about z);
 4. rates (every substep): tau = J K_rate (w_d - w_b) + w_b x J w_b; the mixer turns the collective
-   thrust and the torques into the four rotor thrusts, clipped to what the rotors give.
+   thrust and the torques into the four rotor thrusts, clipped to what the rotors give; the yaw
+   torque (weak: rotor drag only) gets what the thrust, roll and pitch leave, as in PX4's mixer.
 The reference is kept within LEASH_M of the vehicle (after a large push it restarts from where the
 vehicle is, instead of racing back).
 """
@@ -32,6 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from swarm.core.airframe import GRAVITY_MPS2, Airframe
 from swarm.core.config import WorldParams
@@ -47,14 +49,6 @@ INT_MAX_MPS2 = 3.0  # velocity integrator limit, as an acceleration [m/s^2]
 _S = np.array([-1.0, -1.0, 1.0, 1.0])  # spin: front-right CCW, rear-left CCW, front-left CW, rear-right CW
 _RX = np.array([1.0, -1.0, 1.0, -1.0])  # rotor x / (arm / sqrt 2)
 _RY = np.array([-1.0, 1.0, 1.0, -1.0])  # rotor y / (arm / sqrt 2)
-
-
-def _cross(a: tuple, b: tuple) -> tuple:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a: tuple, b: tuple) -> np.ndarray:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 class Quadrotors:
@@ -73,13 +67,16 @@ class Quadrotors:
         self.z_ref = float(altitude_m)
         a = af.arm_m / math.sqrt(2.0)
         mix = np.array([np.ones(4), a * _RY, -a * _RX, af.torque_per_thrust_m * _S])
-        self._unmix = np.linalg.inv(mix)  # (thrust, tau_x, tau_y, tau_z) -> rotor thrusts
-        self._rx, self._ry = a * _RX, a * _RY
-        self._f_max = af.thrust_coeff_n_per_radps2 * af.max_speed_radps ** 2
-        self._j = af.inertia_kgm2
-        self._alpha_up = 1.0 - math.exp(-self.h / af.tau_up_s)
-        self._alpha_down = 1.0 - math.exp(-self.h / af.tau_down_s)
-        self._tan_tilt = math.tan(math.radians(af.tilt_max_deg))
+        h = self.h
+        self._k = np.array([  # the kernel's constants, in _K order
+            params.dt_s, h, params.a_max_mps2, params.v_max_mps, self.z_ref, af.mass_kg, *af.inertia_kgm2,
+            af.thrust_coeff_n_per_radps2, af.torque_per_thrust_m,
+            af.thrust_coeff_n_per_radps2 * af.max_speed_radps ** 2,
+            1.0 - math.exp(-h / af.tau_up_s), 1.0 - math.exp(-h / af.tau_down_s),
+            math.tan(math.radians(af.tilt_max_deg)), af.pos_gain_per_s, af.vel_gain_per_s,
+            af.vel_int_gain_per_s2, af.att_gain_per_s, af.rate_gain_per_s, af.yaw_gain_per_s,
+            af.z_gain_per_s, af.drag_coeff_n_per_radps_mps, a, float(self.substeps)])
+        self._unmix = np.ascontiguousarray(np.linalg.inv(mix))  # (thrust, tau_x, tau_y, tau_z) -> rotor thrusts
 
         xy = np.asarray(starts_xy, dtype=np.float64).reshape(n, 2)
         yaw = np.asarray(yaws_rad, dtype=np.float64).reshape(n)
@@ -95,7 +92,6 @@ class Quadrotors:
         if af.vel_int_gain_per_s2 > 0:
             trim = af.drag_per_mps * np.asarray(trim_wind_xy, dtype=np.float64) / af.vel_int_gain_per_s2
             self.v_int[:, 0], self.v_int[:, 1] = -trim[0], -trim[1]
-        self._setpoint = None  # (thrust direction z_d, R_d columns, collective force) from the outer loop
 
     # -- the state as the world reports it -------------------------------------------------
 
@@ -120,7 +116,6 @@ class Quadrotors:
         self.p_ref[i] = kin.pos_xy
         self.v_ref[i] = kin.vel_xy
         self.yaw_ref[i] = kin.yaw_rad
-        self._setpoint = None
 
     STATE = ("pos", "vel", "quat", "rate", "rotor", "p_ref", "v_ref", "yaw_ref", "v_int")
 
@@ -133,32 +128,21 @@ class Quadrotors:
             value = np.asarray(state[name], dtype=np.float64)
             if value.shape != getattr(self, name).shape:
                 raise ValueError(f"quadrotor state {name} has shape {value.shape}, not {getattr(self, name).shape}")
-            setattr(self, name, value)
-        self._setpoint = None
+            setattr(self, name, np.ascontiguousarray(value))
 
     # -- one control period ------------------------------------------------------------------
 
     def step(self, cmd_xy: np.ndarray, held: np.ndarray, wind_start: np.ndarray, wind_end: np.ndarray) -> None:
         """Fly one period dt: `cmd_xy` (n, 2) velocity commands [m/s] (held UAVs: zero), the wind
         (n, 3) [m/s] at the period's start and end, linear between."""
-        pp, af = self.p, self.af
+        pp = self.p
         dt = pp.dt_s
         cmd = np.where(held[:, None], 0.0, np.asarray(cmd_xy, dtype=np.float64))
-        v0 = self.v_ref
-        v1 = v0 + _clip_rows(cmd - v0, pp.a_max_mps2 * dt)
-        v1 = _clip_rows(v1, pp.v_max_mps)
-        a_ref = (v1 - v0) / dt
+        v1 = _clip_rows(self.v_ref + _clip_rows(cmd - self.v_ref, pp.a_max_mps2 * dt), pp.v_max_mps)
         self._turn_heading(v1)
-        h = self.h
-        self._setpoint = None
-        for k in range(self.substeps):
-            wind = wind_start + (wind_end - wind_start) * ((k + 0.5) / self.substeps)
-            if k % OUTER_EVERY == 0 or self._setpoint is None:
-                self._outer(a_ref, h * OUTER_EVERY)
-            self._inner_and_integrate(wind, h)
-            self.p_ref = self.p_ref + self.v_ref * h + a_ref * (0.5 * h * h)
-            self.v_ref = self.v_ref + a_ref * h
-        self.v_ref = v1
+        _fly(self._k, self._unmix, self.pos, self.vel, self.quat, self.rate, self.rotor, self.p_ref,
+             self.v_ref, self.yaw_ref, self.v_int, v1, np.ascontiguousarray(wind_start, dtype=np.float64),
+             np.ascontiguousarray(wind_end, dtype=np.float64))
         off = self.p_ref - self.pos[:, :2]
         dist = np.hypot(off[:, 0], off[:, 1])
         far = dist > LEASH_M
@@ -175,90 +159,115 @@ class Quadrotors:
                 err = wrap_angle(math.atan2(vy, vx) - float(self.yaw_ref[i]))
                 self.yaw_ref[i] = wrap_angle(float(self.yaw_ref[i]) + min(max(err, -max_turn), max_turn))
 
-    def _outer(self, a_ref: np.ndarray, h_outer: float) -> None:
-        """Position, velocity and altitude loops -> thrust vector and attitude set-point."""
-        af = self.af
-        e_xy = self.p_ref - self.pos[:, :2]
-        vsx = self.v_ref[:, 0] + af.pos_gain_per_s * e_xy[:, 0]
-        vsy = self.v_ref[:, 1] + af.pos_gain_per_s * e_xy[:, 1]
-        vsz = np.clip(af.z_gain_per_s * (self.z_ref - self.pos[:, 2]), -VZ_MAX_MPS, VZ_MAX_MPS)
-        ev = np.column_stack([vsx, vsy, vsz]) - self.vel
-        ki = af.vel_int_gain_per_s2
-        if ki > 0:
-            self.v_int = np.clip(self.v_int + ev * h_outer, -INT_MAX_MPS2 / ki, INT_MAX_MPS2 / ki)
-        ax = a_ref[:, 0] + af.vel_gain_per_s * ev[:, 0] + ki * self.v_int[:, 0]
-        ay = a_ref[:, 1] + af.vel_gain_per_s * ev[:, 1] + ki * self.v_int[:, 1]
-        az = np.maximum(af.vel_gain_per_s * ev[:, 2] + ki * self.v_int[:, 2], -0.7 * GRAVITY_MPS2)
-        a_h = np.hypot(ax, ay)
-        a_lim = (GRAVITY_MPS2 + az) * self._tan_tilt
-        scale = np.where(a_h > a_lim, a_lim / np.maximum(a_h, 1e-12), 1.0)
-        fx, fy, fz = ax * scale, ay * scale, az + GRAVITY_MPS2  # force per unit mass
-        fn = np.sqrt(fx * fx + fy * fy + fz * fz)
-        zd = (fx / fn, fy / fn, fz / fn)
-        xc = (np.cos(self.yaw_ref), np.sin(self.yaw_ref), np.zeros(self.n))
-        yd = _cross(zd, xc)
-        yn = np.sqrt(_dot(yd, yd))
-        yd = (yd[0] / yn, yd[1] / yn, yd[2] / yn)
-        xd = _cross(yd, zd)
-        self._setpoint = (xd, yd, zd, (fx * af.mass_kg, fy * af.mass_kg, fz * af.mass_kg))
-
-    def _inner_and_integrate(self, wind: np.ndarray, h: float) -> None:
-        af = self.af
-        q0, q1, q2, q3 = self.quat[:, 0], self.quat[:, 1], self.quat[:, 2], self.quat[:, 3]
-        b1 = (1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2))
-        b2 = (2 * (q1 * q2 - q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 + q0 * q1))
-        b3 = (2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2))
-        xd, yd, zd, force = self._setpoint
-        thrust = np.maximum(_dot(force, b3), 0.0)
-        # e_R = vee(R_d^T R - R^T R_d) / 2, with (R_d^T R)_ij = d_i . b_j
-        er = (0.5 * (_dot(zd, b2) - _dot(yd, b3)), 0.5 * (_dot(xd, b3) - _dot(zd, b1)),
-              0.5 * (_dot(yd, b1) - _dot(xd, b2)))
-        wx, wy, wz = self.rate[:, 0], self.rate[:, 1], self.rate[:, 2]
-        jx, jy, jz = self._j
-        wdx = np.clip(-af.att_gain_per_s * er[0], -RATE_MAX_RPS, RATE_MAX_RPS)
-        wdy = np.clip(-af.att_gain_per_s * er[1], -RATE_MAX_RPS, RATE_MAX_RPS)
-        wdz = np.clip(-af.yaw_gain_per_s * er[2], -RATE_MAX_RPS, RATE_MAX_RPS)
-        gyro = ((jz - jy) * wy * wz, (jx - jz) * wz * wx, (jy - jx) * wx * wy)  # w x J w
-        tx = jx * af.rate_gain_per_s * (wdx - wx) + gyro[0]
-        ty = jy * af.rate_gain_per_s * (wdy - wy) + gyro[1]
-        tz = jz * af.rate_gain_per_s * (wdz - wz) + gyro[2]
-        u = self._unmix
-        f_cmd = np.column_stack([u[i, 0] * thrust + u[i, 1] * tx + u[i, 2] * ty + u[i, 3] * tz for i in range(4)])
-        w_cmd = np.sqrt(np.clip(f_cmd, 0.0, self._f_max) / af.thrust_coeff_n_per_radps2)
-        rotor = self.rotor
-        rotor = rotor + np.where(w_cmd > rotor, self._alpha_up, self._alpha_down) * (w_cmd - rotor)
-        self.rotor = rotor
-        f = af.thrust_coeff_n_per_radps2 * rotor * rotor
-        total = f[:, 0] + f[:, 1] + f[:, 2] + f[:, 3]
-        tau_x = self._ry[0] * f[:, 0] + self._ry[1] * f[:, 1] + self._ry[2] * f[:, 2] + self._ry[3] * f[:, 3]
-        tau_y = -(self._rx[0] * f[:, 0] + self._rx[1] * f[:, 1] + self._rx[2] * f[:, 2] + self._rx[3] * f[:, 3])
-        c = af.torque_per_thrust_m
-        tau_z = c * (_S[0] * f[:, 0] + _S[1] * f[:, 1] + _S[2] * f[:, 2] + _S[3] * f[:, 3])
-
-        air = (self.vel[:, 0] - wind[:, 0], self.vel[:, 1] - wind[:, 1], self.vel[:, 2] - wind[:, 2])
-        along = _dot(air, b3)
-        kd = af.drag_coeff_n_per_radps_mps * (rotor[:, 0] + rotor[:, 1] + rotor[:, 2] + rotor[:, 3])
-        m = af.mass_kg
-        acc = np.column_stack([(total * b3[k] - kd * (air[k] - along * b3[k])) / m for k in range(3)])
-        acc[:, 2] -= GRAVITY_MPS2
-        self.vel = self.vel + acc * h
-        self.pos = self.pos + self.vel * h
-        dwx = (tau_x - gyro[0]) / jx
-        dwy = (tau_y - gyro[1]) / jy
-        dwz = (tau_z - gyro[2]) / jz
-        wx, wy, wz = wx + dwx * h, wy + dwy * h, wz + dwz * h
-        self.rate = np.column_stack([wx, wy, wz])
-        # dq/dt = q (x) (0, w_b) / 2
-        hh = 0.5 * h
-        n0 = q0 - hh * (q1 * wx + q2 * wy + q3 * wz)
-        n1 = q1 + hh * (q0 * wx + q2 * wz - q3 * wy)
-        n2 = q2 + hh * (q0 * wy + q3 * wx - q1 * wz)
-        n3 = q3 + hh * (q0 * wz + q1 * wy - q2 * wx)
-        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
-        self.quat = np.column_stack([n0 / norm, n1 / norm, n2 / norm, n3 / norm])
-
-
 def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
     """Each row of `v` (n, 2) scaled down to norm `limit` where longer."""
     norm = np.hypot(v[:, 0], v[:, 1])
     return v * np.where(norm > limit, limit / np.maximum(norm, 1e-300), 1.0)[:, None]
+
+
+@njit(cache=True)
+def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1, wind0, wind1):  # noqa: C901
+    """One control period for every UAV, in place: the reference ramps from v_ref to v1 [m/s]."""
+    dt, h, _, _, z_ref, m, jx, jy, jz, kf, cm, f_max, al_up, al_down, tan_tilt = k[:15]
+    kp, kv, ki, katt, krate, kyaw, kz, kd, a, substeps = k[15:25]
+    g = GRAVITY_MPS2
+    i_lim = INT_MAX_MPS2 / ki if ki > 0 else 0.0
+    h_outer = h * OUTER_EVERY
+    f = np.empty(4)
+    for i in range(pos.shape[0]):
+        ax_ref = (v1[i, 0] - v_ref[i, 0]) / dt
+        ay_ref = (v1[i, 1] - v_ref[i, 1]) / dt
+        cy, sy = math.cos(yaw_ref[i]), math.sin(yaw_ref[i])
+        xd0 = xd1 = xd2 = yd0 = yd1 = yd2 = zd0 = zd1 = zd2 = fx = fy = fz = 0.0
+        for s in range(int(substeps)):
+            q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+            b10, b11, b12 = 1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2)
+            b20, b21, b22 = 2 * (q1 * q2 - q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 + q0 * q1)
+            b30, b31, b32 = 2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)
+            if s % OUTER_EVERY == 0:  # position, velocity and altitude -> thrust vector, attitude set-point
+                evx = v_ref[i, 0] + kp * (p_ref[i, 0] - pos[i, 0]) - vel[i, 0]
+                evy = v_ref[i, 1] + kp * (p_ref[i, 1] - pos[i, 1]) - vel[i, 1]
+                evz = min(max(kz * (z_ref - pos[i, 2]), -VZ_MAX_MPS), VZ_MAX_MPS) - vel[i, 2]
+                if ki > 0:
+                    v_int[i, 0] = min(max(v_int[i, 0] + evx * h_outer, -i_lim), i_lim)
+                    v_int[i, 1] = min(max(v_int[i, 1] + evy * h_outer, -i_lim), i_lim)
+                    v_int[i, 2] = min(max(v_int[i, 2] + evz * h_outer, -i_lim), i_lim)
+                ax = ax_ref + kv * evx + ki * v_int[i, 0]
+                ay = ay_ref + kv * evy + ki * v_int[i, 1]
+                az = max(kv * evz + ki * v_int[i, 2], -0.7 * g)
+                a_h = math.hypot(ax, ay)
+                a_lim = (g + az) * tan_tilt
+                if a_h > a_lim:
+                    ax, ay = ax * a_lim / a_h, ay * a_lim / a_h
+                fx, fy, fz = m * ax, m * ay, m * (az + g)
+                fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+                zd0, zd1, zd2 = fx / fn, fy / fn, fz / fn
+                yd0, yd1, yd2 = -zd2 * sy, zd2 * cy, zd0 * sy - zd1 * cy  # z_d x (cos, sin, 0)
+                yn = math.sqrt(yd0 * yd0 + yd1 * yd1 + yd2 * yd2)
+                yd0, yd1, yd2 = yd0 / yn, yd1 / yn, yd2 / yn
+                xd0, xd1, xd2 = yd1 * zd2 - yd2 * zd1, yd2 * zd0 - yd0 * zd2, yd0 * zd1 - yd1 * zd0
+            thrust = max(fx * b30 + fy * b31 + fz * b32, 0.0)
+            # e_R = vee(R_d^T R - R^T R_d) / 2, (R_d^T R)_ij = d_i . b_j
+            erx = 0.5 * ((zd0 * b20 + zd1 * b21 + zd2 * b22) - (yd0 * b30 + yd1 * b31 + yd2 * b32))
+            ery = 0.5 * ((xd0 * b30 + xd1 * b31 + xd2 * b32) - (zd0 * b10 + zd1 * b11 + zd2 * b12))
+            erz = 0.5 * ((yd0 * b10 + yd1 * b11 + yd2 * b12) - (xd0 * b20 + xd1 * b21 + xd2 * b22))
+            wx, wy, wz = rate[i, 0], rate[i, 1], rate[i, 2]
+            wdx = min(max(-katt * erx, -RATE_MAX_RPS), RATE_MAX_RPS)
+            wdy = min(max(-katt * ery, -RATE_MAX_RPS), RATE_MAX_RPS)
+            wdz = min(max(-kyaw * erz, -RATE_MAX_RPS), RATE_MAX_RPS)
+            gx, gy, gz = (jz - jy) * wy * wz, (jx - jz) * wz * wx, (jy - jx) * wx * wy  # w x J w
+            tx = jx * krate * (wdx - wx) + gx
+            ty = jy * krate * (wdy - wy) + gy
+            tz = jz * krate * (wdz - wz) + gz
+            # the mixer keeps thrust, roll and pitch, and adds as much of the yaw torque as fits
+            yaw_share = 1.0
+            for r in range(4):
+                f[r] = unmix[r, 0] * thrust + unmix[r, 1] * tx + unmix[r, 2] * ty
+                fy = unmix[r, 3] * tz
+                if fy > 0.0:
+                    yaw_share = min(yaw_share, max(0.0, (f_max - f[r]) / fy))
+                elif fy < 0.0:
+                    yaw_share = min(yaw_share, max(0.0, f[r] / -fy))
+            total = 0.0
+            w_sum = 0.0
+            for r in range(4):
+                fc = f[r] + yaw_share * unmix[r, 3] * tz
+                w_cmd = math.sqrt(min(max(fc, 0.0), f_max) / kf)
+                w = rotor[i, r]
+                w += (al_up if w_cmd > w else al_down) * (w_cmd - w)
+                rotor[i, r] = w
+                f[r] = kf * w * w
+                total += f[r]
+                w_sum += w
+            tau_x = a * (-f[0] + f[1] + f[2] - f[3])
+            tau_y = -a * (f[0] - f[1] + f[2] - f[3])
+            tau_z = cm * (-f[0] - f[1] + f[2] + f[3])
+
+            frac = (s + 0.5) / substeps
+            air0 = vel[i, 0] - (wind0[i, 0] + (wind1[i, 0] - wind0[i, 0]) * frac)
+            air1 = vel[i, 1] - (wind0[i, 1] + (wind1[i, 1] - wind0[i, 1]) * frac)
+            air2 = vel[i, 2] - (wind0[i, 2] + (wind1[i, 2] - wind0[i, 2]) * frac)
+            along = air0 * b30 + air1 * b31 + air2 * b32
+            drag = kd * w_sum
+            acc0 = (total * b30 - drag * (air0 - along * b30)) / m
+            acc1 = (total * b31 - drag * (air1 - along * b31)) / m
+            acc2 = (total * b32 - drag * (air2 - along * b32)) / m - g
+            for c, acc in ((0, acc0), (1, acc1), (2, acc2)):
+                vel[i, c] += acc * h
+                pos[i, c] += vel[i, c] * h
+            wx += (tau_x - gx) / jx * h
+            wy += (tau_y - gy) / jy * h
+            wz += (tau_z - gz) / jz * h
+            rate[i, 0], rate[i, 1], rate[i, 2] = wx, wy, wz
+            hh = 0.5 * h  # dq/dt = q (x) (0, w_b) / 2
+            n0 = q0 - hh * (q1 * wx + q2 * wy + q3 * wz)
+            n1 = q1 + hh * (q0 * wx + q2 * wz - q3 * wy)
+            n2 = q2 + hh * (q0 * wy + q3 * wx - q1 * wz)
+            n3 = q3 + hh * (q0 * wz + q1 * wy - q2 * wx)
+            norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+            quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = n0 / norm, n1 / norm, n2 / norm, n3 / norm
+            p_ref[i, 0] += v_ref[i, 0] * h + ax_ref * (0.5 * h * h)
+            p_ref[i, 1] += v_ref[i, 1] * h + ay_ref * (0.5 * h * h)
+            v_ref[i, 0] += ax_ref * h
+            v_ref[i, 1] += ay_ref * h
+        v_ref[i, 0], v_ref[i, 1] = v1[i, 0], v1[i, 1]

@@ -37,6 +37,7 @@ from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.core.clock import Clock, WallClock
 from swarm.core.config import WorldParams
 from swarm.core.errors import RecordError
+from swarm.core.flight import Flight
 from swarm.core.lifecycle import run_until_stopped
 from swarm.core.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
 from swarm.core.record import (
@@ -74,6 +75,7 @@ class WorldOptions:
     clock: ClockMode = ClockMode.LOCKSTEP
     until_done: bool = True
     params: WorldParams = field(default_factory=WorldParams)
+    flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (swarm/core/flight.py)
     barrier: BarrierTimes = field(default_factory=BarrierTimes)  # silence, token and stall timing
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
     silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
@@ -99,7 +101,7 @@ class WorldServer:
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
         self.barrier = Barrier(self.ids, clock, opts.barrier, opts.clock is ClockMode.LOCKSTEP, self._note_rtt)
-        self.world = WorldEngine(self.sc, self.p)  # the tick's logic; this class adds messaging and timing
+        self.world = WorldEngine(self.sc, self.p, opts.flight)  # the tick's logic; this class adds messaging and timing
         self.pool = RenderPool(self.sc, self.p, opts.render_workers) if opts.render_workers > 0 else None
         self._pub_state = {i: self.bus.publisher(keys.STATE, id=i) for i in self.ids}
         self._pub_cam = {i: self.bus.publisher(keys.CAMERA, id=i) for i in self.ids}
@@ -239,6 +241,7 @@ class WorldServer:
         self._put(self._pub_tick, self._obs_tick, self._tick_msg(tick))
         self._resend = []
         snapshot = self.world.snapshot(self.barrier.lost())
+        est = self.world.estimate(tick, snapshot)
         frames = self._frames(snapshot)
         render_ms = 0.0
         for i in self.ids:
@@ -249,9 +252,10 @@ class WorldServer:
                 _, frame, ms = next(frames)
                 render_ms += ms
             self._t_state_pub[i] = self.clock.now_s()
-            sent = [(self._pub_state[i], self._obs_state[i], state_msg(hdr, i, kin, mode, self.sc))]
+            sent = [(self._pub_state[i], self._obs_state[i], state_msg(hdr, i, est[i], mode, self.sc))]
             if frame is not None:
-                sent.append((self._pub_cam[i], self._obs_cam[i], camera_msg(hdr, i, frame)))
+                frame = self.world.sense(tick, i, frame)
+                sent.append((self._pub_cam[i], self._obs_cam[i], camera_msg(hdr, i, frame, kin, est[i])))
             for pub, obs, msg in sent:
                 self._put(pub, obs, msg)
             self._resend += [(pub, msg) for pub, _, msg in sent]
@@ -324,10 +328,10 @@ class WorldServer:
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.barrier.lost()),
             "min_clearance_m": self.world.min_clear_m if math.isfinite(self.world.min_clear_m) else None,
         })
-        head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None,
+        head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None, **self.o.flight.to_json(),
                 "clock": self.o.clock.value, "n": self.sc.n}
         write_json(self.o.run_dir / SUMMARY_FILE, summary.build(
-            self.o.run_dir, self.sc, self.p.dt_s, head, wall_s=wall_s, interrupted=not finished))
+            self.o.run_dir, self.sc, self.p.dt_s, head, wall_s=wall_s, interrupted=not finished, vehicle=self.p))
 
     def close(self) -> None:
         self.bus.close()

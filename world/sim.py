@@ -1,4 +1,8 @@
-"""The PyBullet world model: static obstacles, kinematic UAV spheres, cameras and collisions.
+"""The PyBullet world model: static obstacles, UAV spheres, cameras and collisions.
+
+The UAVs fly as kinematic points (world/kinematics.py) or, given an airframe, as rigid-body
+quadrotors under their flight controller (world/quadrotor.py). Either way PyBullet places each
+UAV's sphere where its model put it and draws the cameras; it does not integrate the flight.
 
 No networking and no clock: the world server process and an in-process evaluator both build a
 `WorldSim` and call `step` once per tick and `render` once per UAV camera. Render workers can hold
@@ -35,6 +39,7 @@ from types import TracebackType
 
 import numpy as np
 
+from swarm.core.airframe import Airframe
 from swarm.core.config import WorldParams
 from swarm.core.messages import SEG_OBSTACLE_BASE
 from swarm.core.scenario import Scenario
@@ -111,9 +116,11 @@ class WorldSim:
     """Kinematic UAVs among static obstacles, in a private PyBullet DIRECT client."""
 
     def __init__(self, scenario: Scenario, params: WorldParams,
-                 clearance_query_m: float = CLEARANCE_QUERY_M, raster_ground: bool = False):
+                 clearance_query_m: float = CLEARANCE_QUERY_M, raster_ground: bool = False,
+                 airframe: Airframe | None = None, trim_wind_xy: tuple[float, float] = (0.0, 0.0)):
         """`raster_ground`: draw the ground box with the renderer instead of filling its depth in
-        analytically (slower; the same frames to within depth rounding)."""
+        analytically (slower; the same frames to within depth rounding). `airframe`: fly the UAVs
+        as these quadrotors (trimmed for the steady wind `trim_wind_xy` [m/s]) instead of as points."""
         if not clearance_query_m > 0:
             raise ValueError(f"clearance_query_m={clearance_query_m!r} must be > 0 m")
         self._params = params
@@ -155,6 +162,12 @@ class WorldSim:
             self._kin.append(Kin((float(start[0]), float(start[1])), (0.0, 0.0), yaw))
             self._place(i)
         self._active: frozenset[Collision] = frozenset()
+        self._quad = None
+        if airframe is not None:
+            from world.quadrotor import Quadrotors  # numba compiles (or loads) its kernel on import
+
+            self._quad = Quadrotors(airframe, params, scenario.starts_xy, [k.yaw_rad for k in self._kin],
+                                    self._altitude_m, trim_wind_xy)
 
     def _build(self, scenario: Scenario) -> None:
         cid = self._cid
@@ -233,6 +246,22 @@ class WorldSim:
     def kin(self, uav_id: int) -> Kin:
         return self._kin[self._check_id(uav_id)]
 
+    def tilt_rad(self) -> np.ndarray | None:
+        """Each UAV's tilt from the vertical [rad]; None for kinematic points."""
+        return None if self._quad is None else self._quad.tilt_rad()
+
+    def flight_state(self) -> dict[str, list] | None:
+        """The quadrotors' state beyond their poses (for a checkpoint); None for kinematic points."""
+        return None if self._quad is None else self._quad.state()
+
+    def restore_flight_state(self, state: dict[str, list]) -> None:
+        if self._quad is None:
+            raise ValueError("this world flies kinematic points; the checkpoint holds quadrotor state")
+        self._quad.restore(state)
+        for i in range(len(self._kin)):
+            self._kin[i] = self._quad.kin(i)
+            self._place(i)
+
     def set_kin(self, uav_id: int, kin: Kin) -> None:
         """Put a UAV at `kin` (checkpoint resume, render workers). Contacts are re-evaluated at the
         next `step`; call `reset_contacts` afterwards if the current ones were already counted."""
@@ -242,6 +271,8 @@ class WorldSim:
             raise ValueError(f"set_kin({uav_id}, {kin!r}): every component must be a finite number")
         self._kin[i] = Kin((float(kin.pos_xy[0]), float(kin.pos_xy[1])),
                            (float(kin.vel_xy[0]), float(kin.vel_xy[1])), float(kin.yaw_rad))
+        if self._quad is not None:
+            self._quad.set_kin(i, self._kin[i])
         self._place(i)
 
     def reset_contacts(self) -> None:
@@ -251,19 +282,32 @@ class WorldSim:
     # -- stepping ------------------------------------------------------------------------------
 
     def step(self, vel_cmds: dict[int, tuple[float, float]],
-             held: frozenset[int] = frozenset()) -> StepReport:
-        """Advance every UAV one period `dt_s`: UAVs in `held` keep their pose with zero velocity
-        (they stay collision objects); the others follow their command, or brake without one."""
+             held: frozenset[int] = frozenset(), wind: tuple[np.ndarray, np.ndarray] | None = None) -> StepReport:
+        """Advance every UAV one period `dt_s`: the others follow their command, or brake without
+        one. Kinematic points in `held` keep their pose with zero velocity; held quadrotors fly a
+        zero command (they hover where their reference stops). Either stays a collision object.
+        `wind`: each UAV's wind (n, 3) [m/s] at the period's start and end (quadrotors only)."""
         n = len(self._kin)
         for uid in (*vel_cmds, *held):
             self._check_id(uid)
-        for i in range(n):
-            k = self._kin[i]
-            if i in held:
-                self._kin[i] = Kin(k.pos_xy, (0.0, 0.0), k.yaw_rad)
-                continue
-            self._kin[i] = step_kinematics(k, vel_cmds.get(i, (0.0, 0.0)), self._params)
-            self._place(i)
+        if self._quad is not None:
+            cmd = np.array([vel_cmds.get(i, (0.0, 0.0)) for i in range(n)], dtype=np.float64).reshape(n, 2)
+            if not np.isfinite(cmd).all():
+                raise ValueError(f"velocity commands {vel_cmds!r} are not finite; send finite m/s values")
+            calm = np.zeros((n, 3))
+            w0, w1 = wind if wind is not None else (calm, calm)
+            self._quad.step(cmd, np.array([i in held for i in range(n)]), w0, w1)
+            for i in range(n):
+                self._kin[i] = self._quad.kin(i)
+                self._place(i)
+        else:
+            for i in range(n):
+                k = self._kin[i]
+                if i in held:
+                    self._kin[i] = Kin(k.pos_xy, (0.0, 0.0), k.yaw_rad)
+                    continue
+                self._kin[i] = step_kinematics(k, vel_cmds.get(i, (0.0, 0.0)), self._params)
+                self._place(i)
 
         contacts, min_sep, min_clear = self._measure()
         new = tuple(sorted(contacts - self._active))

@@ -30,6 +30,7 @@ from agents.params import PlannerParams
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED, EventKind
 from swarm.core.record import CollisionWith, TickRow
 from swarm.core.scenario import Obstacle, Scenario
+from swarm.core.vehicle import VehicleParams
 
 HEADING_CHANGE_DEG = 5.0
 RESAMPLE_STEP_M = 0.5
@@ -175,6 +176,46 @@ def command_change_mps(rows: Sequence[TickRow]) -> dict:
     return {"p50": float(p50), "p99": float(p99), "max": max(changes)}
 
 
+def _percentiles(values: list[float]) -> dict:
+    if not values:
+        return {"p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(values, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(max(values))}
+
+
+def tracking_error_mps(rows: Sequence[TickRow], dt_s: float, a_max_mps2: float, v_max_mps: float) -> dict:
+    """{"p50", "p99", "max"} of |v_cmd - v_(k+1)| [m/s] over the ticks a UAV was flying on both:
+    the velocity the kinematic model makes of the command (world/kinematics.py: from v_k, the
+    change clipped to a_max dt, the speed to v_max) against the velocity flown one period later.
+    0 for a kinematic point; a quadrotor's lag, overshoot and wind for a quadrotor."""
+    def commanded(v, cmd):
+        dx, dy = cmd[0] - v[0], cmd[1] - v[1]
+        n = math.hypot(dx, dy)
+        s = min(1.0, a_max_mps2 * dt_s / n) if n > 0 else 1.0
+        x, y = v[0] + dx * s, v[1] + dy * s
+        m = math.hypot(x, y)
+        return (x, y) if m <= v_max_mps else (x * v_max_mps / m, y * v_max_mps / m)
+
+    errs: list[float] = []
+    for row, nxt in zip(rows, rows[1:]):
+        after = {u.id: u.vel for u in nxt.uav if u.mode == "flying"}
+        errs += [math.dist(commanded(u.vel, u.cmd), after[u.id]) for u in row.uav
+                 if u.mode == "flying" and u.cmd is not None and u.id in after]
+    return _percentiles(errs)
+
+
+def estimate_error_m(rows: Sequence[TickRow]) -> dict:
+    """{"p50", "p99", "max"} of |estimated - true position| [m] the agents were told; None
+    without noise (records without estimates)."""
+    return _percentiles([math.dist(u.est[:2], u.pos) for row in rows for u in row.uav if u.est is not None])
+
+
+def tilt_max_deg(rows: Sequence[TickRow]) -> float | None:
+    """The largest tilt of any quadrotor [deg]; None for kinematic points."""
+    tilts = [u.tilt for row in rows for u in row.uav if u.tilt is not None]
+    return math.degrees(max(tilts)) if tilts else None
+
+
 def collision_counts(rows: Sequence[TickRow]) -> dict[str, int]:
     counts = {kind.value: 0 for kind in CollisionWith}
     for row in rows:
@@ -252,7 +293,8 @@ def formation_metrics(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, 
 # --- the summary ----------------------------------------------------------------------------
 
 def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: float = D_M,
-              phi_tol_m: float = PHI_TOL_M, avoid_range_m: float = AVOID_RANGE_M) -> dict:
+              phi_tol_m: float = PHI_TOL_M, avoid_range_m: float = AVOID_RANGE_M,
+              a_max_mps2: float = VehicleParams.a_max_mps2, v_max_mps: float = VehicleParams.v_max_mps) -> dict:
     """The metric part of summary.json (field names shared with the benchmarks)."""
     traj = trajectories(rows)
     last = {u.id: u.mode for u in rows[-1].uav} if rows else {}
@@ -280,6 +322,9 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
         "filter_infeasible": filter_counts(rows, FILTER_INFEASIBLE),
         "filter_backup": filter_counts(rows, FILTER_BACKUP),
         "command_change_mps": command_change_mps(rows),
+        "tracking_error_mps": tracking_error_mps(rows, dt_s, a_max_mps2, v_max_mps),
+        "tilt_max_deg": tilt_max_deg(rows),
+        "estimate_error_m": estimate_error_m(rows),
         "ticks": len(rows),
         "sim_time_s": rows[-1].t_sim if rows else 0.0,
         "dt_s": dt_s,

@@ -14,6 +14,7 @@ from swarm.analysis import metrics
 from swarm.core.errors import ExitCode
 from swarm.core.record import read_ticks
 from swarm.core.scenario import Scenario
+from swarm.core.vehicle import VehicleParams
 
 WORLD_FILE = "world.json"  # the world server's counters (rejections, lost UAVs, clearance)
 OUTCOMES = {ExitCode.SUCCESS: "success", ExitCode.NO_SUCCESS: "no_success",
@@ -48,13 +49,15 @@ def outcome(m: dict, n: int, *, interrupted: bool = False, timed_out_s: float | 
 def build(run_dir: Path, scenario: Scenario, dt_s: float, head: dict, *, d_m: float = metrics.D_M,
           phi_tol_m: float = metrics.PHI_TOL_M, avoid_range_m: float = metrics.AVOID_RANGE_M,
           wall_s: float | None = None, interrupted: bool = False, timed_out_s: float | None = None,
-          failure: str | None = None) -> dict:
+          failure: str | None = None, vehicle: VehicleParams | None = None) -> dict:
     """`head` (run id, scenario, planner, ...) + the record's metrics + outcome + counters."""
     try:
         rows = read_ticks(run_dir)
     except FileNotFoundError:
         rows = []
-    m = metrics.summarise(rows, scenario, dt_s, d_m=d_m, phi_tol_m=phi_tol_m, avoid_range_m=avoid_range_m)
+    v = vehicle or VehicleParams()
+    m = metrics.summarise(rows, scenario, dt_s, d_m=d_m, phi_tol_m=phi_tol_m, avoid_range_m=avoid_range_m,
+                          a_max_mps2=v.a_max_mps2, v_max_mps=v.v_max_mps)
     code, reason = outcome(m, scenario.n, interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     world_info = _read_json(run_dir / WORLD_FILE)
     out = {**head, **m, "outcome": OUTCOMES[code], "exit_code": int(code), "reason": reason,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 from swarm.core.errors import ConfigError
-from swarm.core.vehicle import VehicleParams
+from swarm.core.vehicle import VEHICLE_FIELDS, VehicleParams
 
 P = TypeVar("P")
 
@@ -26,9 +26,10 @@ class WorldParams(VehicleParams):
     time_limit_factor: float = 3.0  # a run ends unsuccessful after this x the nominal time
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if not value > 0:
+            if f.name not in VEHICLE_FIELDS and not value > 0:
                 raise ConfigError(f"world parameter {f.name}={value!r} must be > 0")
 
 

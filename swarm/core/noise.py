@@ -9,7 +9,6 @@ truth + a slowly wandering bias (first-order Gauss-Markov: std `*_bias_*`, corre
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 
@@ -66,8 +65,9 @@ class NoiseSpec:
         """False when every error is zero (bias_time_s then means nothing)."""
         return any(getattr(self, f) != 0.0 for f in _KEYS.values() if f != "bias_time_s")
 
-    def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), separators=(",", ":"))
+    def to_json(self) -> dict:
+        """Every field, for meta.json and summary.json."""
+        return dataclasses.asdict(self)
 
     def label(self) -> str:
         """The preset's name, else the SPEC that `parse_noise` reads back to this spec: the keys

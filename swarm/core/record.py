@@ -12,7 +12,10 @@ obstacle's index or the other UAV's id); records written before these fields rea
 "detail" ("obstacle B" or "uav A-B").
 
 "filter" is the safety filter's flags on that command (Command.filter_flags: bit 1 changed it,
-bit 2 infeasible); rows of records without it read as 0.
+bit 2 infeasible, bit 4 backup); rows of records without it read as 0. Where the flight has them
+(swarm/core/flight.py), a UAV's entry also holds "est" (the state estimate told the agent: x, y,
+vx, vy, where the noise is on), "tilt" (a quadrotor's angle from the vertical [rad]) and "wind"
+(the horizontal wind at it [m/s]); "pos" and "vel" are always the truth.
 
 JSON keeps floats exact (Python writes the shortest repr that reads back bit for bit).
 """
@@ -44,6 +47,9 @@ class UavRow:
     cmd: tuple[float, float] | None
     mode: str
     filter: int = 0  # safety filter flags of `cmd` (agents/safety.py)
+    est: tuple[float, float, float, float] | None = None  # the state estimate told the agent (x, y, vx, vy), where noisy
+    tilt: float | None = None  # a quadrotor's angle from the vertical [rad]
+    wind: tuple[float, float] | None = None  # the horizontal wind at it [m/s]
 
 
 class CollisionWith(str, Enum):
@@ -90,7 +96,10 @@ class TickRow:
             "tick": self.tick,
             "t_sim": self.t_sim,
             "uav": [{"id": u.id, "pos": list(u.pos), "vel": list(u.vel), "yaw": u.yaw,
-                     "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode, "filter": u.filter}
+                     "cmd": None if u.cmd is None else list(u.cmd), "mode": u.mode, "filter": u.filter,
+                     **({} if u.est is None else {"est": list(u.est)}),
+                     **({} if u.tilt is None else {"tilt": u.tilt}),
+                     **({} if u.wind is None else {"wind": list(u.wind)})}
                     for u in self.uav],
             "events": [e.to_dict() for e in self.events],
         }, separators=(",", ":"))
@@ -101,7 +110,9 @@ class TickRow:
         return TickRow(
             d["tick"], d["t_sim"],
             tuple(UavRow(u["id"], tuple(u["pos"]), tuple(u["vel"]), u["yaw"],
-                         None if u["cmd"] is None else tuple(u["cmd"]), u["mode"], u.get("filter", 0))
+                         None if u["cmd"] is None else tuple(u["cmd"]), u["mode"], u.get("filter", 0),
+                         tuple(u["est"]) if "est" in u else None, u.get("tilt"),
+                         tuple(u["wind"]) if "wind" in u else None)
                   for u in d["uav"]),
             tuple(EventRow.from_dict(e) for e in d["events"]),
         )

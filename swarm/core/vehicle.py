@@ -26,11 +26,18 @@ class VehicleParams:
     a_max_mps2: float = 4.0  # acceleration limit [m/s^2]
     r_uav_m: float = 0.3  # UAV body radius [m]
     eps_goal_m: float = 0.5  # arrival radius: a UAV within this of its target has arrived and holds [m]
+    # what the safety filter adds for flight (swarm/core/flight.py derives them from the vehicle,
+    # the wind and the noise): the path's error against the commanded one, and the estimate's
+    margin_track_m: float = 0.0  # one UAV's tracking error bound [m]
+    margin_est_obs_m: float = 0.0  # estimate error against a remembered obstacle [m]
+    margin_est_pair_m: float = 0.0  # estimate error between two UAVs [m]
 
     def __post_init__(self) -> None:
         for name in VEHICLE_FIELDS:
             value = getattr(self, name)
-            if not value > 0:
+            if name.startswith("margin_") and not value >= 0:
+                raise ConfigError(f"vehicle parameter {name}={value!r} must be >= 0")
+            if not name.startswith("margin_") and not value > 0:
                 raise ConfigError(f"vehicle parameter {name}={value!r} must be > 0")
 
 

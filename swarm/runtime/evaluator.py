@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 from agents.core import AgentCore, neighbour_msg
 from agents.params import PlannerParams, planner_params
 from swarm.analysis import metrics
-from swarm.core import vehicle
+from swarm.core import flight, vehicle
 from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
+from swarm.core.flight import Flight
 from swarm.core.messages import Header, NeighbourState
 from swarm.core.record import TickRow
 from swarm.core.scenario import Scenario
@@ -50,6 +51,7 @@ class EvalOptions:
     safety: str = "off"  # agents.safety SAFETY_MODES: the filter after the planner
     planner_params: PlannerParams | None = None  # None: agents.params.planner_params(safety), as swarm up
     world_params: WorldParams = field(default_factory=WorldParams)
+    flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (kinematic: as before)
     until_done: bool = True
     max_ticks: int | None = None  # None: ceil(time_limit_factor * nominal time / dt)
     run: str = "eval"  # run id stamped into the message headers
@@ -57,6 +59,17 @@ class EvalOptions:
     def __post_init__(self) -> None:
         if self.planner_params is None:
             object.__setattr__(self, "planner_params", planner_params(self.safety))
+
+
+def options(scenario: Scenario, *, planner: str = "oapf", safety: str = "cbf", fl: Flight | None = None,
+            planner_sets: tuple[str, ...] | list[str] = (), world_sets: tuple[str, ...] | list[str] = (),
+            **kw) -> EvalOptions:
+    """EvalOptions as `swarm up` sets them: the world's parameters from the flight's vehicle, then
+    the world's --set; the planner's with the world's vehicle fields, as an agent takes them."""
+    fl = fl if fl is not None else Flight()
+    wp = flight.apply(fl, WorldParams(), scenario.altitude_m, tuple(world_sets))
+    pp = vehicle.with_vehicle(planner_params(safety, tuple(planner_sets)), wp)
+    return EvalOptions(planner=planner, safety=safety, planner_params=pp, world_params=wp, flight=fl, **kw)
 
 
 @dataclass(frozen=True)
@@ -79,11 +92,12 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
     heard: dict[int, NeighbourState] = {}  # neighbour states of the previous tick, by sender
     rows: list[TickRow] = []
     seq = 0
-    with WorldEngine(scenario, wp) as world:
+    with WorldEngine(scenario, wp, opts.flight) as world:
         tick = 0
         while True:
             t_sim = tick * wp.dt_s
             snapshot = world.snapshot()
+            est = world.estimate(tick, snapshot)
             cmds: dict[int, tuple[float, float]] = {}
             flags: dict[int, int] = {}
             published: dict[int, NeighbourState] = {}
@@ -91,8 +105,8 @@ def simulate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
                 kin, mode = snapshot[i]
                 seq += 1
                 hdr = Header(opts.run, "world", seq, tick, t_sim)
-                state = state_msg(hdr, i, kin, mode, scenario)
-                cam = camera_msg(hdr, i, world.sim.render(i))
+                state = state_msg(hdr, i, est[i], mode, scenario)
+                cam = camera_msg(hdr, i, world.sense(tick, i, world.sim.render(i)), kin, est[i])
                 agent_hdr = Header(opts.run, f"uav-{i}", tick + 1, tick, t_sim)
                 published[i] = neighbour_msg(agent_hdr, state)
                 received = {j: m for j, m in heard.items() if j != i}
@@ -121,6 +135,7 @@ def evaluate(scenario: Scenario, opts: EvalOptions = EvalOptions(),
 
 def summarise(rows: list[TickRow], scenario: Scenario, opts: EvalOptions) -> dict:
     pp = opts.planner_params
-    return metrics.summarise(rows, scenario, opts.world_params.dt_s, d_m=pp.d_m,
+    wp = opts.world_params
+    return metrics.summarise(rows, scenario, wp.dt_s, a_max_mps2=wp.a_max_mps2, v_max_mps=wp.v_max_mps, d_m=pp.d_m,
                              phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m)
 

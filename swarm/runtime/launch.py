@@ -25,6 +25,7 @@ from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.core.clock import Clock, WallClock
 from swarm.core.config import WorldParams
 from swarm.core.errors import RecordError
+from swarm.core.flight import Flight
 from swarm.core.messages import Status, Tick
 from swarm.core.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
 from swarm.core.scenario import Scenario
@@ -79,6 +80,8 @@ class UpOptions:
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
     local_agents: tuple[int, ...] | None = None  # UAVs whose agents run here (None: all); `swarm join` runs the rest
     join_timeout_s: float = 60.0  # how long the world waits for every agent before tick 0
+    flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (swarm/core/flight.py)
+    flight_args: tuple[str, ...] = ()  # the same as the world's command line: --dynamics ... --noise ...
 
     @property
     def agent_ids(self) -> tuple[int, ...]:
@@ -135,7 +138,7 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
                   "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
                   "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s),
-                  *(a for s in o.world_sets for a in ("--set", s)))
+                  *o.flight_args, *(a for s in o.world_sets for a in ("--set", s)))
     # lockstep under a restart policy: the world waits for a dead agent's restart, and the
     # restarted agent takes back its state (its checkpoint), so the run goes on unchanged
     resumable = o.restart is not Restart.NEVER and o.clock == "lockstep"
@@ -235,6 +238,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         meta = {
             "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
             "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
+            **o.flight.to_json(), "vehicle_params": o.flight.vehicle.to_json(),
             "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
             "world_params": dataclasses.asdict(o.world_params),
             "planner_params": dataclasses.asdict(planner_params(o.safety, o.planner_sets)),
@@ -432,8 +436,8 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
     `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
     pp = planner_params(o.safety, o.planner_sets)
     head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.safety,
-            "clock": o.clock, "n": o.n, "seed": o.seed}
-    s = summary.build(run_dir, o.scenario, o.world_params.dt_s, head, d_m=pp.d_m,
+            "clock": o.clock, "n": o.n, "seed": o.seed, **o.flight.to_json()}
+    s = summary.build(run_dir, o.scenario, o.world_params.dt_s, head, d_m=pp.d_m, vehicle=o.world_params,
                       phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m, wall_s=wall_s,
                       interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     s["processes"] = [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],
