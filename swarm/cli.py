@@ -516,13 +516,20 @@ def bench_runtime(
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     safety: SafetyOpt = "cbf",
+    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "quadrotor",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
     from agents.core import check_safety
+    from swarm.core.flight import DYNAMICS
+    from tools.bench_mc import parse_list
     from tools.bench_runtime import run
 
+    kinds = tuple(parse_list(dynamics, "--dynamics"))
+    for d in kinds:
+        if d not in DYNAMICS:
+            raise ConfigError(f"--dynamics {d!r}; choose from {', '.join(DYNAMICS)}")
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=_workers(render_workers),
-        safety=check_safety(safety))
+        safety=check_safety(safety), dynamics=kinds)
 
 
 @bench_app.command("scale")
@@ -534,13 +541,17 @@ def bench_scale(
     planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
+    dynamics: DynamicsOpt = "quadrotor",
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
+    from swarm.core.flight import DYNAMICS
     from tools.bench_scale import parse_ns, run
 
     _workers(render_workers)
+    if dynamics not in DYNAMICS:
+        raise ConfigError(f"--dynamics {dynamics!r}; choose from {', '.join(DYNAMICS)}")
     run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
-        plots_dir=plots)
+        plots_dir=plots, dynamics=dynamics)
 
 
 @bench_app.command("agent")

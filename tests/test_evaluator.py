@@ -11,9 +11,10 @@ from agents import core
 from agents.params import planner_params
 from swarm.cli import split_sets
 from swarm.core import scenario
-from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.config import WorldParams
+from swarm.core.flight import flight
 from swarm.core.record import read_ticks
-from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, simulate
+from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, options, simulate
 from world.kinematics import Kin, step_kinematics
 
 
@@ -96,19 +97,22 @@ def test_in_process_runs_are_deterministic():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("planner,safety,n,sets", [
-    ("oapf", "cbf", 3, ()),  # swarm up's default: the safety filter after the planner
+@pytest.mark.parametrize("planner,safety,n,sets,flight_args", [
+    ("oapf", "cbf", 3, (), ()),  # swarm up's default: the filter after the planner, quadrotors, calm
+    # the real flight in full: quadrotors in moderate wind (turbulence, gusts) with noisy sensing
+    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--wind", "moderate", "--noise", "on", "--seed", "3")),
     # T-APF's tick 1 depends on every tick-0 neighbour state (an unheard UAV's body is an
     # obstacle to it, and T-APF is repelled by every obstacle); one nominal flight time is enough.
     # The agents take v_max from the world, the evaluator's planner from the same --set
-    ("tapf", "off", 3, ("time_limit_factor=1.0", "v_max_mps=1.8")),
+    ("tapf", "off", 3, ("time_limit_factor=1.0", "v_max_mps=1.8"), ("--dynamics", "kinematic")),
 ])
-def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, tmp_path, planner, safety, n, sets):
+def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, tmp_path, planner, safety, n, sets,
+                                                              flight_args):
     """`swarm up` (world + n agent processes over Zenoh, lockstep) and the evaluator: the same
-    positions on every tick, to 1e-9 m."""
+    positions on every tick, to 1e-9 m, with the same flight (dynamics, wind, noise, seed)."""
     run_dir = tmp_path / "run"
     res = procs.run("up", "--n", str(n), "--until-done", "--planner", planner, "--safety", safety, "--scenario", "paper",
-                    "--run-dir", str(run_dir), "--listen", endpoint,
+                    "--run-dir", str(run_dir), "--listen", endpoint, *flight_args,
                     *(a for s in sets for a in ("--set", s)), timeout=240)
     dist = read_ticks(run_dir)
     import json
@@ -116,9 +120,12 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     summary = json.loads((run_dir / "summary.json").read_text())
     assert res.returncode == (0 if summary["success"] else 2), res.stdout[-3000:]
     psets, wsets = split_sets(list(sets))  # as swarm up routes them
-    ours = simulate(scenario.load("paper", n), EvalOptions(
-        planner=planner, safety=safety, planner_params=planner_params(safety, psets),
-        world_params=apply_overrides(WorldParams(), wsets)))
+    opts = dict(zip(flight_args[::2], flight_args[1::2]))
+    sc = scenario.load("paper", n)
+    fl = flight(opts.get("--dynamics", "quadrotor"), "x500", opts.get("--wind", "calm"), opts.get("--noise", "off"),
+                int(opts.get("--seed", 0)), sc.altitude_m)
+    assert summary["dynamics"] == fl.dynamics and summary["wind"] == fl.wind.label() and summary["noise"] == fl.noise.label()
+    ours = simulate(sc, options(sc, planner=planner, safety=safety, fl=fl, planner_sets=psets, world_sets=wsets))
     assert len(dist) == len(ours), f"distributed {len(dist)} rows, in-process {len(ours)}"
     worst, where = 0.0, None
     for rd, ro in zip(dist, ours):
@@ -135,3 +142,6 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     assert [[u.filter for u in r.uav] for r in dist] == [[u.filter for u in r.uav] for r in ours]
     meta = json.loads((run_dir / "meta.json").read_text())  # the parameters the agents were given
     assert meta["planner_params"]["m_safe_m"] == planner_params(safety, psets).m_safe_m
+    if fl.quadrotor:  # the truth differs from what the agents were told, and both are kept
+        assert all(u.tilt is not None for r in dist for u in r.uav)
+        assert [[u.est for u in r.uav] for r in dist] == [[u.est for u in r.uav] for r in ours]

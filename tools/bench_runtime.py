@@ -40,7 +40,7 @@ def _wait_port(port: int, timeout_s: float) -> bool:
 
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
-            render_workers: int = 1, safety: str = "cbf") -> dict:
+            render_workers: int = 1, safety: str = "cbf", dynamics: str = "quadrotor") -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
@@ -48,7 +48,7 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
     up = subprocess.Popen(
         [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done", "--planner", planner,
          "--safety", safety, "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
-         "--render-workers", str(render_workers)],
+         "--render-workers", str(render_workers), "--dynamics", dynamics],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     pong = None
     saved_auth = os.environ.get(security.AUTH_FILE_ENV)
@@ -101,13 +101,30 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
 
 
 def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper",
-        render_workers: int = 1, safety: str = "cbf") -> dict:
+        render_workers: int = 1, safety: str = "cbf", dynamics: tuple[str, ...] = ("quadrotor",)) -> dict:
+    """One run per dynamics, one after the other on this machine; with several, the real-time
+    factor of each against the last's (e.g. quadrotor,kinematic: the quadrotor's cost)."""
+    results = {d: _one(n, planner, scenario, render_workers, safety, d) for d in dynamics}
+    if len(dynamics) > 1:
+        base = dynamics[-1]
+        for d in dynamics[:-1]:
+            ratio = results[d]["real_time_factor"] / results[base]["real_time_factor"]
+            results[d][f"real_time_factor_over_{base}"] = ratio
+            Console().print(f"loop real-time factor {d} / {base}: {ratio:.2f}")
+    out = results[dynamics[0]] if len(dynamics) == 1 else {"by_dynamics": results}
+    if json_path is not None:
+        write_json(json_path, out)
+    return out
+
+
+def _one(n: int, planner: str, scenario: str, render_workers: int, safety: str, dynamics: str) -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
-        r = measure(n, planner, scenario, Path(tmp), console, render_workers, safety)
+        r = measure(n, planner, scenario, Path(tmp), console, render_workers, safety, dynamics)
     r["safety"] = safety
+    r["dynamics"] = dynamics
     t = Table(title=f"swarm bench runtime: {n} UAVs, 128 x 128 cameras, lockstep, {planner}, safety {safety}, "
-                    f"{render_workers} render worker(s)")
+                    f"{dynamics}, {render_workers} render worker(s)")
     t.add_column("figure")
     t.add_column("p50", justify="right")
     t.add_column("p99", justify="right")
@@ -129,6 +146,4 @@ def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str
                   f"with process start-up: {r['real_time_factor_with_startup']:.2f}   "
                   f"run success: {r['success']}")
     r["round_trip_over_ping_p50"] = ratio
-    if json_path is not None:
-        write_json(json_path, r)
     return r

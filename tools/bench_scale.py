@@ -163,7 +163,8 @@ def fan_in(run_dir: Path) -> list[float]:
     return out
 
 
-def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: Path, console: Console) -> dict:
+def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: Path, console: Console,
+            dynamics: str = "quadrotor") -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"scale-{n}-{os.getpid()}"
@@ -172,7 +173,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
     up = subprocess.Popen(
         [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done", "--planner", planner,
          "--scenario", scenario, "--run-dir", str(run_dir), "--listen", endpoint, "--run", run_id,
-         "--render-workers", render_workers, "--timeout", "1800"],
+         "--render-workers", render_workers, "--timeout", "1800", "--dynamics", dynamics],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     sampler = _Sampler(run_dir, up.pid)
     try:
@@ -214,15 +215,15 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
 
 
 def run(json_path: Path | None, ns: list[int], scenario: str = "open", planner: str = "oapf",
-        render_workers: str = "auto", plots_dir: Path | None = None) -> dict:
+        render_workers: str = "auto", plots_dir: Path | None = None, dynamics: str = "quadrotor") -> dict:
     console = Console()
     records = []
     with tempfile.TemporaryDirectory(prefix="swarm-scale-") as tmp:
         for n in ns:
-            records.append(measure(n, scenario, planner, render_workers, Path(tmp), console))
-    result = {"scenario": scenario, "planner": planner, "cpus": os.cpu_count(),
+            records.append(measure(n, scenario, planner, render_workers, Path(tmp), console, dynamics))
+    result = {"scenario": scenario, "planner": planner, "dynamics": dynamics, "cpus": os.cpu_count(),
               "load_avg_1m_at_end": os.getloadavg()[0], "records": records}
-    t = Table(title=f"swarm bench scale: {scenario}, {planner}, lockstep, every camera every tick")
+    t = Table(title=f"swarm bench scale: {scenario}, {planner}, {dynamics}, lockstep, every camera every tick")
     cols = ["n", "success", "tick p50 / p99 [ms]", "loop RTF", "agent CPU/tick mean / max [ms]",
             "router CPU/tick [ms]", "world CPU/tick [ms]", "render CPU/tick [ms]",
             "nbr msgs/agent/tick mean / max", "agent RSS max [MB]"]
