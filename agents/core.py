@@ -6,6 +6,7 @@ same commands from the same messages.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -15,7 +16,7 @@ from agents.neighbours import heard_radius_m
 from agents.params import PlannerParams
 from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, PlannerState, PlanOutput
-from agents.safety import SAFETY_MODES, cbf_filter
+from agents.safety import SAFETY_MODES, cbf_filter, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.errors import ConfigError
 from swarm.core.messages import (
@@ -32,10 +33,43 @@ from swarm.core.messages import (
 )
 
 
-def predict(heard: dict[int, NeighbourState], dt_s: float) -> list[Neighbour]:
-    """Neighbour states of the previous tick, each moved one control period ahead."""
-    return [Neighbour(j, np.array([m.pos_world[0] + m.vel_world[0] * dt_s, m.pos_world[1] + m.vel_world[1] * dt_s]),
-                      np.array(m.vel_world[:2])) for j, m in sorted(heard.items())]
+def predict(heard: dict[int, NeighbourState], dt_s: float, tick: int, lead_ticks: int = 0) -> list[Neighbour]:
+    """Neighbour states moved on with their velocity to the period this agent's command for
+    `tick` is flown in: by their age (`tick` less their stamp; one period in lockstep) plus
+    `lead_ticks` (realtime: the periods before the world flies it, `Lead`)."""
+    out = []
+    for j, m in sorted(heard.items()):
+        age = tick - m.header.tick + lead_ticks
+        t = dt_s * age
+        out.append(Neighbour(j, np.array([m.pos_world[0] + m.vel_world[0] * t, m.pos_world[1] + m.vel_world[1] * t]),
+                             np.array(m.vel_world[:2]), age))
+    return out
+
+
+@dataclass(frozen=True)
+class Lead:
+    """Realtime: the world flies this agent's command late. `pending`: the commands it sent
+    before and the world has not flown yet, oldest first; it flies them one a period (so the
+    command is flown len(pending) periods after its state), and may then fly it for
+    `hold_ticks` periods, until a newer one arrives. Lockstep has no lead (None)."""
+
+    pending: tuple[tuple[float, float], ...] = ()
+    hold_ticks: int = 1
+
+    @property
+    def horizon_ticks(self) -> int:
+        """The oldest the command may be when flown: its Command.horizon_ticks."""
+        return len(self.pending) + self.hold_ticks - 1
+
+
+def ahead(own: Own, pending: tuple[tuple[float, float], ...], p: PlannerParams) -> Own:
+    """`own` after the world has flown `pending`, one a period (world/kinematics.py's step,
+    `reachable_velocity`, then p += v dt)."""
+    pos, vel = own.pos_xy, own.vel_xy
+    for u in pending:
+        vel = reachable_velocity(vel, np.array(u), p)
+        pos = pos + vel * p.dt_s
+    return dataclasses.replace(own, pos_xy=pos, vel_xy=vel)
 
 
 def neighbour_msg(hdr: Header, state: UavState) -> NeighbourState:
@@ -45,6 +79,7 @@ def neighbour_msg(hdr: Header, state: UavState) -> NeighbourState:
 
 
 LISTEN_STEPS = 2  # an agent's first steps, before any neighbour state can have reached it
+MAX_NEIGHBOUR_AGE_S = 2.0  # realtime: an older neighbour state is not used (the neighbour is unknown) [s]
 ALL_UAV_IDS = frozenset(range(MAX_UAVS + 1))
 CAMERA_AHEAD_MARGIN_M = 0.1  # the camera sits r_uav + 5 cm ahead of the UAV's centre (world/sim.py)
 
@@ -110,21 +145,32 @@ class AgentCore:
         """Obstacles the planner avoids: the static memory, then unheard UAV bodies by label."""
         return self.static_memory + tuple(body for _, (_, body) in sorted(self._bodies.items()))
 
-    def step(self, state: UavState, cam: Camera | None, received: dict[int, NeighbourState]) -> StepResult:
-        """`received`: neighbour states of tick k-1 by sender id. Only those within the heard
-        radius of this UAV's own tick k-1 position are used, whatever else arrived. In its first
+    def step(self, state: UavState, cam: Camera | None, received: dict[int, NeighbourState],
+             lead: Lead | None = None) -> StepResult:
+        """`received`: neighbour states by sender id, of tick k-1 (lockstep; realtime: the newest
+        heard, `MAX_NEIGHBOUR_AGE_S` old at most). Only those within the heard radius of this
+        UAV's own previous position are used (wider by 2 v_max dt a period that a state is older
+        than one tick, or that `lead` flies the command later), whatever else arrived. In its first
         LISTEN_STEPS steps an agent uses none (the others' subscriptions to its cell may not have
         been in place when they were sent) and takes no UAV body for an obstacle (it could not
         have heard from anyone yet)."""
         self._steps += 1
         listening = self._steps > LISTEN_STEPS
         prev, self._prev_xy = self._prev_xy, state.pos_world[:2]
+        tick = state.header.tick
+        late = 0 if lead is None else len(lead.pending)
         heard = {} if prev is None or not listening else {
             j: m for j, m in received.items()
-            if j != self.uav_id and math.dist(m.pos_world[:2], prev) <= self._heard_radius_m}
+            if j != self.uav_id and math.dist(m.pos_world[:2], prev) <= self._radius_m(tick - m.header.tick - 1 + late)}
         if cam is not None:
             self.remember(cam, frozenset(heard) if listening else ALL_UAV_IDS)
-        return self.plan(state, heard)
+        return self.plan(state, heard, lead)
+
+    def _radius_m(self, extra_ticks: int) -> float:
+        """The heard radius for a state `extra_ticks` periods older than one tick [m]."""
+        if extra_ticks <= 0:
+            return self._heard_radius_m
+        return self._heard_radius_m + 2.0 * self.p.v_max_mps * self.p.dt_s * extra_ticks
 
     def remember(self, cam: Camera, heard_ids: frozenset[int]) -> None:
         """Perceive one frame: static obstacles merge into the lasting memory; the body of a UAV
@@ -143,13 +189,18 @@ class AgentCore:
             if label - 1 in heard_ids or self._steps - seen > self.p.body_memory_ticks:
                 del self._bodies[label]
 
-    def plan(self, state: UavState, heard: dict[int, NeighbourState]) -> StepResult:
+    def plan(self, state: UavState, heard: dict[int, NeighbourState], lead: Lead | None = None) -> StepResult:
         """The planner gets every heard neighbour and selects those within r itself (the k_nn
         nearest for the APFs, all for ORCA), once; the filter (if on) guards against every heard
-        neighbour and every remembered obstacle."""
+        neighbour and every remembered obstacle. With a `lead` (realtime) both plan from where
+        the UAV will be when the world flies the command (`ahead`), with the neighbours moved on
+        as far (`predict`), and the filter allows for the command being flown `hold_ticks`."""
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
-        predicted = tuple(predict(heard, self.p.dt_s))
+        late, hold = 0, 1
+        if lead is not None:
+            own, late, hold = ahead(own, lead.pending, self.p), len(lead.pending), lead.hold_ticks
+        predicted = tuple(predict(heard, self.p.dt_s, state.header.tick, late))
         memory = self.memory
         out = self._plan(own, predicted, memory, self.pstate, self.p)
         self.pstate = out.state
@@ -157,7 +208,7 @@ class AgentCore:
         if self.safety == "off":
             return StepResult(cmd, out)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
-        res = cbf_filter(own.pos_xy, own.vel_xy, v_nom, predicted, memory, self.p)
+        res = cbf_filter(own.pos_xy, own.vel_xy, v_nom, predicted, memory, self.p, hold)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)

@@ -65,23 +65,26 @@ def reachable_velocity(v_now: np.ndarray, v_cmd: np.ndarray, params: PlannerPara
     return _clip_norm(v_now + dv, params.v_max_mps)
 
 
-def approach_limit(h_m: float, a_mps2: float, params: PlannerParams) -> float:
+def approach_limit(h_m: float, a_mps2: float, params: PlannerParams, hold_ticks: int = 1) -> float:
     """Largest closing speed s [m/s] at barrier value h [m] (distance left to the margin).
 
-    h >= 0: s solves h = s^2 / (2 a_b) + s dt / 2, the distance flown in this period and then
-    braking in steps of dt at a_b = cbf_brake_share * `a_mps2` (the share left over absorbs
+    h >= 0: s solves h = s^2 / (2 a_b) + s (H - 1/2) dt, H = `hold_ticks`: the distance flown
+    in H periods at s (1 in lockstep; in realtime the world may fly a command for several) and
+    then braking in steps of dt at a_b = cbf_brake_share * `a_mps2` (the share left over absorbs
     the polygons, the curvature of the barrier and the neighbour's one-tick-old state), so
-    along the curve the next period's limit is one braking step lower and stays reachable.
+    along the curve the next period's limit is at most one braking step lower and stays reachable.
     h < 0 (inside the margin): the discrete barrier h(k+1) >= (1 - gain) h(k), s = gain h / dt,
     negative, so the UAV must back off."""
     dt = params.dt_s
     if h_m < 0.0:
         return params.cbf_gain * h_m / dt
     a_b = params.cbf_brake_share * a_mps2
-    return a_b * (math.sqrt((dt / 2.0) ** 2 + 2.0 * h_m / a_b) - dt / 2.0)
+    c = (hold_ticks - 0.5) * dt  # dt / 2 for one period
+    return a_b * (math.sqrt(c**2 + 2.0 * h_m / a_b) - c)
 
 
-def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams) -> Barrier | None:
+def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams,
+                     hold_ticks: int = 1) -> Barrier | None:
     """h_k = d(p, F_k) - (r_uav + margin_obs), one UAV braking at a_max; hard.
 
     F_k is the remembered footprint: the polygon `hull_xy` where perception found flat faces
@@ -96,25 +99,43 @@ def obstacle_barrier(pos_xy: np.ndarray, ob: MemObstacle, params: PlannerParams)
             return None  # centre on the obstacle's centre: no direction to back off along
         dist, n = centre_m - ob.radius_m, offset / centre_m
     h = dist - params.r_uav_m - params.cbf_margin_obs_m
-    return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params), hard=True)
+    return Barrier((float(n[0]), float(n[1])), approach_limit(h, params.a_max_mps2, params, hold_ticks), hard=True)
 
 
-def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams) -> Barrier | None:
-    """h_ij = |p_i - p_j| - D_uu - a_max dt^2, D_uu = 2 r_uav + margin_uav, n = unit(p_i - p_j).
+def neighbour_uncertainty_m(age_ticks: int, speed_mps: float, params: PlannerParams) -> float:
+    """e(m): how far a neighbour can be from its state of m = `age_ticks` periods ago moved on
+    m dt with the velocity it reported then (speed `speed_mps`) [m].
 
-    p_j is j's state of the previous tick moved on with its velocity then; j's velocity may have
-    changed by a_max dt since, so p_j is known to a_max dt^2. The closing speed both can brake
+    Its velocity changes by at most a_max dt a period and each period flies the new velocity
+    (world/kinematics.py), so after m periods it is off by at most sum_{i=1..m} i a_max dt^2 =
+    a_max dt^2 m (m + 1) / 2: a_max dt^2 for the one-period-old state of lockstep. Beyond one
+    period it is also within (v_max + |v_j|) m dt (it flies at most v_max)."""
+    grown = params.a_max_mps2 * params.dt_s**2 * (age_ticks * (age_ticks + 1) // 2)
+    if age_ticks <= 1:
+        return grown
+    return min(grown, (params.v_max_mps + speed_mps) * age_ticks * params.dt_s)
+
+
+def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams,
+                      hold_ticks: int = 1) -> Barrier | None:
+    """h_ij = |p_i - p_j| - D_uu - e(m), D_uu = 2 r_uav + margin_uav, n = unit(p_i - p_j).
+
+    p_j is j's state of m = `nb.age_ticks` periods ago (1 in lockstep) moved on m dt with its
+    velocity then; its velocity may have changed by a_max dt a period since, so p_j is known to
+    e(m) (`neighbour_uncertainty_m`; a_max dt^2 for m = 1). The closing speed both can brake
     from (2 a_max together) is shared by `neighbour_budget`, with j's reported closing speed
-    less the 2 a_max dt it can shed before this period ends."""
+    less the (m + 1) a_max dt it can shed before this period ends."""
     offset = pos_xy - nb.pos_xy
     dist = math.hypot(float(offset[0]), float(offset[1]))
     if dist == 0.0:
         return None
-    h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - params.a_max_mps2 * params.dt_s**2
+    m = nb.age_ticks
+    speed_j = math.hypot(float(nb.vel_xy[0]), float(nb.vel_xy[1]))
+    h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - neighbour_uncertainty_m(m, speed_j, params)
     n = offset / dist
-    pair = approach_limit(h, 2.0 * params.a_max_mps2, params)
-    closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i, tick k-1
-    shed = 2.0 * params.a_max_mps2 * params.dt_s  # j's change of velocity from k-1 to the end of k
+    pair = approach_limit(h, 2.0 * params.a_max_mps2, params, hold_ticks)
+    closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i when it reported
+    shed = (m + 1) * params.a_max_mps2 * params.dt_s  # j's change of velocity from then to the end of this period
     return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j - shed))
 
 
@@ -127,10 +148,10 @@ def neighbour_budget(pair_mps: float, closing_j_mps: float) -> float:
 
 
 def barriers(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...],
-             params: PlannerParams) -> list[Barrier]:
+             params: PlannerParams, hold_ticks: int = 1) -> list[Barrier]:
     """Every barrier that can bind: those allowing less closing speed than v_max."""
-    out = [obstacle_barrier(pos_xy, ob, params) for ob in memory]
-    out += [neighbour_barrier(pos_xy, nb, params) for nb in neighbours]
+    out = [obstacle_barrier(pos_xy, ob, params, hold_ticks) for ob in memory]
+    out += [neighbour_barrier(pos_xy, nb, params, hold_ticks) for nb in neighbours]
     return [b for b in out if b is not None and b.allowed_mps < params.v_max_mps]
 
 
@@ -223,11 +244,12 @@ def backup(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: Plan
 
 
 def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighbours: tuple[Neighbour, ...],
-               memory: tuple[MemObstacle, ...], params: PlannerParams) -> FilterResult:
+               memory: tuple[MemObstacle, ...], params: PlannerParams, hold_ticks: int = 1) -> FilterResult:
     """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
     world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
-    prioritised answer that keeps every obstacle barrier; else the obstacle `backup`."""
-    bs = barriers(pos_xy, neighbours, memory, params)
+    prioritised answer that keeps every obstacle barrier; else the obstacle `backup`.
+    `hold_ticks`: periods the world may fly this command (`approach_limit`); 1 in lockstep."""
+    bs = barriers(pos_xy, neighbours, memory, params, hold_ticks)
     if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
         return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
     v = solve_qp(v_nom, vel_xy, bs, params)

@@ -21,8 +21,11 @@ class Own:
 @dataclass(frozen=True)
 class Neighbour:
     uav_id: int
-    pos_xy: np.ndarray  # [m]
-    vel_xy: np.ndarray  # [m/s]
+    pos_xy: np.ndarray  # [m], predicted to the period the command is flown in
+    vel_xy: np.ndarray  # [m/s], as reported
+    # periods from its reported state to the start of that period (agents.core.predict): 1 in
+    # lockstep; in realtime its state's age plus the agent's own command lag
+    age_ticks: int = 1
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,10 @@ At start it takes the vehicle parameters (dt, v_max, a_max, r_uav, eps_goal) the
 4. perceive obstacles, merge them into memory, run the planner and the safety filter
    (agents/safety.py, `--safety`), publish the command for k.
 
+Realtime (the state says so): step 3 takes each neighbour's newest state instead, up to
+MAX_NEIGHBOUR_AGE_S old, without waiting, and the command is planned for when the world will fly
+it (`_lead`; docs/safety.md, "Late neighbour states and late commands").
+
 Its waits (for the frame, the tick, the neighbour states it must have) have no time limit: in
 lockstep a partial input would change the trajectory. They end when the input comes, a newer
 state supersedes it, or the run ends; the limits below only log. A state for a tick it already
@@ -29,11 +33,12 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents import checkpoint
-from agents.core import AgentCore, neighbour_msg, neighbour_reach_m
+from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
 from agents.params import PlannerParams
 from swarm.core import keys, vehicle
@@ -73,6 +78,9 @@ class AgentOptions:
     resume: bool = False  # continue from `checkpoint` if it is there
 
 
+LAG_WINDOW = 20  # realtime: the command lag planned for is the longest of this many states' [ticks]
+MAX_LEAD_TICKS = 15  # realtime: the longest lag planned for; later commands are braked by the world [ticks]
+HOLD_SPARE_TICKS = 2  # realtime: a command stays safe this many periods later than the lag planned for
 STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the end of a run
 MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
 
@@ -150,7 +158,8 @@ class _Inbox:
             self.nbr_samples += msg.header.tick not in per
             per[msg.header.tick] = msg
             own = self._own_tick()
-            for old in [t for t in per if own is not None and t < own - 2]:
+            newest = max(per)  # kept however old: realtime uses it while it is young enough
+            for old in [t for t in per if own is not None and t < own - 2 and t != newest]:
                 del per[old]
             self.cv_nbr.notify_all()
 
@@ -181,6 +190,9 @@ class Agent:
         self._pub_nbr = None
         # what was sent for the last two ticks: (neighbour state, its cell, command)
         self._sent: dict[int, tuple[NeighbourState, tuple[int, int], Command | None]] = {}
+        # realtime: the commands of the last MAX_LEAD_TICKS ticks, and the lags of the last LAG_WINDOW states
+        self._cmds: dict[int, tuple[float, float]] = {}
+        self._lags: deque[int] = deque(maxlen=LAG_WINDOW)
 
     def _take_vehicle(self) -> bool:
         """Wait for the vehicle parameters the world serves, plan with them, then declare this
@@ -346,11 +358,33 @@ class Agent:
             if command and t == tick and cmd is not None:
                 self._pub_cmd.put(cmd)
 
-    def _received(self, tick: int) -> dict[int, NeighbourState]:
-        """Neighbour states stamped tick-1, by sender."""
+    def _received(self, tick: int, realtime: bool = False) -> dict[int, NeighbourState]:
+        """Neighbour states by sender: stamped tick-1 (lockstep), or (realtime) the newest one
+        stamped at most `tick` and at most MAX_NEIGHBOUR_AGE_S old; an older one is not used."""
         with self.inbox.cv:
-            return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
-                    if j != self.o.uav_id and (tick - 1) in per}
+            if not realtime:
+                return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
+                        if j != self.o.uav_id and (tick - 1) in per}
+            oldest = tick - MAX_NEIGHBOUR_AGE_S / self.p.dt_s
+            out = {}
+            for j, per in self.inbox.nbr.items():
+                stamps = [t for t in per if oldest <= t <= tick]
+                if j != self.o.uav_id and stamps:
+                    out[j] = per[max(stamps)]
+            return out
+
+    def _lead(self, state: UavState) -> Lead:
+        """Realtime: when the world will fly the command for `state`. Its `cmd_tick` is the stamp
+        of the newest command the world held when it stepped to this tick, so that command was
+        (tick - 1 - cmd_tick) periods old when flown: the lag. The commands sent after it are
+        still to be flown, one a period, before this one (`Lead.pending`); the command must stay
+        safe if flown as late as the longest lag of the last LAG_WINDOW states, plus HOLD_SPARE_TICKS."""
+        tick, flown = state.header.tick, state.cmd_tick
+        if flown >= 0:
+            self._lags.append(tick - 1 - flown)
+        pending = tuple(u for t, u in sorted(self._cmds.items()) if flown < t < tick)[-MAX_LEAD_TICKS:]
+        lag = min(max(self._lags, default=0), MAX_LEAD_TICKS)
+        return Lead(pending, 1 + HOLD_SPARE_TICKS + max(0, lag - len(pending)))
 
     def step(self, state: UavState, cam: Camera | None) -> Command:
         sw = Stopwatch()
@@ -361,12 +395,18 @@ class Agent:
         nbr = neighbour_msg(hdr, state)
         self._pub_nbr.put(nbr)
         self._sent[tick] = (nbr, self._cell, None)
-        res = self.core.step(state, cam, self._received(tick))
+        lead = self._lead(state) if state.realtime else None
+        res = self.core.step(state, cam, self._received(tick, state.realtime), lead)
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
-                      rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags)
+                      rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags,
+                      horizon_ticks=0 if lead is None else lead.horizon_ticks)
         self._sent[tick] = (nbr, self._cell, cmd)
         for old in [t for t in self._sent if t < tick - 1]:
             del self._sent[old]
+        if lead is not None:
+            self._cmds[tick] = res.vel_cmd_xy
+            for old in [t for t in self._cmds if t <= tick - MAX_LEAD_TICKS]:
+                del self._cmds[old]
         if self.o.checkpoint is not None:  # before sending: a restart never misses a command that left
             self._save()
         self._pub_cmd.put(cmd)
@@ -393,7 +433,8 @@ class Agent:
             if state.header.tick in self._sent:  # answered already: the same answer, not a new plan
                 self._resend(state.header.tick)
                 continue
-            self._wait_neighbours(state.header.tick, seen)
+            if not state.realtime:  # realtime plans on what it has heard, however old (agents.core.predict)
+                self._wait_neighbours(state.header.tick, seen)
             self.step(state, cam)
 
     def close(self) -> None:

@@ -3,6 +3,8 @@ multi-process tests (test_faults, test_stalls, test_link_faults) exercise throug
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from conftest import FakeClock
 
@@ -63,8 +65,23 @@ def test_realtime_keeps_the_newest_command_and_drops_stale_ones():
     assert b.offer(cmd(0, 3, vx=2.0)) is None  # older than the one kept: ignored, not a fault
     assert b.offer(cmd(1, 2)) is None
     assert b.offer(cmd(1, 6)) == "future_tick"
-    assert {i: c.vel_cmd_xy for i, c in b.latest(5).items()} == {0: (1.0, 0.0), 1: (1.0, 0.0)}
-    assert set(b.latest(6)) == {0}  # UAV 1's tick-2 command is 4 ticks old: stale, it brakes
+    fly, newest = b.latest(5)
+    assert {i: c.vel_cmd_xy for i, c in fly.items()} == {0: (1.0, 0.0), 1: (1.0, 0.0)}
+    assert newest == {0: 5, 1: 2}
+    fly, newest = b.latest(6)
+    assert set(fly) == {0} and newest == {0: 5, 1: 2}  # UAV 1's tick-2 command is 4 ticks old: it brakes
+
+
+def test_realtime_flies_a_command_as_long_as_it_was_planned_for():
+    b, _ = barrier(2, lockstep=False)
+    b.open_tick(10)
+    planned = dataclasses.replace(cmd(0, 2), horizon_ticks=8)  # planned for ticks 2 to 10
+    assert b.offer(planned) is None
+    assert b.offer(dataclasses.replace(cmd(1, 2), horizon_ticks=500)) is None  # claims too much
+    assert set(b.latest(10)[0]) == {0, 1}
+    assert set(b.latest(11)[0]) == {1}  # UAV 0's is older than planned: it brakes
+    assert set(b.latest(22)[0]) == {1}
+    assert set(b.latest(23)[0]) == set()  # nothing is flown past max_horizon_ticks (20)
 
 
 # --- waiting and silence -----------------------------------------------------------------

@@ -248,3 +248,66 @@ def test_a_pair_at_rest_inside_each_others_margin_backs_out_and_passes():
     assert separation(path) >= math.dist(*starts) - 0.01  # never closer than they started
     for i in range(2):
         assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
+
+
+# --- realtime: late neighbour states, late commands (docs/safety.md) ----------------------------
+
+
+def test_a_neighbour_is_known_to_e_m_which_is_lockstep_s_a_max_dt2_for_one_period():
+    e = [safety.neighbour_uncertainty_m(m, 1.0, P) for m in range(6)]
+    assert e[0] == 0.0 and e[1] == P.a_max_mps2 * P.dt_s**2
+    assert e[4] == pytest.approx(10 * P.a_max_mps2 * P.dt_s**2)
+    assert safety.neighbour_uncertainty_m(40, 1.0, P) == pytest.approx((P.v_max_mps + 1.0) * 40 * P.dt_s)
+    nb = Neighbour(1, np.array([2.0, 0.0]), np.array([-1.0, 0.0]))  # age 1: the lockstep barrier
+    old = Neighbour(1, np.array([2.0, 0.0]), np.array([-1.0, 0.0]), age_ticks=5)
+    here = np.zeros(2)
+    assert safety.neighbour_barrier(here, old, P).allowed_mps < safety.neighbour_barrier(here, nb, P).allowed_mps
+    assert safety.approach_limit(1.0, P.a_max_mps2, P, hold_ticks=3) < safety.approach_limit(1.0, P.a_max_mps2, P)
+
+
+def test_the_agent_flies_its_pending_commands_as_the_world_does():
+    from agents.core import ahead
+
+    pending = ((2.0, 0.0), (2.0, 1.0), (-1.0, 0.5), (0.0, 0.0))
+    own = Own(0, np.array([1.0, 2.0]), np.array([0.5, -0.3]), np.zeros(2), np.zeros(2))
+    kin = Kin((1.0, 2.0), (0.5, -0.3), 0.0)
+    for u in pending:
+        kin = step_kinematics(kin, u, W)
+    got = ahead(own, pending, P)
+    assert tuple(got.pos_xy) == pytest.approx(kin.pos_xy, abs=1e-12)
+    assert tuple(got.vel_xy) == pytest.approx(kin.vel_xy, abs=1e-12)
+
+
+def _fly_late(lag: int, age: int, aware: bool, n: int = 4, ticks: int = 120) -> float:
+    """n UAVs on a circle swapping to the antipodes (straight planner, filter on); the world flies
+    each command `lag` periods after its state, each agent hears the others' states `age`
+    periods old. `aware`: the states carry their real tick and the agent plans for its lag
+    (agents.core.Lead), else it takes them for one period old and its command for flown at once.
+    Returns the least separation [m]."""
+    from agents.core import AgentCore, Lead
+    from swarm.core.messages import Header, NeighbourState, UavState
+
+    starts = [(6.0 * math.cos(2 * math.pi * i / n), 6.0 * math.sin(2 * math.pi * i / n)) for i in range(n)]
+    cores = [AgentCore(i, "straight", P, "cbf") for i in range(n)]
+    kins = [Kin(s, (0.0, 0.0), 0.0) for s in starts]
+    hist, cmds, worst = [], [{} for _ in range(n)], math.inf
+    for k in range(ticks):
+        hist.append(kins)
+        for i in range(n):
+            state = UavState(Header("r", "world", k, k, k * P.dt_s), i, (*kins[i].pos_xy, 3.0), (*kins[i].vel_xy, 0.0),
+                             0.0, starts[i], (-starts[i][0], -starts[i][1]))
+            heard = {j: NeighbourState(Header("r", f"uav-{j}", 0, k - age if aware else k - 1, 0.0), j,
+                                       (*hist[k - age][j].pos_xy, 3.0), (*hist[k - age][j].vel_xy, 0.0))
+                     for j in range(n) if j != i and k >= age}
+            lead = Lead(tuple(cmds[i][t] for t in range(k - lag, k) if t in cmds[i]), 3) if aware else None
+            cmds[i][k] = cores[i].plan(state, heard, lead).vel_cmd_xy
+        kins = [step_kinematics(kins[i], cmds[i].get(k - lag, (0.0, 0.0)), W) for i in range(n)]
+        worst = min(worst, min(math.dist(a.pos_xy, b.pos_xy) for a in kins for b in kins if a is not b))
+    return worst
+
+
+@pytest.mark.parametrize(("lag", "age"), [(2, 3), (4, 5), (4, 8)])
+def test_late_states_and_late_commands_keep_uavs_apart_only_when_planned_for(lag, age):
+    assert _fly_late(lag, age, aware=True) > 2 * P.r_uav_m
+    if age <= 5:
+        assert _fly_late(lag, age, aware=False) < 2 * P.r_uav_m  # the filter as if lockstep: contact

@@ -11,6 +11,7 @@ mostly time spent waiting for a core, which the CPU time leaves out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -83,7 +84,8 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
         t1 = time.perf_counter()
         core.remember(cam, frozenset())
         t2 = time.perf_counter()
-        core.plan(state, _crowd(state, neighbours, state.header))  # planner, then the safety filter when it is on
+        last = dataclasses.replace(state.header, tick=state.header.tick - 1)  # the neighbours' tick, as in lockstep
+        core.plan(state, _crowd(state, neighbours, last))  # planner, then the safety filter when it is on
         t3 = time.perf_counter()
         cpu.append((time.thread_time() - c0) * 1e3)
         dec.append((t1 - t0) * 1e3)

@@ -5,8 +5,9 @@ Lockstep: tick k waits for a command stamped k from every UAV that was live when
 (its token alive, not lost, not rejoining), however long. A UAV without a command for
 `barrier_timeout_s` is reported silent once and the tick is to be published again, every
 `barrier_timeout_s`; silence is counted from the tick's first wait or the last link event, not at
-all while the world's own link is down. Realtime: each UAV's newest command is used until it is
-`stale_ticks` old; a live UAV without a command for a while is reported silent once per episode.
+all while the world's own link is down. Realtime: each UAV's newest command is used as long as it
+is not older than the command says it was planned for (`horizon_ticks`; `stale_ticks` for a
+command that says nothing), then the UAV brakes; a live UAV without a command for a while is reported silent once per episode.
 
 A vanished token is judged `confirm_s` later: lost if the link was fine around then, else "away"
 and waited for until `rejoin_s` after the link returns. A wait that overslept by `stall_s` means
@@ -48,7 +49,8 @@ class BarrierTimes:
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
-    stale_ticks: int = 3  # realtime: a command older than this many ticks is not used
+    stale_ticks: int = 3  # realtime: a command older than this many ticks is not used (one without a horizon)
+    max_horizon_ticks: int = 20  # realtime: no command is flown older than this, whatever it states
     # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
     # this long, not lost, so its restarted agent answers the tick the run stopped at [s]
     restart_wait_s: float = 0.0
@@ -322,11 +324,15 @@ class Barrier:
                        for i in loud)
         return Poll(silent=silent, events=events, again=again), min(SLICE_S, max(0.0, self._t_mark + timeout_s - now))
 
-    def latest(self, tick: int) -> dict[int, Command]:
-        """Realtime: each UAV's newest command, where it is at most `stale_ticks` old."""
+    def latest(self, tick: int) -> tuple[dict[int, Command], dict[int, int]]:
+        """Realtime: each UAV's newest command where it is not older than it was planned for
+        (its `horizon_ticks`, at most `max_horizon_ticks`; without one, `stale_ticks`), and
+        the stamp of each UAV's newest command, used or not (the agent measures its lag by it)."""
         with self._cv:
             self._judge_tokens()
-            return {i: c for i, c in self._latest.items() if tick - c.header.tick <= self.t.stale_ticks}
+            fly = {i: c for i, c in self._latest.items()
+                   if tick - c.header.tick <= min(c.horizon_ticks or self.t.stale_ticks, self.t.max_horizon_ticks)}
+            return fly, {i: c.header.tick for i, c in self._latest.items()}
 
     def silence(self, tick: int, after_ticks: int) -> list[EventRow]:
         """Realtime: flag, once per episode, live UAVs that sent no command for `after_ticks`."""

@@ -5,7 +5,9 @@ waits for a command stamped k from every live UAV (a liveliness token and not lo
 long, then steps. A UAV that has not answered within the barrier timeout is reported `silent`
 and the tick is published again, every barrier timeout (agents that answered re-send their
 command), so a sample lost in flight costs time, never a divergence. Realtime: it steps at a fixed rate with each
-UAV's newest command; a command older than `stale_ticks` makes that UAV brake and hold.
+UAV's newest command while that is no older than the agent planned it for (`horizon_ticks`, or
+`stale_ticks` where it states none); past that the UAV brakes. Each state tells the agent the
+stamp of its newest command (`cmd_tick`), so it can measure and plan for its lag.
 
 Its own router link is told from an agent's death: every token vanishes with the link (the
 world's own token too), and a process frozen past its lease sees them go and come back at
@@ -24,6 +26,7 @@ the timing. `swarm world --help` lists the options (the supervisor starts it as
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Iterator
@@ -94,6 +97,7 @@ class WorldServer:
         self._resend: list[tuple[object, object]] = []  # (publisher, message) of the current tick
         self._t_state_pub: dict[int, float] = {}
         self._nbr_cells: tuple[tuple[int, int, int], ...] = ()  # from the last tick's commands
+        self._cmd_ticks: dict[int, int] = {}  # realtime: stamp of each UAV's newest command at the last step
         self._agent_rejected: dict[int, int] = {}
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
@@ -249,7 +253,10 @@ class WorldServer:
                 _, frame, ms = next(frames)
                 render_ms += ms
             self._t_state_pub[i] = self.clock.now_s()
-            sent = [(self._pub_state[i], self._obs_state[i], state_msg(hdr, i, kin, mode, self.sc))]
+            state = state_msg(hdr, i, kin, mode, self.sc)
+            if self.o.clock is ClockMode.REALTIME:  # the agent measures its command lag by it
+                state = dataclasses.replace(state, realtime=True, cmd_tick=self._cmd_ticks.get(i, -1))
+            sent = [(self._pub_state[i], self._obs_state[i], state)]
             if frame is not None:
                 sent.append((self._pub_cam[i], self._obs_cam[i], camera_msg(hdr, i, frame)))
             for pub, obs, msg in sent:
@@ -277,7 +284,7 @@ class WorldServer:
     def _collect(self, tick: int, realtime_deadline_s: float) -> tuple[dict[int, tuple[float, float]], list[EventRow]]:
         if self.o.clock is ClockMode.REALTIME:
             self.clock.sleep_s(realtime_deadline_s - self.clock.now_s())
-            used = self.barrier.latest(tick)
+            used, self._cmd_ticks = self.barrier.latest(tick)
             self._cmd_filter = {i: c.filter_flags for i, c in used.items()}
             return {i: c.vel_cmd_xy for i, c in used.items()}, self._silence(tick)
         events: list[EventRow] = []  # silent UAVs, and lost ones whose restart is awaited

@@ -78,6 +78,11 @@ class UavState:
     start_xy: tuple[float, float] = field(metadata=_pos())  # mission start s [m]
     target_xy: tuple[float, float] = field(metadata=_pos())  # own formation slot t [m]
     mode: str = field(default=UavMode.FLYING.value, metadata={"max_len": 16, "choices": tuple(m.value for m in UavMode)})
+    # realtime clock only (lockstep leaves the defaults): the world steps on the newest command it
+    # holds, and `cmd_tick` is the stamp of the newest one it held for this UAV when it stepped to
+    # this tick (-1: none), so the agent measures its command lag (agents/uav.py, docs/safety.md)
+    realtime: bool = False
+    cmd_tick: int = field(default=-1, metadata=_num(-1, 2**40))
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +130,10 @@ class Command:
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
     # the safety filter on this command (agents/safety.py), FILTER_* bits
     filter_flags: int = field(default=0, metadata=_num(0, FILTER_INTERVENED | FILTER_INFEASIBLE | FILTER_BACKUP))
+    # realtime: the filter planned this command to be flown while the world's tick is at most
+    # header.tick + horizon_ticks; the world brakes the UAV past that (world/barrier.py). 0: not
+    # stated (lockstep, or an older agent): the world's `stale_ticks` applies
+    horizon_ticks: int = field(default=0, metadata=_num(0, 1000))
 
 
 @dataclass(frozen=True, slots=True)

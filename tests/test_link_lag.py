@@ -1,0 +1,163 @@
+"""Realtime over bad links, with real processes: one router and the world, some agents on a
+good link and the others behind a slow, lossy or cut one. What is asserted comes from the run's
+summary (collisions, arrivals), never from wall-clock budgets.
+
+* upstream delay (100 ms, 300 ms) for half the agents: one host, their router link through
+  `tools/relay.py` (it delays what they send, not what they receive);
+* 10 % loss and a 2 s partition: the far agents in a second network namespace, a `tc` BPF
+  filter on both ends of the veth link (this kernel has no netem); skipped with the reason where
+  namespaces cannot be made (they need root).
+
+`fly` is also what docs/safety.md's lag table was measured with."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import Procs, free_port, netns_pair, wait_until
+
+pytestmark = pytest.mark.slow
+
+N = 6
+FAR = (3, 4, 5)  # the agents behind the bad link
+SCENARIO = "circle-6"  # every UAV flies through the centre: the filter must act on stale neighbours
+SETS = ("time_limit_factor=6",)  # circle-6's nominal 8 s is short; a braked run still ends
+DROP_10_PERCENT = "5,32 0 0 4294963256,148 0 0 10,21 0 1 0,6 0 0 2,6 0 0 0"  # random u32 % 10 == 0: drop
+DROP_ALL = "1,6 0 0 2"
+
+
+def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scenario: str = SCENARIO,
+        n: int = N, far: tuple[int, ...] = FAR, sets: tuple[str, ...] = SETS, ns: dict | None = None,
+        addr: dict | None = None, during=None, timeout_s: float = 300.0) -> dict:
+    """One realtime run: router, world and the near agents side `r`, the far agents side `a`
+    dialling the router through a relay adding `up_ms` to what they send and `down_ms` to what
+    they receive. Sides are network namespaces `ns` (addresses `addr`) or, without them, this
+    host's loopback. `during(world_process)` runs once the world has recorded its first tick.
+    Returns summary.json."""
+    d.mkdir(parents=True, exist_ok=True)
+    run = f"lag{free_port()}"
+    host = addr["r"] if addr else "127.0.0.1"
+    router = f"tcp/{host}:{free_port() if not addr else 7447}"
+    relay_port = free_port()
+    py = sys.executable
+
+    def on(side: str, *cmd: str) -> list[str]:
+        return (["ip", "netns", "exec", ns[side]] if ns else []) + [py, "-m", *cmd]
+
+    procs.start(on("r", "swarm", "router", "--run", run, "--listen", router), log=d / "router.log")
+    procs.start(on("a", "tools.relay", "--listen", f"127.0.0.1:{relay_port}", "--to", router.removeprefix("tcp/"),
+                   "--delay-ms", str(up_ms), "--down-delay-ms", str(down_ms)), log=d / "relay.log")
+    assert wait_until(lambda: "relaying" in (d / "relay.log").read_text(), 30), (d / "relay.log").read_text()
+    time.sleep(1.0)  # the router listens before anyone dials
+    world = procs.start(on("r", "swarm", "world", "--run", run, "--connect", router, "--scenario", scenario,
+                           "--n", str(n), "--clock", "realtime", "--run-dir", str(d / "run"),
+                           *[a for s in sets for a in ("--set", s)]), log=d / "world.log")
+    for i in range(n):
+        side, ep = ("a", f"tcp/127.0.0.1:{relay_port}") if i in far else ("r", router)
+        procs.start(on(side, "swarm", "agent", "--run", run, "--id", str(i), "--connect", ep), log=d / f"uav-{i}.log")
+    if during is not None:
+        assert wait_until(lambda: (d / "run" / "ticks.jsonl").exists() or world.poll() is not None, 120)
+        during(world)
+    code = world.wait(timeout_s)
+    assert code == 0, (d / "world.log").read_text()[-3000:]
+    return json.loads((d / "run" / "summary.json").read_text())
+
+
+def _safe(s: dict) -> None:
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}, s
+
+
+@pytest.mark.parametrize("up_ms", [100, 300])
+def test_realtime_flies_safely_with_one_hosts_uplink_delayed(procs, tmp_path, up_ms):
+    s = fly(procs, tmp_path, up_ms)
+    _safe(s)
+    assert s["arrived"] == list(range(N)), s["reason"]
+
+
+# --- loss and partition: the far agents in a second network namespace -----------------------
+
+
+def _tc(ns: str, veth: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", "netns", "exec", ns, "tc", *args], capture_output=True, text=True, timeout=30)
+
+
+@pytest.fixture
+def link():
+    """Namespaces `r` (router, world, near agents) and `a` (far agents), a clsact qdisc on each
+    end of the veth link; yields (ns, addr, veth)."""
+    if shutil.which("tc") is None:
+        pytest.skip("needs `tc` for a lossy link")
+    veths: dict[str, str] = {}
+
+    def steps(side, ns, veth):
+        veths[side] = veth
+        return (("ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", veth, "clsact"),)
+
+    pair = netns_pair(("r", "a"), "lg", 233, steps)
+    ns, addr = next(pair)
+    try:
+        yield ns, addr, veths
+    finally:
+        pair.close()  # deletes both namespaces
+
+
+def _drop(ns: dict, veth: dict, bytecode: str | None) -> None:
+    """Every packet arriving on either end of the link goes through `bytecode` (None: none)."""
+    for side in ("r", "a"):
+        _tc(ns[side], veth[side], "filter", "del", "dev", veth[side], "ingress")
+        if bytecode is not None:
+            res = _tc(ns[side], veth[side], "filter", "add", "dev", veth[side], "ingress", "bpf", "da",
+                      "bytecode", bytecode)
+            assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.netns
+def test_realtime_flies_safely_with_10_percent_loss(procs, tmp_path, link):
+    ns, addr, veth = link
+    _drop(ns, veth, DROP_10_PERCENT)
+    s = fly(procs, tmp_path, ns=ns, addr=addr)
+    _safe(s)
+
+
+@pytest.mark.netns
+def test_realtime_flies_safely_through_a_2_s_partition_of_one_agent(procs, tmp_path, link):
+    ns, addr, veth = link
+
+    def cut(world):
+        time.sleep(2.0)  # the swarm is flying towards the centre
+        _drop(ns, veth, DROP_ALL)
+        time.sleep(2.0)
+        _drop(ns, veth, None)
+
+    s = fly(procs, tmp_path, far=(0,), ns=ns, addr=addr, during=cut)
+    _safe(s)
+
+
+def main() -> None:
+    """`python tests/test_link_lag.py OUT SCENARIO DELAY_MS...`: one run per upstream delay,
+    one JSON line each (what docs/safety.md's lag table holds)."""
+    import tempfile
+
+    out, scenario, delays = Path(sys.argv[1]), sys.argv[2], [float(a) for a in sys.argv[3:]]
+    for ms in delays:
+        procs = Procs()
+        t0 = time.monotonic()
+        try:
+            s = fly(procs, Path(tempfile.mkdtemp(dir=out)), ms, scenario=scenario,
+                    sets=SETS if scenario == SCENARIO else ())
+        finally:
+            procs.stop_all()
+        print(json.dumps({"scenario": scenario, "up_delay_ms": ms, "arrived": s["arrived"],
+                          "collisions": s["collisions"], "sim_time_s": s["sim_time_s"],
+                          "min_separation_m": s["min_separation_m"], "infeasible": s["filter_infeasible"]["total"],
+                          "wall_s": round(time.monotonic() - t0, 1), "reason": s["reason"]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
