@@ -22,6 +22,8 @@ from pathlib import Path
 import pytest
 from conftest import Procs, free_port, netns_pair, wait_until
 
+from swarm.core.record import read_ticks
+
 pytestmark = pytest.mark.slow
 
 N = 6
@@ -137,6 +139,8 @@ def test_realtime_flies_safely_through_a_2_s_partition_of_one_agent(procs, tmp_p
 
     s = fly(procs, tmp_path, far=(0,), ns=ns, addr=addr, during=cut)
     _safe(s)
+    cut_off = [e.kind for r in read_ticks(tmp_path / "run") for e in r.events if e.uav_id == 0]
+    assert {"silent", "lost"} & set(cut_off), cut_off  # the partition was real
 
 
 def main() -> None:
