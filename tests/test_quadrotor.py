@@ -10,7 +10,7 @@ import pytest
 
 from swarm.core.airframe import load_vehicle, parse_vehicle, preset_names
 from swarm.core.errors import ConfigError
-from tools.bench_step import hover_thrust_ratio, params_of, step_response, wind_hold
+from tools.bench_step import brake_extra_m, hover_thrust_ratio, params_of, step_response, wind_hold
 from world.quadrotor import Quadrotors
 
 PRESETS = preset_names()
@@ -39,6 +39,13 @@ def test_a_velocity_step_meets_the_documented_rise_time_and_overshoot(name):
     assert r["track_err_max_m"] <= af.track_calm_m  # the vehicle file's calm-air tracking bound holds
     assert abs(r["v_mps"][-1] - af.v_max_mps) < 0.02 * af.v_max_mps  # and it settles on the command
     assert r["tilt_max_deg"] <= af.tilt_max_deg + 1.0
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_a_stop_from_v_max_overruns_the_kinematic_prediction_by_no_more_than_the_vehicle_says(name):
+    af = load_vehicle(name)
+    extra = brake_extra_m(af)
+    assert 0.0 < extra <= af.track_calm_m  # a real vehicle lags; the filter's margin covers it
 
 
 @pytest.mark.parametrize("name", PRESETS)

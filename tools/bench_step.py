@@ -5,6 +5,9 @@ Per vehicle (world/quadrotor.py under its vehicle file):
 - a 0 -> v_max velocity step along x: rise time (10 % to 90 % of v_max), overshoot, settling time
   (within 5 %), and the largest position error against the reference (the vehicle file's
   track_calm_m is this rounded up);
+- a stop from v_max: how much farther the vehicle flies than the kinematic model the filter
+  plans with predicts from the same state (the vehicle file's track_calm_m bounds this and the
+  step's position error);
 - a steady wind with a zero command, started untrimmed (the wind sets in at t = 0): the largest
   drift from the hover point.
 Cost: one control period (0.1 s: 24 substeps at 240 Hz) for n = 5 and 50 UAVs, median of
@@ -64,6 +67,26 @@ def step_response(af: Airframe) -> dict:
             "settle_s": float(t[outside[-1] + 1]) if len(outside) else float(t[0]),
             "track_err_max_m": float(max(err)), "tilt_max_deg": float(max(tilt)),
             "t_s": t.tolist(), "v_mps": v}
+
+
+def brake_extra_m(af: Airframe, cruise_s: float = 4.0) -> float:
+    """How much farther [m] the vehicle flies from v_max to a stop, commanded 0, than the
+    kinematic model (v steps down by a_max dt a period, p += v dt) predicts from its state then."""
+    wp = params_of(af)
+    q = Quadrotors(af, wp, [(0.0, 0.0)], [0.0], 1.5)
+    calm = np.zeros((1, 3))
+    for _ in range(round(cruise_s / wp.dt_s)):
+        q.step(np.array([[af.v_max_mps, 0.0]]), np.zeros(1, bool), calm, calm)
+    x0, v = float(q.pos[0, 0]), float(q.vel[0, 0])
+    predicted = 0.0
+    while v > 0.0:
+        v = max(0.0, v - af.a_max_mps2 * wp.dt_s)
+        predicted += v * wp.dt_s
+    flown = 0.0
+    for _ in range(round(cruise_s / wp.dt_s)):
+        q.step(np.zeros((1, 2)), np.zeros(1, bool), calm, calm)
+        flown = max(flown, float(q.pos[0, 0]) - x0)
+    return flown - predicted
 
 
 def wind_hold(af: Airframe, wind_mps: float = 5.0, seconds: float = 20.0) -> float:
@@ -128,18 +151,20 @@ def run(vehicles: list[str] | None = None, periods: int = 200, json_path: Path |
         af = load_vehicle(name)
         step = step_response(af)
         out["vehicles"][af.name] = {
-            "hover_thrust_over_weight": hover_thrust_ratio(af), **step, "wind_5mps_drift_m": wind_hold(af),
+            "hover_thrust_over_weight": hover_thrust_ratio(af), **step, "brake_extra_m": brake_extra_m(af),
+            "wind_5mps_drift_m": wind_hold(af),
             "cost_ms": {str(n): cost_ms(af, n, periods) for n in (5, 50)},
             "pybullet_cost_ms": {str(n): pybullet_cost_ms(af, n, max(5, periods // 10)) for n in (5, 50)},
             "track_calm_m": af.track_calm_m,
         }
     t = Table(title="velocity step 0 -> v_max, hover, wind hold, cost of one 0.1 s period")
-    for col in ("vehicle", "hover T/W", "rise [s]", "overshoot", "settle [s]", "track err [m]", "tilt max",
+    for col in ("vehicle", "hover T/W", "rise [s]", "overshoot", "settle [s]", "track err [m]", "stop extra [m]", "tilt max",
                 "5 m/s drift [m]", "ours n=5/50 [ms]", "PyBullet n=5/50 [ms]"):
         t.add_column(col)
     for name, r in out["vehicles"].items():
         t.add_row(name, f"{r['hover_thrust_over_weight']:.4f}", f"{r['rise_s']:.2f}", f"{100 * r['overshoot']:.1f} %",
-                  f"{r['settle_s']:.1f}", f"{r['track_err_max_m']:.3f}", f"{r['tilt_max_deg']:.1f} deg",
+                  f"{r['settle_s']:.1f}", f"{r['track_err_max_m']:.3f}", f"{r['brake_extra_m']:.3f}",
+                  f"{r['tilt_max_deg']:.1f} deg",
                   f"{r['wind_5mps_drift_m']:.3f}", f"{r['cost_ms']['5']:.3f} / {r['cost_ms']['50']:.3f}",
                   f"{r['pybullet_cost_ms']['5']:.2f} / {r['pybullet_cost_ms']['50']:.2f}")
     console.print(t)

@@ -17,10 +17,14 @@ The flight controller, in the structure of PX4's multicopter controllers:
    model the agents plan with (world/kinematics.py: the change clipped to a_max dt, the speed to
    v_max), flown as a constant acceleration a_ref over the period; p_ref integrates it; the
    heading reference turns towards the reference velocity at yaw_rate_max;
-2. position and velocity (every OUTER_EVERY substeps): v_sp = v_ref + K_p (p_ref - p), altitude held
-   by K_z; a_sp = a_ref + K_v (v_sp - v) + K_i int(v_sp - v), horizontally within g tan(tilt_max);
-3. attitude: the thrust direction of m (a_sp + g e_z) and the heading give R_d; body rate set-point
-   w_d = -K_att e_R, e_R = vee(R_d^T R - R^T R_d) / 2 (K_yaw about z);
+2. position and velocity (every OUTER_EVERY substeps): v_sp = v_ref + K_p (p_ref - p), the
+   correction within CORRECTION_MAX_MPS and v_sp within v_max, altitude held by K_z;
+   a_sp = a_ref + k_d v_ref + K_v (v_sp - v) + K_i int(v_sp - v) (k_d v_ref: the rotor drag of the
+   reference speed in still air), horizontally within g tan(tilt_max) (the integrator holds
+   while that limit binds);
+3. attitude, tilt first (PX4's reduced attitude): the body rates that turn body z onto the thrust
+   direction z_d of m (a_sp + g e_z), w_d,xy = K_att theta (b_z x z_d / |b_z x z_d|) in the body
+   frame (theta the angle between them), and apart from it the heading, w_d,z = K_yaw (psi_ref - psi);
 4. rates (every substep): tau = J K_rate (w_d - w_b) + w_b x J w_b; the mixer turns the collective
    thrust and the torques into the four rotor thrusts, clipped to what the rotors give; the yaw
    torque (weak: rotor drag only) gets what the thrust, roll and pitch leave, as in PX4's mixer.
@@ -41,7 +45,8 @@ from world.kinematics import YAW_MIN_SPEED_MPS, Kin, wrap_angle
 
 SUBSTEP_HZ = 240.0  # the least integration rate [Hz]
 OUTER_EVERY = 4  # position and velocity loops run every this many substeps (60 Hz at 240 Hz)
-LEASH_M = 1.0  # the reference stays within this of the vehicle [m]
+LEASH_M = 0.5  # the reference stays within this of the vehicle [m]
+CORRECTION_MAX_MPS = 0.5  # the position loop adds at most this to the reference velocity [m/s]
 VZ_MAX_MPS = 1.0  # the altitude loop's climb rate limit [m/s]
 RATE_MAX_RPS = 3.8  # body rate set-point limit (PX4 MC_ROLLRATE_MAX 220 deg/s) [rad/s]
 INT_MAX_MPS2 = 3.0  # velocity integrator limit, as an acceleration [m/s^2]
@@ -75,7 +80,7 @@ class Quadrotors:
             1.0 - math.exp(-h / af.tau_up_s), 1.0 - math.exp(-h / af.tau_down_s),
             math.tan(math.radians(af.tilt_max_deg)), af.pos_gain_per_s, af.vel_gain_per_s,
             af.vel_int_gain_per_s2, af.att_gain_per_s, af.rate_gain_per_s, af.yaw_gain_per_s,
-            af.z_gain_per_s, af.drag_coeff_n_per_radps_mps, a, float(self.substeps)])
+            af.z_gain_per_s, af.drag_coeff_n_per_radps_mps, a, float(self.substeps), af.drag_per_mps])
         self._unmix = np.ascontiguousarray(np.linalg.inv(mix))  # (thrust, tau_x, tau_y, tau_z) -> rotor thrusts
 
         xy = np.asarray(starts_xy, dtype=np.float64).reshape(n, 2)
@@ -168,8 +173,8 @@ def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
 @njit(cache=True)
 def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1, wind0, wind1):  # noqa: C901
     """One control period for every UAV, in place: the reference ramps from v_ref to v1 [m/s]."""
-    dt, h, _, _, z_ref, m, jx, jy, jz, kf, cm, f_max, al_up, al_down, tan_tilt = k[:15]
-    kp, kv, ki, katt, krate, kyaw, kz, kd, a, substeps = k[15:25]
+    dt, h, _, v_max, z_ref, m, jx, jy, jz, kf, cm, f_max, al_up, al_down, tan_tilt = k[:15]
+    kp, kv, ki, katt, krate, kyaw, kz, kd, a, substeps, drag_ff = k[15:26]
     g = GRAVITY_MPS2
     i_lim = INT_MAX_MPS2 / ki if ki > 0 else 0.0
     h_outer = h * OUTER_EVERY
@@ -177,44 +182,53 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
     for i in range(pos.shape[0]):
         ax_ref = (v1[i, 0] - v_ref[i, 0]) / dt
         ay_ref = (v1[i, 1] - v_ref[i, 1]) / dt
-        cy, sy = math.cos(yaw_ref[i]), math.sin(yaw_ref[i])
-        xd0 = xd1 = xd2 = yd0 = yd1 = yd2 = zd0 = zd1 = zd2 = fx = fy = fz = 0.0
+        zd0 = zd1 = zd2 = fx = fy = fz = 0.0
         for s in range(int(substeps)):
             q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
             b10, b11, b12 = 1 - 2 * (q2 * q2 + q3 * q3), 2 * (q1 * q2 + q0 * q3), 2 * (q1 * q3 - q0 * q2)
             b20, b21, b22 = 2 * (q1 * q2 - q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 + q0 * q1)
             b30, b31, b32 = 2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)
             if s % OUTER_EVERY == 0:  # position, velocity and altitude -> thrust vector, attitude set-point
-                evx = v_ref[i, 0] + kp * (p_ref[i, 0] - pos[i, 0]) - vel[i, 0]
-                evy = v_ref[i, 1] + kp * (p_ref[i, 1] - pos[i, 1]) - vel[i, 1]
+                ux, uy = kp * (p_ref[i, 0] - pos[i, 0]), kp * (p_ref[i, 1] - pos[i, 1])
+                un = math.hypot(ux, uy)
+                if un > CORRECTION_MAX_MPS:
+                    ux, uy = ux * CORRECTION_MAX_MPS / un, uy * CORRECTION_MAX_MPS / un
+                vsx, vsy = v_ref[i, 0] + ux, v_ref[i, 1] + uy
+                vsn = math.hypot(vsx, vsy)
+                if vsn > v_max:
+                    vsx, vsy = vsx * v_max / vsn, vsy * v_max / vsn
+                evx, evy = vsx - vel[i, 0], vsy - vel[i, 1]
                 evz = min(max(kz * (z_ref - pos[i, 2]), -VZ_MAX_MPS), VZ_MAX_MPS) - vel[i, 2]
-                if ki > 0:
-                    v_int[i, 0] = min(max(v_int[i, 0] + evx * h_outer, -i_lim), i_lim)
-                    v_int[i, 1] = min(max(v_int[i, 1] + evy * h_outer, -i_lim), i_lim)
-                    v_int[i, 2] = min(max(v_int[i, 2] + evz * h_outer, -i_lim), i_lim)
-                ax = ax_ref + kv * evx + ki * v_int[i, 0]
-                ay = ay_ref + kv * evy + ki * v_int[i, 1]
+                ax = ax_ref + drag_ff * v_ref[i, 0] + kv * evx + ki * v_int[i, 0]
+                ay = ay_ref + drag_ff * v_ref[i, 1] + kv * evy + ki * v_int[i, 1]
                 az = max(kv * evz + ki * v_int[i, 2], -0.7 * g)
                 a_h = math.hypot(ax, ay)
                 a_lim = (g + az) * tan_tilt
                 if a_h > a_lim:
                     ax, ay = ax * a_lim / a_h, ay * a_lim / a_h
+                elif ki > 0:  # integrate only while the tilt limit leaves room (no wind-up)
+                    v_int[i, 0] = min(max(v_int[i, 0] + evx * h_outer, -i_lim), i_lim)
+                    v_int[i, 1] = min(max(v_int[i, 1] + evy * h_outer, -i_lim), i_lim)
+                if ki > 0:
+                    v_int[i, 2] = min(max(v_int[i, 2] + evz * h_outer, -i_lim), i_lim)
                 fx, fy, fz = m * ax, m * ay, m * (az + g)
                 fn = math.sqrt(fx * fx + fy * fy + fz * fz)
                 zd0, zd1, zd2 = fx / fn, fy / fn, fz / fn
-                yd0, yd1, yd2 = -zd2 * sy, zd2 * cy, zd0 * sy - zd1 * cy  # z_d x (cos, sin, 0)
-                yn = math.sqrt(yd0 * yd0 + yd1 * yd1 + yd2 * yd2)
-                yd0, yd1, yd2 = yd0 / yn, yd1 / yn, yd2 / yn
-                xd0, xd1, xd2 = yd1 * zd2 - yd2 * zd1, yd2 * zd0 - yd0 * zd2, yd0 * zd1 - yd1 * zd0
             thrust = max(fx * b30 + fy * b31 + fz * b32, 0.0)
-            # e_R = vee(R_d^T R - R^T R_d) / 2, (R_d^T R)_ij = d_i . b_j
-            erx = 0.5 * ((zd0 * b20 + zd1 * b21 + zd2 * b22) - (yd0 * b30 + yd1 * b31 + yd2 * b32))
-            ery = 0.5 * ((xd0 * b30 + xd1 * b31 + xd2 * b32) - (zd0 * b10 + zd1 * b11 + zd2 * b12))
-            erz = 0.5 * ((yd0 * b10 + yd1 * b11 + yd2 * b12) - (xd0 * b20 + xd1 * b21 + xd2 * b22))
+            # tilt first: the rotation taking b3 to z_d (axis b3 x z_d, angle between them), in the
+            # body frame; the heading apart, at its own gain, so a large yaw error never tips it
+            c0, c1, c2 = b31 * zd2 - b32 * zd1, b32 * zd0 - b30 * zd2, b30 * zd1 - b31 * zd0
+            sn = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            ang = math.atan2(sn, b30 * zd0 + b31 * zd1 + b32 * zd2)
+            scale = ang / sn if sn > 1e-12 else 1.0
+            etx = scale * (c0 * b10 + c1 * b11 + c2 * b12)
+            ety = scale * (c0 * b20 + c1 * b21 + c2 * b22)
+            yaw_err = yaw_ref[i] - math.atan2(b11, b10)
+            yaw_err = math.atan2(math.sin(yaw_err), math.cos(yaw_err))
             wx, wy, wz = rate[i, 0], rate[i, 1], rate[i, 2]
-            wdx = min(max(-katt * erx, -RATE_MAX_RPS), RATE_MAX_RPS)
-            wdy = min(max(-katt * ery, -RATE_MAX_RPS), RATE_MAX_RPS)
-            wdz = min(max(-kyaw * erz, -RATE_MAX_RPS), RATE_MAX_RPS)
+            wdx = min(max(katt * etx, -RATE_MAX_RPS), RATE_MAX_RPS)
+            wdy = min(max(katt * ety, -RATE_MAX_RPS), RATE_MAX_RPS)
+            wdz = min(max(kyaw * yaw_err, -RATE_MAX_RPS), RATE_MAX_RPS)
             gx, gy, gz = (jz - jy) * wy * wz, (jx - jz) * wz * wx, (jy - jx) * wx * wy  # w x J w
             tx = jx * krate * (wdx - wx) + gx
             ty = jy * krate * (wdy - wy) + gy
