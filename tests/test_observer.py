@@ -301,6 +301,9 @@ def test_recorded_run_holds_every_uav(procs, endpoint, tmp_path, reference):
         assert rows[f"{base}/trail"] == picks(times, 1.0) - 1  # a line needs two samples
         assert static[f"{base}/target"] == 1 and static[f"{base}/camera"] == 1  # slot, pinhole
         assert rows[f"/metrics/risk/{i}"] == rows[f"{base}/forces"]
+        # the flight: tilt and wind on every state, the tracking error where the last command is here
+        assert rows[f"/metrics/tilt_deg/{i}"] == rows[f"{base}/wind"] == len(published)
+        assert 0 < rows[f"/metrics/tracking_error_mps/{i}"] <= len(published)
     for series in ("/metrics/min_separation_m", "/metrics/min_clearance_m", "/metrics/formation_error_m",
                    "/metrics/path_length_m", "/metrics/heading_changes", "/metrics/speed_mps",
                    "/metrics/limits/separation_m"):

@@ -330,12 +330,14 @@ def _fmt(v: float | None, spec: str) -> str:
 def print_cells(console: Console, cs: list[dict],
                 title: str = "swarm bench mc: per cell (runs with the same seed share a layout)") -> None:
     t = Table(title=title)
-    for col in ("planner", "safety", "n", "scenario", "success", "collision runs (obs/uav)",
+    for col in ("dynamics/wind/noise", "planner", "safety", "n", "scenario", "success", "collision runs (obs/uav)",
                 "sep med/min [m]", "clear med/min [m]", "path/UAV [m]", "turns/UAV", "formation",
                 "interventions", "infeasible"):
-        t.add_column(col, justify="right" if col not in ("planner", "safety", "scenario") else "left")
+        t.add_column(col, justify="right" if col not in ("dynamics/wind/noise", "planner", "safety", "scenario")
+                     else "left")
     for c in cs:
-        t.add_row(c["planner"], c["safety"], str(c["n"]), c["scenario"], f"{c['success']}/{c['runs']}",
+        t.add_row("/".join(str(c.get(k, OLD_RECORD[k])) for k in CONDITION_KEYS),
+                  c["planner"], c["safety"], str(c["n"]), c["scenario"], f"{c['success']}/{c['runs']}",
                   f"{c['collision_runs']} ({c['obstacle_collision_runs']}/{c['uav_collision_runs']})",
                   f"{_fmt(c['min_separation_m']['median'], '.2f')}/{_fmt(c['min_separation_m']['min'], '.2f')}",
                   f"{_fmt(c['min_clearance_m']['median'], '.2f')}/{_fmt(c['min_clearance_m']['min'], '.2f')}",
@@ -457,19 +459,25 @@ def report(paths: list[Path], json_path: Path | None = None, plots_dir: Path | N
 
 def markdown(rep: dict) -> str:
     """The report's tables as Markdown (for docs/safety.md): pooled cells, every cell, targets."""
-    head = ("| planner | safety | n | scenario | runs | success | runs with a collision (obstacle / UAV) "
+    head = ("| dynamics / wind / noise | planner | safety | n | scenario | runs | success "
+            "| runs with a collision (obstacle / UAV) "
             "| min separation median / min [m] | min clearance median / min [m] | path per UAV [m] "
-            "| heading changes per UAV | formation hold share | interventions (ticks) | infeasible (ticks, runs) |")
+            "| heading changes per UAV | formation hold share | interventions (ticks) | infeasible (ticks, runs) "
+            "| backup (runs) | tracking error p99, median [m/s] | largest tilt [deg] |")
     rule = "|" + "---|" * head.count(" | ") + "---|"
 
     def cell_rows(cs: list[dict]) -> list[str]:
-        return [f"| {c['planner']} | {c['safety']} | {c['n']} | {c['scenario']} | {c['runs']} | {c['success']} "
+        return [f"| {' / '.join(str(c.get(k, OLD_RECORD[k])) for k in CONDITION_KEYS)} "
+                f"| {c['planner']} | {c['safety']} | {c['n']} | {c['scenario']} | {c['runs']} | {c['success']} "
                 f"| {c['collision_runs']} ({c['obstacle_collision_runs']} / {c['uav_collision_runs']}) "
                 f"| {_fmt(c['min_separation_m']['median'], '.2f')} / {_fmt(c['min_separation_m']['min'], '.3f')} "
                 f"| {_fmt(c['min_clearance_m']['median'], '.2f')} / {_fmt(c['min_clearance_m']['min'], '.3f')} "
                 f"| {_fmt(c['path_per_uav_m']['mean'], '.2f')} | {_fmt(c['heading_changes_per_uav']['mean'], '.1f')} "
                 f"| {_fmt(c['formation_hold_share']['mean'], '.3f')} | {c['filter_interventions']['total']} "
-                f"| {c['filter_infeasible']['total']} ({c['filter_infeasible']['runs']}) |" for c in cs]
+                f"| {c['filter_infeasible']['total']} ({c['filter_infeasible']['runs']}) "
+                f"| {c.get('filter_backup', {}).get('runs', 0)} "
+                f"| {_fmt(c.get('tracking_error_p99_mps', {}).get('median'), '.2f')} "
+                f"| {_fmt(c.get('tilt_max_deg'), '.1f')} |" for c in cs]
     out = ["Pooled over the scenarios:", "", head, rule, *cell_rows(rep["pooled"]), "",
            "Per cell:", "", head, rule, *cell_rows(rep["cells"])]
     for name, rows in rep["targets"].items():
@@ -477,11 +485,13 @@ def markdown(rep: dict) -> str:
             continue
         out += ["", f"Targets, {name} (the same layouts; path and formation paired over the layouts where "
                 "both brought every UAV to its slot):", "",
-                "| n | layouts | collision runs | success | paired layouts | path per UAV [m] | formation hold share | holds |",
-                "|---|---|---|---|---|---|---|---|"]
+                "| dynamics / wind / noise | n | layouts | collision runs | success | paired layouts | path per UAV [m] "
+                "| formation hold share | holds |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             path, form, held = _target_texts(r, "**no**")
-            out.append(f"| {r['n']} | {r['layouts']} | {r['collision_runs']} | {r['success'][0]} vs {r['success'][1]} "
+            out.append(f"| {r['condition'].replace('/', ' / ')} | {r['n']} | {r['layouts']} | {r['collision_runs']} "
+                       f"| {r['success'][0]} vs {r['success'][1]} "
                        f"| {r['paired_layouts']} | {path} | {form} | {held} |")
     return "\n".join(out) + "\n"
 

@@ -49,15 +49,20 @@ def hover_thrust_ratio(af: Airframe, seconds: float = 3.0) -> float:
 
 
 def step_response(af: Airframe) -> dict:
-    """The 0 -> v_max step along x, sampled once a control period."""
+    """The 0 -> v_max step along x, sampled once a control period; the position error is against
+    the kinematic model the filter plans with (the change of velocity clipped to a_max dt a
+    period, the position integrating the new velocity), flown from the same start."""
     wp = params_of(af)
     q = Quadrotors(af, wp, [(0.0, 0.0)], [0.0], 1.5)
     calm = np.zeros((1, 3))
     v, err, tilt = [], [], []
+    x_kin = v_kin = 0.0
     for _ in range(round(STEP_S / wp.dt_s)):
         q.step(np.array([[af.v_max_mps, 0.0]]), np.zeros(1, bool), calm, calm)
+        v_kin = min(af.v_max_mps, v_kin + af.a_max_mps2 * wp.dt_s)
+        x_kin += v_kin * wp.dt_s
         v.append(float(q.vel[0, 0]))
-        err.append(math.dist(q.p_ref[0], q.pos[0, :2]))
+        err.append(math.hypot(x_kin - float(q.pos[0, 0]), float(q.pos[0, 1])))
         tilt.append(math.degrees(float(q.tilt_rad()[0])))
     v_arr = np.array(v) / af.v_max_mps
     t = wp.dt_s * np.arange(1, len(v) + 1)

@@ -15,10 +15,12 @@ Semi-implicit Euler at SUBSTEP_HZ or more; the attitude as a unit quaternion.
 The flight controller, in the structure of PX4's multicopter controllers:
 1. reference (once per control period dt): the agent's velocity command shaped by the kinematic
    model the agents plan with (world/kinematics.py: the change clipped to a_max dt, the speed to
-   v_max), flown as a constant acceleration a_ref over the period; p_ref integrates it; the
-   heading reference turns towards the reference velocity at yaw_rate_max;
-2. position and velocity (every OUTER_EVERY substeps): v_sp = v_ref + K_p (p_ref - p), the
-   correction within CORRECTION_MAX_MPS and v_sp within v_max, altitude held by K_z;
+   v_max), flown as a constant acceleration a_ref over the period; the heading reference turns
+   towards the reference velocity at yaw_rate_max;
+2. velocity (every OUTER_EVERY substeps): v_sp = v_ref while the reference moves (the vehicle
+   flies the command, no hidden position loop that would pull it back to a path the agents do
+   not know); once the reference rests (a zero command: arrived, held), position hold at where it
+   came to rest, v_sp = K_p (p_ref - p) within CORRECTION_MAX_MPS; the altitude held by K_z;
    a_sp = a_ref + k_d v_ref + K_v (v_sp - v) + K_i int(v_sp - v) (k_d v_ref: the rotor drag of the
    reference speed in still air), horizontally within g tan(tilt_max) (the integrator holds
    while that limit binds);
@@ -28,8 +30,6 @@ The flight controller, in the structure of PX4's multicopter controllers:
 4. rates (every substep): tau = J K_rate (w_d - w_b) + w_b x J w_b; the mixer turns the collective
    thrust and the torques into the four rotor thrusts, clipped to what the rotors give; the yaw
    torque (weak: rotor drag only) gets what the thrust, roll and pitch leave, as in PX4's mixer.
-The reference is kept within LEASH_M of the vehicle (after a large push it restarts from where the
-vehicle is, instead of racing back).
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ from world.kinematics import YAW_MIN_SPEED_MPS, Kin, wrap_angle
 
 SUBSTEP_HZ = 240.0  # the least integration rate [Hz]
 OUTER_EVERY = 4  # position and velocity loops run every this many substeps (60 Hz at 240 Hz)
-LEASH_M = 0.5  # the reference stays within this of the vehicle [m]
-CORRECTION_MAX_MPS = 0.5  # the position loop adds at most this to the reference velocity [m/s]
+HOLD_SPEED_MPS = 0.05  # a reference slower than this, commanded no faster, holds position [m/s]
+CORRECTION_MAX_MPS = 0.5  # the position hold adds at most this to the reference velocity [m/s]
 VZ_MAX_MPS = 1.0  # the altitude loop's climb rate limit [m/s]
 RATE_MAX_RPS = 3.8  # body rate set-point limit (PX4 MC_ROLLRATE_MAX 220 deg/s) [rad/s]
 INT_MAX_MPS2 = 3.0  # velocity integrator limit, as an acceleration [m/s^2]
@@ -148,12 +148,6 @@ class Quadrotors:
         _fly(self._k, self._unmix, self.pos, self.vel, self.quat, self.rate, self.rotor, self.p_ref,
              self.v_ref, self.yaw_ref, self.v_int, v1, np.ascontiguousarray(wind_start, dtype=np.float64),
              np.ascontiguousarray(wind_end, dtype=np.float64))
-        off = self.p_ref - self.pos[:, :2]
-        dist = np.hypot(off[:, 0], off[:, 1])
-        far = dist > LEASH_M
-        if far.any():
-            self.p_ref = np.where(far[:, None], self.pos[:, :2] + off * (LEASH_M / np.maximum(dist, LEASH_M))[:, None],
-                                  self.p_ref)
 
     def _turn_heading(self, v_xy: np.ndarray) -> None:
         """The heading reference: towards the reference velocity at yaw_rate_max, as the kinematic model."""
@@ -182,6 +176,7 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
     for i in range(pos.shape[0]):
         ax_ref = (v1[i, 0] - v_ref[i, 0]) / dt
         ay_ref = (v1[i, 1] - v_ref[i, 1]) / dt
+        moving = math.hypot(v_ref[i, 0], v_ref[i, 1]) > HOLD_SPEED_MPS or math.hypot(v1[i, 0], v1[i, 1]) > HOLD_SPEED_MPS
         zd0 = zd1 = zd2 = fx = fy = fz = 0.0
         for s in range(int(substeps)):
             q0, q1, q2, q3 = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
@@ -189,14 +184,15 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
             b20, b21, b22 = 2 * (q1 * q2 - q0 * q3), 1 - 2 * (q1 * q1 + q3 * q3), 2 * (q2 * q3 + q0 * q1)
             b30, b31, b32 = 2 * (q1 * q3 + q0 * q2), 2 * (q2 * q3 - q0 * q1), 1 - 2 * (q1 * q1 + q2 * q2)
             if s % OUTER_EVERY == 0:  # position, velocity and altitude -> thrust vector, attitude set-point
-                ux, uy = kp * (p_ref[i, 0] - pos[i, 0]), kp * (p_ref[i, 1] - pos[i, 1])
-                un = math.hypot(ux, uy)
-                if un > CORRECTION_MAX_MPS:
-                    ux, uy = ux * CORRECTION_MAX_MPS / un, uy * CORRECTION_MAX_MPS / un
-                vsx, vsy = v_ref[i, 0] + ux, v_ref[i, 1] + uy
-                vsn = math.hypot(vsx, vsy)
-                if vsn > v_max:
-                    vsx, vsy = vsx * v_max / vsn, vsy * v_max / vsn
+                if moving:  # velocity control: the vehicle flies the reference velocity, nothing else
+                    p_ref[i, 0], p_ref[i, 1] = pos[i, 0], pos[i, 1]
+                    vsx, vsy = v_ref[i, 0], v_ref[i, 1]
+                else:  # holding: back to where the reference came to rest
+                    ux, uy = kp * (p_ref[i, 0] - pos[i, 0]), kp * (p_ref[i, 1] - pos[i, 1])
+                    un = math.hypot(ux, uy)
+                    if un > CORRECTION_MAX_MPS:
+                        ux, uy = ux * CORRECTION_MAX_MPS / un, uy * CORRECTION_MAX_MPS / un
+                    vsx, vsy = v_ref[i, 0] + ux, v_ref[i, 1] + uy
                 evx, evy = vsx - vel[i, 0], vsy - vel[i, 1]
                 evz = min(max(kz * (z_ref - pos[i, 2]), -VZ_MAX_MPS), VZ_MAX_MPS) - vel[i, 2]
                 ax = ax_ref + drag_ff * v_ref[i, 0] + kv * evx + ki * v_int[i, 0]
@@ -280,8 +276,6 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
             n3 = q3 + hh * (q0 * wz + q1 * wy - q2 * wx)
             norm = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
             quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3] = n0 / norm, n1 / norm, n2 / norm, n3 / norm
-            p_ref[i, 0] += v_ref[i, 0] * h + ax_ref * (0.5 * h * h)
-            p_ref[i, 1] += v_ref[i, 1] * h + ay_ref * (0.5 * h * h)
             v_ref[i, 0] += ax_ref * h
             v_ref[i, 1] += ay_ref * h
         v_ref[i, 0], v_ref[i, 1] = v1[i, 0], v1[i, 1]

@@ -246,6 +246,7 @@ class WorldServer:
         self._resend = []
         snapshot = self.world.snapshot(self.barrier.lost())
         est = self.world.estimate(tick, snapshot)
+        air = self.world.attitude_and_wind(tick)
         frames = self._frames(snapshot)
         render_ms = 0.0
         for i in self.ids:
@@ -256,7 +257,7 @@ class WorldServer:
                 _, frame, ms = next(frames)
                 render_ms += ms
             self._t_state_pub[i] = self.clock.now_s()
-            state = state_msg(hdr, i, est[i], mode, self.sc)
+            state = state_msg(hdr, i, est[i], mode, self.sc, *air[i])
             if self.o.clock is ClockMode.REALTIME:  # the agent measures its command lag by it
                 state = dataclasses.replace(state, realtime=True, cmd_tick=self._cmd_ticks.get(i, -1))
             sent = [(self._pub_state[i], self._obs_state[i], state)]

@@ -158,6 +158,8 @@ NEAR_MISS_MARGIN_M = 0.5  # a near miss: within this of a collision (separation 
 # Per-UAV series taken from Debug: (series name under metrics/, Debug field, view title), the
 # first one shown. A field the Debug message lacks (the safety filter's, before it is merged)
 # has neither series nor view.
+WIND_ARROW_S = 0.2  # a wind arrow is this long per m/s of wind [m / (m/s)]
+_WIND_COLOUR = (120, 200, 255)
 DEBUG_SERIES = tuple(row for row in (
     ("filter_interventions", "filter_interventions", "safety filter interventions (ticks so far)"),
     ("risk", "risk_max", "risk of the riskiest obstacle"),
@@ -400,6 +402,7 @@ class Observer:
         self.styled: set[int] = set()
         self.modes: dict[int, str] = {}
         self.sub_goals: dict[int, tuple | None] = {}
+        self.last_cmd: dict[int, tuple[int, tuple[float, float]]] = {}  # uav -> (tick, command sent)
         self.had_links: dict[int, bool] = {}
         self.had_risky: dict[int, bool] = {}
         self.series_ids: tuple[int, ...] = ()
@@ -581,6 +584,8 @@ class Observer:
                 colors=[(40, 160, 40), (220, 50, 50), (60, 120, 230), (240, 240, 240)], radii=[0.04],
                 labels=["f_att", "f_rep", "f_int", "v_cmd"], show_labels=False)),
             (f"world/uav/{i}/links", rr.LineStrips3D.from_fields(radii=[0.03], colors=[c])),
+            (f"world/uav/{i}/wind", rr.Arrows3D.from_fields(colors=[_WIND_COLOUR], radii=[0.05], labels=["wind"],
+                                                           show_labels=False)),
             (f"world/uav/{i}/sub_goal", rr.Points3D.from_fields(radii=[0.2], colors=[(255, 200, 0)],
                                                                 labels=[f"sub-goal {i}"], show_labels=False)),
             (f"world/uav/{i}/riskiest", rr.LineStrips3D.from_fields(colors=[c], radii=[0.04], show_labels=False)),
@@ -619,6 +624,15 @@ class Observer:
             self.rec.log(f"world/uav/{i}", rr.Points3D.from_fields(positions=pos, labels=[label]))
         else:
             self.rec.log(f"world/uav/{i}", rr.Points3D.from_fields(positions=pos))
+        # flight: the tilt, the wind at the UAV (an arrow WIND_ARROW_S long per m/s) and the
+        # command of the previous tick against the velocity flown since
+        self.rec.log(f"metrics/tilt_deg/{i}", rr.Scalars(math.degrees(s.tilt_rad)))
+        wx, wy = s.wind_world
+        self.rec.log(f"world/uav/{i}/wind", rr.Arrows3D.from_fields(
+            origins=pos, vectors=np.array([(WIND_ARROW_S * wx, WIND_ARROW_S * wy, 0.0)])))
+        cmd = self.last_cmd.get(i)
+        if cmd is not None and cmd[0] == h.tick - 1:
+            self.rec.log(f"metrics/tracking_error_mps/{i}", rr.Scalars(math.dist(cmd[1], s.vel_world[:2])))
         if h.t_sim + 1e-9 >= self.next_trail_t.get(i, -math.inf):
             self.next_trail_t[i] = next_sample_t(h.t_sim, self.o.trail_hz)
             trail = self.trails.setdefault(i, deque(maxlen=self.o.trail_points))
@@ -690,6 +704,7 @@ class Observer:
             self.debug_unanchored += 1
             return  # its state is not here (late join or dropped): nothing to anchor the arrows to
         self._time(d.header.tick, d.header.t_sim)
+        self.last_cmd[i] = (d.header.tick, d.vel_cmd_xy)
         p = own.pos_world
         vectors = [clamp_arrow(d.f_att), clamp_arrow(d.f_rep), clamp_arrow(d.f_int), clamp_arrow(d.vel_cmd_xy)]
         self.rec.log(f"world/uav/{i}/forces", rr.Arrows3D.from_fields(origins=np.array([p] * 4),
@@ -854,7 +869,9 @@ def default_blueprint(ids: tuple[int, ...], eye: tuple[tuple, tuple] | None = No
     ]
     more = [_plot(title, [f"/metrics/{name}/**"]) for name, _, title in DEBUG_SERIES]
     more += [_plot("path length [m]", ["/metrics/path_length_m"]),
-             _plot("heading changes", ["/metrics/heading_changes"])]
+             _plot("heading changes", ["/metrics/heading_changes"]),
+             _plot("tilt [deg]", ["/metrics/tilt_deg/**"]),
+             _plot("tracking error: last command - flown velocity [m/s]", ["/metrics/tracking_error_mps/**"])]
     series = rrb.Vertical(*plots, rrb.Tabs(*more, name="more plots"))
     under = rrb.Horizontal(rrb.TextDocumentView(origin="/summary", name="summary"),
                            rrb.TextLogView(origin="/events", name="events"), column_shares=[1, 1])

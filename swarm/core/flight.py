@@ -88,53 +88,60 @@ def brake_reach_mps2(fl: Flight, altitude_m: float) -> float:
     return fl.vehicle.accel_reach_mps2 - fl.vehicle.drag_per_mps * (mean + unsteady)
 
 
-def disturbance_gain_s2(af: Airframe, omega_rps: np.ndarray) -> np.ndarray:
-    """|E / D| at angular frequency omega: the position error [m] per disturbance acceleration
-    [m/s^2] of the position and velocity loops (world/quadrotor.py, attitude taken as fast):
-    E / D = s / (s^3 + K_v s^2 + (K_v K_p + K_i) s + K_i K_p)."""
+def velocity_gain_s(af: Airframe, omega_rps: np.ndarray) -> np.ndarray:
+    """|E_v / D| at angular frequency omega: the velocity error [m/s] per disturbance acceleration
+    [m/s^2] of the velocity loop a moving quadrotor flies under (world/quadrotor.py, attitude
+    taken as fast): E_v / D = s / (s^2 + K_v s + K_i)."""
     s = 1j * omega_rps
-    kp, kv, ki = af.pos_gain_per_s, af.vel_gain_per_s, af.vel_int_gain_per_s2
-    return np.abs(s / (s ** 3 + kv * s ** 2 + (kv * kp + ki) * s + ki * kp))
+    return np.abs(s / (s ** 2 + af.vel_gain_per_s * s + af.vel_int_gain_per_s2))
+
+
+def horizon_s(fl: Flight) -> float:
+    """How far ahead the filter's braking plan reaches: a stop from v_max at the filter's default
+    braking share of a_max (0.8, agents/params.py cbf_brake_share), plus the period [s]."""
+    return fl.vehicle.v_max_mps / (0.8 * fl.vehicle.a_max_mps2) + 0.1
 
 
 def tracking_margin_m(fl: Flight, altitude_m: float) -> float:
     """One UAV's tracking error bound [m]: 0 for kinematic points; for a quadrotor, the calm-air
-    figure of its vehicle file (measured with `swarm bench step`) plus, in wind, 3 sigma of the
-    loops' response to the turbulence's drag and their peak response to a gust's drag:
+    figure of its vehicle file (`track_calm_m`: its lag against the kinematic model the filter
+    plans with, measured with `swarm bench step`) plus, in wind, the distance the wind's
+    unsteady part can push it off the filter's plan over the plan's horizon T_h (`horizon_s`):
 
-        sigma_e^2 = integral |E/D(w)|^2 (k_d^2 Phi_u(w)) dw,   e_gust = k_d A max_w |E/D(w)| w_g
+        T_h (3 sigma_v + k_d A ||h_v||_1),  sigma_v^2 = integral |E_v/D(w)|^2 k_d^2 Phi(w) dw
 
-    with k_d the vehicle's drag per m/s (Airframe.drag_per_mps) and Phi the Dryden PSD of the
-    horizontal axis (u or v) that gives the larger sigma_e; a gust of amplitude A adds at most k_d A ||h||_1, the L1 norm of the loops' impulse
-    response (`l1_gain_s2`), which bounds the error for any disturbance no larger than k_d A."""
+    with k_d the vehicle's drag per m/s (Airframe.drag_per_mps), Phi the Dryden PSD of the
+    horizontal axis (u or v) that gives the larger sigma_v, A a gust's amplitude and ||h_v||_1 the
+    L1 norm of the velocity loop's impulse response (`l1_gain_s`), which bounds its velocity
+    error for any disturbance no larger than k_d A. The steady wind is trimmed out by the
+    velocity loop's integrator and does not count."""
     if not fl.quadrotor:
         return 0.0
     af, wind = fl.vehicle, fl.wind
-    margin = af.track_calm_m
+    dv = 0.0
     if wind.turbulence != "none":
         v = max(wind.speed_mps, MIN_AIRSPEED_MPS)
         (su, sv, _), (lu, lv, _) = dryden_params(wind.turbulence, altitude_m)
         w = np.geomspace(1e-4, 100.0, 4000)
-        gain2 = (disturbance_gain_s2(af, w) * af.drag_per_mps) ** 2
+        gain2 = (velocity_gain_s(af, w) * af.drag_per_mps) ** 2
         var = max(np.trapezoid(gain2 * dryden_psd(0, w, su, lu, v), w), np.trapezoid(gain2 * dryden_psd(1, w, sv, lv, v), w))
-        margin += 3.0 * math.sqrt(var)
+        dv += 3.0 * math.sqrt(var)
     if wind.gusts:
-        margin += af.drag_per_mps * GUSTS[wind.turbulence].amplitude_mps * l1_gain_s2(
-            af.pos_gain_per_s, af.vel_gain_per_s, af.vel_int_gain_per_s2)
-    return margin
+        dv += af.drag_per_mps * GUSTS[wind.turbulence].amplitude_mps * l1_gain_s(af.vel_gain_per_s, af.vel_int_gain_per_s2)
+    return af.track_calm_m + horizon_s(fl) * dv
 
 
 @functools.lru_cache(maxsize=16)
-def l1_gain_s2(kp: float, kv: float, ki: float, horizon_s: float = 60.0, h_s: float = 2e-3) -> float:
-    """integral |h(t)| dt of E / D's impulse response [s^2], on its canonical state space stepped
-    exactly (x <- exp(A h) x, the exponential by its Taylor series: |A h| << 1)."""
-    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-ki * kp, -(kv * kp + ki), -kv]]) * h_s
-    phi, term = np.eye(3), np.eye(3)
+def l1_gain_s(kv: float, ki: float, horizon_s: float = 60.0, h_s: float = 2e-3) -> float:
+    """integral |h_v(t)| dt of E_v / D's impulse response [s], on its canonical state space
+    stepped exactly (x <- exp(A h) x, the exponential by its Taylor series: |A h| << 1)."""
+    a = np.array([[0.0, 1.0], [-ki, -kv]]) * h_s
+    phi, term = np.eye(2), np.eye(2)
     for k in range(1, 12):
         term = term @ a / k
         phi = phi + term
-    x = np.array([0.0, 0.0, 1.0])  # the state just after a unit impulse
-    total = 0.0
+    x = np.array([0.0, 1.0])  # the state just after a unit impulse; the output is x[1]
+    total = abs(x[1])
     for _ in range(int(horizon_s / h_s)):
         x = phi @ x
         total += abs(x[1])

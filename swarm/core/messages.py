@@ -68,7 +68,8 @@ class UavMode(str, Enum):
 
 @dataclass(frozen=True, slots=True)
 class UavState:
-    """World -> agent: ground-truth pose of one UAV (simulated GPS/odometry)."""
+    """World -> agent: the pose of one UAV as the agent knows it (its state estimate: the truth
+    where the sensing noise is off)."""
 
     header: Header
     uav_id: int = field(metadata=_num(0, MAX_UAVS))
@@ -83,6 +84,10 @@ class UavState:
     # this tick (-1: none), so the agent measures its command lag (agents/uav.py, docs/safety.md)
     realtime: bool = False
     cmd_tick: int = field(default=-1, metadata=_num(-1, 2**40))
+    # a quadrotor's angle from the vertical (its attitude estimate; 0 for a kinematic point), and
+    # the world's wind at the UAV, for observers (no agent plans with it) [rad], [m/s]
+    tilt_rad: float = field(default=0.0, metadata=_num(0.0, 4.0))
+    wind_world: tuple[float, float] = field(default=(0.0, 0.0), metadata=_vel())
 
 
 @dataclass(frozen=True, slots=True)
