@@ -62,6 +62,9 @@ class PlannerParams(VehicleParams):
     cbf_margin_obs_m: float = 0.1  # filter: keep r_uav + this from an obstacle footprint [m]
     cbf_gain: float = 0.5  # filter: discrete barrier gain inside a margin, h(k+1) >= (1 - gain) h(k) [1]
     cbf_brake_share: float = 0.8  # filter: share of a_max a barrier's braking curve plans with [1]
+    # filter: inside a margin the UAV backs off at gain h / dt, but no faster than this (a push of
+    # the wind into a wide flight margin, or two margins that overlap, is left slowly) [m/s]
+    cbf_backoff_max_mps: float = 0.5
     jam_progress_m: float = 0.5  # filter: coming this much nearer the target resets the jam count [m]
     jam_ticks: int = 30  # filter: this many steps without that progress, target far, start the bias [ticks]
     jam_goal_m: float = 1.0  # filter: the target counts as far beyond this [m]
@@ -76,7 +79,7 @@ class PlannerParams(VehicleParams):
         for name in ("r_comm_m", "d_m", "d_o_m", "tau_s", "k_nn",
                      "view_half_angle_deg", "rho_min_m", "min_component_px", "fit_radius_max_m",
                      "flat_rms_max_m", "flat_length_min_m", "box_unseen_depth_m",
-                     "e_cap", "cbf_gain", "jam_progress_m", "jam_ticks", "jam_goal_m", "jam_hold_ticks",
+                     "e_cap", "cbf_gain", "cbf_backoff_max_mps", "jam_progress_m", "jam_ticks", "jam_goal_m", "jam_hold_ticks",
                      "orca_horizon_s", "orca_horizon_obst_s",
                      "orca_max_neighbours"):
             if not getattr(self, name) > 0:

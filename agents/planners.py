@@ -129,9 +129,16 @@ def interaction_force(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...],
 
 # --- obstacle footprint ----------------------------------------------------------------------
 
+def flown_margin_m(params: PlannerParams) -> float:
+    """m_safe and what the safety filter adds for a real flight (its tracking and estimate
+    margins, agents/safety.py; 0 for a kinematic point without noise), so the sub-goals go round
+    a gap the filter would not let the UAV through [m]."""
+    return params.m_safe_m + params.margin_track_m + params.margin_est_obs_m
+
+
 def safe_distance(ob: MemObstacle, params: PlannerParams) -> float:
-    """d_safe = R_obs + r_uav + m_safe [m]."""
-    return ob.radius_m + params.r_uav_m + params.m_safe_m
+    """d_safe = R_obs + r_uav + m_safe (+ the flight margins, `flown_margin_m`) [m]."""
+    return ob.radius_m + params.r_uav_m + flown_margin_m(params)
 
 
 def closest_footprint_point(pos_xy: np.ndarray, ob: MemObstacle) -> tuple[np.ndarray, float]:
@@ -257,8 +264,8 @@ def sub_goal_eq12_13(pos_xy: np.ndarray, ob: MemObstacle, sigma: int, params: Pl
 
 def sub_goal_blocked(point_xy: np.ndarray, owner: MemObstacle, memory: tuple[MemObstacle, ...],
                      params: PlannerParams) -> bool:
-    """True if `point_xy` lies within m_safe of another known obstacle's footprint."""
-    return any(_norm(point_xy - ob.centre_xy) - ob.radius_m < params.m_safe_m
+    """True if `point_xy` lies within m_safe (+ the flight margins) of another known obstacle's footprint."""
+    return any(_norm(point_xy - ob.centre_xy) - ob.radius_m < flown_margin_m(params)
                for ob in memory if ob.key != owner.key)
 
 

@@ -74,10 +74,12 @@ def approach_limit(h_m: float, a_mps2: float, params: PlannerParams, hold_ticks:
     the polygons, the curvature of the barrier and the neighbour's one-tick-old state), so
     along the curve the next period's limit is at most one braking step lower and stays reachable.
     h < 0 (inside the margin): the discrete barrier h(k+1) >= (1 - gain) h(k), s = gain h / dt,
-    negative, so the UAV must back off."""
+    negative, so the UAV must back off, at most at cbf_backoff_max_mps: where two margins
+    overlap (a gap narrower than both, or a UAV pushed in by the wind) each asks for no more,
+    so together they ask for a stop rather than a dash into one of them."""
     dt = params.dt_s
     if h_m < 0.0:
-        return params.cbf_gain * h_m / dt
+        return max(params.cbf_gain * h_m / dt, -params.cbf_backoff_max_mps)
     a_b = params.cbf_brake_share * a_mps2
     c = (hold_ticks - 0.5) * dt  # dt / 2 for one period
     return a_b * (math.sqrt(c**2 + 2.0 * h_m / a_b) - c)

@@ -239,12 +239,12 @@ def test_a_converging_pair_shares_the_braking_and_passes():
 
 def test_a_pair_at_rest_inside_each_others_margin_backs_out_and_passes():
     # the deadlock seen in random-6 seed 76: two UAVs stopped 0.57 m apart (inside D_uu plus the
-    # prediction allowance), each planner pulling it through the other. No command keeps both
-    # barriers (backing off at gain h / dt needs more than a_max dt from rest); a plain brake would
-    # hold them there for good. The least violating command backs them apart, then they pass.
+    # prediction allowance), each planner pulling it through the other. Backing off at gain h / dt
+    # would need more than a_max dt from rest; capped at cbf_backoff_max_mps, each backs off at
+    # what it can reach, and a plain brake would hold them there for good. They back apart, then pass.
     starts, targets = [(0.0, 0.0), (0.55, 0.14)], [(8.0, 1.5), (-7.45, -1.36)]
     path, flags = fly(starts, targets, "straight", True, ticks=200)
-    assert (flags[0] & FILTER_INFEASIBLE).all()  # the start is infeasible for both
+    assert (flags[0] & FILTER_INTERVENED).all()  # both are turned back at the start
     assert separation(path) >= math.dist(*starts) - 0.01  # never closer than they started
     for i in range(2):
         assert math.dist(path[-1, i], targets[i]) < P.eps_goal_m
