@@ -118,7 +118,7 @@ def _tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
-DynamicsOpt = Annotated[str, typer.Option(help="how the UAVs fly: quadrotor (rigid bodies under a flight controller) or kinematic (ideal points)")]
+DynamicsOpt = Annotated[str, typer.Option(help="how the UAVs fly: kinematic (ideal points) or quadrotor (rigid bodies under a flight controller)")]
 VehicleOpt = Annotated[str, typer.Option(help="vehicle preset (x500, cf2x) or a vehicle .toml: body, rotors, controller and the planner's v_max, a_max, r_uav")]
 WindOpt = Annotated[str, typer.Option(help="calm, light, moderate, severe, or a SPEC such as speed=6,dir=90,turbulence=moderate,gusts=on (quadrotor only)")]
 NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-grade state estimate, noisy depth) or a SPEC such as pos=0.05,bias=0.1")]
@@ -192,7 +192,7 @@ def up(
         help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
     safety: SafetyOpt = "cbf",
-    dynamics: DynamicsOpt = "quadrotor",
+    dynamics: DynamicsOpt = "kinematic",
     vehicle: VehicleOpt = "x500",
     wind: WindOpt = "calm",
     noise: NoiseOpt = "off",
@@ -305,7 +305,7 @@ def world(
         help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
-    dynamics: DynamicsOpt = "quadrotor",
+    dynamics: DynamicsOpt = "kinematic",
     vehicle: VehicleOpt = "x500",
     wind: WindOpt = "calm",
     noise: NoiseOpt = "off",
@@ -516,7 +516,7 @@ def bench_runtime(
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     safety: SafetyOpt = "cbf",
-    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "quadrotor",
+    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
     from agents.core import check_safety
@@ -541,7 +541,7 @@ def bench_scale(
     planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
-    dynamics: DynamicsOpt = "quadrotor",
+    dynamics: DynamicsOpt = "kinematic",
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
     from swarm.core.flight import DYNAMICS
@@ -628,7 +628,7 @@ def bench_mc(
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
     dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
     set_: SetOpt = None,
-    dynamics: Annotated[str, typer.Option(help="comma-separated: quadrotor, kinematic")] = "quadrotor",
+    dynamics: Annotated[str, typer.Option(help="comma-separated: kinematic, quadrotor")] = "kinematic",
     wind: Annotated[str, typer.Option(help="comma-separated winds: calm, light, moderate, severe (quadrotor only)")] = "calm",
     noise: Annotated[str, typer.Option(help="comma-separated: off, on")] = "off",
     vehicle: VehicleOpt = "x500",

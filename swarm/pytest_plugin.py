@@ -45,7 +45,7 @@ def swarm(request, tmp_path):
 def swarm_evaluator():
     def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str = "oapf",
                  safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
-                 until_done: bool = True, dynamics: str = "quadrotor", vehicle: str = "x500",
+                 until_done: bool = True, dynamics: str = "kinematic", vehicle: str = "x500",
                  wind: str = "calm", noise: str = "off"):
         from swarm.cli import split_sets
         from swarm.core import scenario as scenarios
@@ -57,7 +57,7 @@ def swarm_evaluator():
             n, scenario, planner = o["n"], o["scenario"], o["planner"]
             seed, set, until_done = o.get("seed", 0), o.get("set"), o.get("until_done", True)
             safety = o.get("safety", "cbf")
-            dynamics, vehicle = o.get("dynamics", "quadrotor"), o.get("vehicle", "x500")
+            dynamics, vehicle = o.get("dynamics", "kinematic"), o.get("vehicle", "x500")
             wind, noise = o.get("wind", "calm"), o.get("noise", "off")
         items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
         psets, wsets = split_sets(items)

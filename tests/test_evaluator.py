@@ -98,9 +98,11 @@ def test_in_process_runs_are_deterministic():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("planner,safety,n,sets,flight_args", [
-    ("oapf", "cbf", 3, (), ()),  # swarm up's default: the filter after the planner, quadrotors, calm
+    ("oapf", "cbf", 3, (), ()),  # swarm up's default: the filter after the planner, kinematic points
+    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--dynamics", "quadrotor")),  # quadrotors in calm air
     # the real flight in full: quadrotors in moderate wind (turbulence, gusts) with noisy sensing
-    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--wind", "moderate", "--noise", "on", "--seed", "3")),
+    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--dynamics", "quadrotor", "--wind", "moderate", "--noise", "on",
+                                                    "--seed", "3")),
     # T-APF's tick 1 depends on every tick-0 neighbour state (an unheard UAV's body is an
     # obstacle to it, and T-APF is repelled by every obstacle); one nominal flight time is enough.
     # The agents take v_max from the world, the evaluator's planner from the same --set
@@ -122,7 +124,7 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     psets, wsets = split_sets(list(sets))  # as swarm up routes them
     opts = dict(zip(flight_args[::2], flight_args[1::2]))
     sc = scenario.load("paper", n)
-    fl = flight(opts.get("--dynamics", "quadrotor"), "x500", opts.get("--wind", "calm"), opts.get("--noise", "off"),
+    fl = flight(opts.get("--dynamics", "kinematic"), "x500", opts.get("--wind", "calm"), opts.get("--noise", "off"),
                 int(opts.get("--seed", 0)), sc.altitude_m)
     assert summary["dynamics"] == fl.dynamics and summary["wind"] == fl.wind.label() and summary["noise"] == fl.noise.label()
     ours = simulate(sc, options(sc, planner=planner, safety=safety, fl=fl, planner_sets=psets, world_sets=wsets))

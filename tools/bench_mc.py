@@ -60,7 +60,7 @@ class Task:
     seed: int
     planner_sets: tuple[str, ...] = ()
     world_sets: tuple[str, ...] = ()
-    dynamics: str = "quadrotor"
+    dynamics: str = "kinematic"
     wind: str = "calm"
     noise: str = "off"
     vehicle: str = "x500"
@@ -101,7 +101,7 @@ def parse_ns(text: str) -> list[int]:
 
 def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
          planner_sets: tuple[str, ...] = (), world_sets: tuple[str, ...] = (),
-         dynamics: list[str] = ("quadrotor",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
+         dynamics: list[str] = ("kinematic",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
          vehicle: str = "x500") -> list[Task]:
     """The cross product, in this order (dynamics, wind, noise, planner, safety, n, scenario, seed);
     a scenario without a seeded layout gets the first seed only. Every name is checked first."""
@@ -351,7 +351,7 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
         workers: int | None = None, json_path: Path | None = None, plots_dir: Path | None = None,
         dask_address: str | None = None, planner_sets: tuple[str, ...] = (),
         world_sets: tuple[str, ...] = (), console: Console | None = None,
-        dynamics: list[str] = ("quadrotor",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
+        dynamics: list[str] = ("kinematic",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
         vehicle: str = "x500") -> dict:
     console = console or Console(width=None if sys.stdout.isatty() else 200)  # a log keeps whole columns
     workers = workers or os.cpu_count() or 1

@@ -84,7 +84,7 @@ def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
     end); returns its run record."""
     sc = scenarios.load(SCENARIO, n)
     limit = max_ticks_for(sc, WorldParams())
-    args = [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done",
+    args = [sys.executable, "-m", "swarm", "up", "--n", str(n), "--until-done", "--dynamics", "kinematic",
             "--planner", method, "--safety", safety, "--scenario", SCENARIO, "--run-dir", str(run_dir),
             "--listen", _free_endpoint(), "--timeout", str(timeout_s),
             "--set", f"m_safe_m={PlannerParams().m_safe_m}"]  # the paper's margin, also under the filter

@@ -164,7 +164,7 @@ def fan_in(run_dir: Path) -> list[float]:
 
 
 def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: Path, console: Console,
-            dynamics: str = "quadrotor") -> dict:
+            dynamics: str = "kinematic") -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"scale-{n}-{os.getpid()}"
@@ -215,7 +215,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
 
 
 def run(json_path: Path | None, ns: list[int], scenario: str = "open", planner: str = "oapf",
-        render_workers: str = "auto", plots_dir: Path | None = None, dynamics: str = "quadrotor") -> dict:
+        render_workers: str = "auto", plots_dir: Path | None = None, dynamics: str = "kinematic") -> dict:
     console = Console()
     records = []
     with tempfile.TemporaryDirectory(prefix="swarm-scale-") as tmp:

@@ -28,8 +28,10 @@ The flight controller, in the structure of PX4's multicopter controllers:
    direction z_d of m (a_sp + g e_z), w_d,xy = K_att theta (b_z x z_d / |b_z x z_d|) in the body
    frame (theta the angle between them), and apart from it the heading, w_d,z = K_yaw (psi_ref - psi);
 4. rates (every substep): tau = J K_rate (w_d - w_b) + w_b x J w_b; the mixer turns the collective
-   thrust and the torques into the four rotor thrusts, clipped to what the rotors give; the yaw
-   torque (weak: rotor drag only) gets what the thrust, roll and pitch leave, as in PX4's mixer.
+   thrust and the torques into the four rotor thrusts in the priorities of PX4's mixer: the roll
+   and pitch torque first (scaled down only where the rotors' range cannot hold it), the
+   collective thrust within what it leaves, then as much of the yaw torque (weak: rotor drag
+   only) as still fits.
 """
 
 from __future__ import annotations
@@ -173,6 +175,7 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
     i_lim = INT_MAX_MPS2 / ki if ki > 0 else 0.0
     h_outer = h * OUTER_EVERY
     f = np.empty(4)
+    rp = np.empty(4)
     for i in range(pos.shape[0]):
         ax_ref = (v1[i, 0] - v_ref[i, 0]) / dt
         ay_ref = (v1[i, 1] - v_ref[i, 1]) / dt
@@ -229,10 +232,22 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
             tx = jx * krate * (wdx - wx) + gx
             ty = jy * krate * (wdy - wy) + gy
             tz = jz * krate * (wdz - wz) + gz
-            # the mixer keeps thrust, roll and pitch, and adds as much of the yaw torque as fits
+            # the mixer keeps the roll and pitch torque (scaled down only where the rotors' range
+            # cannot hold it at all), fits the collective thrust into what is left, then adds as
+            # much of the yaw torque as still fits: the priorities of PX4's mixer
+            rp_lo, rp_hi = 0.0, 0.0
+            for r in range(4):
+                rp[r] = unmix[r, 1] * tx + unmix[r, 2] * ty
+                rp_lo, rp_hi = min(rp_lo, rp[r]), max(rp_hi, rp[r])
+            if rp_hi - rp_lo > f_max:
+                shrink = f_max / (rp_hi - rp_lo)
+                for r in range(4):
+                    rp[r] *= shrink
+                rp_lo, rp_hi = rp_lo * shrink, rp_hi * shrink
+            for r in range(4):
+                f[r] = min(max(unmix[r, 0] * thrust, -rp_lo), f_max - rp_hi) + rp[r]
             yaw_share = 1.0
             for r in range(4):
-                f[r] = unmix[r, 0] * thrust + unmix[r, 1] * tx + unmix[r, 2] * ty
                 fy = unmix[r, 3] * tz
                 if fy > 0.0:
                     yaw_share = min(yaw_share, max(0.0, (f_max - f[r]) / fy))

@@ -25,7 +25,7 @@ from swarm.core.wind import GUSTS, WindSpec, dryden_params, dryden_psd, parse_wi
 
 DYNAMICS = ("kinematic", "quadrotor")
 MIN_AIRSPEED_MPS = 1.0  # the turbulence's time scale uses V = max(wind speed, this) (world/wind.py)
-DEFAULT_DYNAMICS = "quadrotor"
+DEFAULT_DYNAMICS = "kinematic"  # quadrotor once the targets of docs/safety.md hold (they do not yet)
 
 
 @dataclass(frozen=True)
