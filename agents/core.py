@@ -208,7 +208,10 @@ class AgentCore:
         if self.safety == "off":
             return StepResult(cmd, out)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
-        res = cbf_filter(own.pos_xy, own.vel_xy, v_nom, predicted, memory, self.p, hold)
+        # a quadrotor's flight controller shapes the command from its last set-point, which the
+        # flown velocity trails (the lag is in the barriers, agents/safety.py): plan from it
+        v_set = own.vel_xy if state.vel_ref_xy is None or lead is not None else np.array(state.vel_ref_xy)
+        res = cbf_filter(own.pos_xy, v_set, v_nom, predicted, memory, self.p, hold)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)

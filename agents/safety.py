@@ -81,7 +81,7 @@ def approach_limit(h_m: float, a_mps2: float, params: PlannerParams, hold_ticks:
     if h_m < 0.0:
         return max(params.cbf_gain * h_m / dt, -params.cbf_backoff_max_mps)
     a_b = params.cbf_brake_share * a_mps2
-    c = (hold_ticks - 0.5) * dt  # dt / 2 for one period
+    c = (hold_ticks - 0.5) * dt + params.lag_s  # dt / 2 for one period of a kinematic point
     return a_b * (math.sqrt(c**2 + 2.0 * h_m / a_b) - c)
 
 

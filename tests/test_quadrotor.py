@@ -36,7 +36,8 @@ def test_a_velocity_step_meets_the_documented_rise_time_and_overshoot(name):
     r = step_response(af)
     assert r["rise_s"] <= STEP_BOUNDS[name]["rise_s"]
     assert r["overshoot"] <= STEP_BOUNDS[name]["overshoot"]
-    assert r["track_err_max_m"] <= af.track_calm_m  # the vehicle file's calm-air tracking bound holds
+    # the lag and the calm-air residual of the vehicle file bound the trail behind the kinematic model
+    assert r["track_err_max_m"] <= af.v_max_mps * af.lag_s + af.track_calm_m
     assert abs(r["v_mps"][-1] - af.v_max_mps) < 0.02 * af.v_max_mps  # and it settles on the command
     assert r["tilt_max_deg"] <= af.tilt_max_deg + 1.0
 
@@ -45,7 +46,7 @@ def test_a_velocity_step_meets_the_documented_rise_time_and_overshoot(name):
 def test_a_stop_from_v_max_overruns_the_kinematic_prediction_by_no_more_than_the_vehicle_says(name):
     af = load_vehicle(name)
     extra = brake_extra_m(af)
-    assert 0.0 < extra <= af.track_calm_m  # a real vehicle lags; the filter's margin covers it
+    assert 0.0 < extra <= af.v_max_mps * af.lag_s + af.track_calm_m  # a real vehicle lags; the filter plans for it
 
 
 @pytest.mark.parametrize("name", PRESETS)

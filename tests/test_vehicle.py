@@ -25,7 +25,7 @@ def test_the_world_and_the_planner_share_exactly_the_vehicle_fields():
     world = {f.name for f in dataclasses.fields(WorldParams)}
     planner = {f.name for f in dataclasses.fields(PlannerParams)}
     assert world & planner == set(VEHICLE_FIELDS) == {"dt_s", "v_max_mps", "a_max_mps2", "r_uav_m", "eps_goal_m",
-                                                      "margin_track_m", "margin_est_obs_m", "margin_est_pair_m"}
+                                                      "margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "lag_s"}
     assert issubclass(WorldParams, VehicleParams) and issubclass(PlannerParams, VehicleParams)
     for name in VEHICLE_FIELDS:  # one default, not two that happen to agree
         assert getattr(WorldParams(), name) == getattr(PlannerParams(), name) == getattr(VehicleParams(), name)
@@ -41,7 +41,7 @@ def test_what_the_world_serves_decodes_back_and_anything_else_is_named():
     wp = apply_overrides(WorldParams(), ["v_max_mps=1.5", "cam_width_px=64"])
     payload = vehicle.encode(wp)
     assert json.loads(payload) == {"dt_s": 0.1, "v_max_mps": 1.5, "a_max_mps2": 4.0, "r_uav_m": 0.3, "eps_goal_m": 0.5,
-                                   "margin_track_m": 0.0, "margin_est_obs_m": 0.0, "margin_est_pair_m": 0.0}
+                                   "margin_track_m": 0.0, "margin_est_obs_m": 0.0, "margin_est_pair_m": 0.0, "lag_s": 0.0}
     assert vehicle.decode(payload, "k") == vehicle.vehicle_of(wp) == VehicleParams(v_max_mps=1.5)
     for bad in (b"not json", b"[1, 2]", json.dumps({"dt_s": 0.1}).encode(),
                 json.dumps({**json.loads(payload), "v_max_mps": -1.0}).encode(),

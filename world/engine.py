@@ -91,11 +91,13 @@ class WorldEngine:
         fl = self.flight
         return dataclasses.replace(frame, depth_mm=noisy_depth(frame.depth_mm, fl.noise, fl.seed, tick, uav))
 
-    def attitude_and_wind(self, tick: int) -> dict[int, tuple[float, tuple[float, float]]]:
-        """Each UAV's (tilt [rad], horizontal wind [m/s]) now, at tick `tick` (0 and calm for points)."""
+    def attitude_and_wind(self, tick: int) -> dict[int, tuple[float, tuple[float, float], tuple[float, float] | None]]:
+        """Each UAV's (tilt [rad], horizontal wind [m/s], velocity set-point [m/s]) now, at tick
+        `tick` (0, calm and None for points)."""
         tilt, wind = self.sim.tilt_rad(), self.wind_at(tick)
         return {i: (0.0 if tilt is None else float(tilt[i]),
-                    (0.0, 0.0) if wind is None else (float(wind[i, 0]), float(wind[i, 1]))) for i in self.ids}
+                    (0.0, 0.0) if wind is None else (float(wind[i, 0]), float(wind[i, 1])),
+                    self.sim.vel_ref_xy(i)) for i in self.ids}
 
     def wind_at(self, tick: int) -> np.ndarray | None:
         """Each UAV's wind (n, 3) [m/s] at tick `tick`; None for kinematic points."""

@@ -246,6 +246,13 @@ class WorldSim:
     def kin(self, uav_id: int) -> Kin:
         return self._kin[self._check_id(uav_id)]
 
+    def vel_ref_xy(self, uav_id: int) -> tuple[float, float] | None:
+        """A quadrotor's velocity set-point [m/s]; None for a kinematic point."""
+        if self._quad is None:
+            return None
+        v = self._quad.v_ref[self._check_id(uav_id)]
+        return (float(v[0]), float(v[1]))
+
     def tilt_rad(self) -> np.ndarray | None:
         """Each UAV's tilt from the vertical [rad]; None for kinematic points."""
         return None if self._quad is None else self._quad.tilt_rad()

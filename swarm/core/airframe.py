@@ -51,7 +51,8 @@ class Airframe:
     rate_gain_per_s: float
     yaw_gain_per_s: float
     z_gain_per_s: float
-    track_calm_m: float  # largest position error against the reference in calm air [m]
+    track_calm_m: float  # position error in calm air beyond what the lag explains [m]
+    lag_s: float  # how long the flown velocity trails the commanded one [s]
     sources: tuple[tuple[str, str], ...] = ()  # (parameter, where its value comes from)
 
     @property
@@ -81,7 +82,8 @@ _TABLES = {
     "rotor": ("thrust_coeff_n_per_radps2", "torque_per_thrust_m", "max_speed_radps", "tau_up_s",
               "tau_down_s", "drag_coeff_n_per_radps_mps"),
     "controller": ("tilt_max_deg", "pos_gain_per_s", "vel_gain_per_s", "vel_int_gain_per_s2",
-                   "att_gain_per_s", "rate_gain_per_s", "yaw_gain_per_s", "z_gain_per_s", "track_calm_m"),
+                   "att_gain_per_s", "rate_gain_per_s", "yaw_gain_per_s", "z_gain_per_s", "track_calm_m",
+                   "lag_s"),
 }
 
 
@@ -147,7 +149,7 @@ def _number(value: object, name: str, where: str, vector: bool) -> object:
         return tuple(_number(v, name, where, False) for v in value)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f"{where}: {name} = {value!r} is not a finite number")
-    if name != "track_calm_m" and not value > 0:
+    if name not in ("track_calm_m", "lag_s") and not value > 0:
         raise ConfigError(f"{where}: {name} = {value!r} must be > 0")
     if value < 0:
         raise ConfigError(f"{where}: {name} = {value!r} must be >= 0")

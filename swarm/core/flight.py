@@ -153,7 +153,7 @@ def vehicle_params(fl: Flight, base: VehicleParams, altitude_m: float) -> dict[s
     obs, pair = estimate_margins_m(fl.noise)
     return {"v_max_mps": fl.vehicle.v_max_mps, "a_max_mps2": fl.vehicle.a_max_mps2,
             "r_uav_m": fl.vehicle.r_uav_m, "margin_track_m": tracking_margin_m(fl, altitude_m),
-            "margin_est_obs_m": obs, "margin_est_pair_m": pair}
+            "margin_est_obs_m": obs, "margin_est_pair_m": pair, "lag_s": fl.vehicle.lag_s if fl.quadrotor else 0.0}
 
 
 def apply(fl: Flight, params, altitude_m: float, sets: tuple[str, ...] = ()):

@@ -88,6 +88,10 @@ class UavState:
     # the world's wind at the UAV, for observers (no agent plans with it) [rad], [m/s]
     tilt_rad: float = field(default=0.0, metadata=_num(0.0, 4.0))
     wind_world: tuple[float, float] = field(default=(0.0, 0.0), metadata=_vel())
+    # a quadrotor's velocity set-point: the agent's command as its flight controller shapes it
+    # (the kinematic model, from the last set-point), which the flown velocity trails [m/s];
+    # None for a kinematic point, whose set-point is the velocity it flies
+    vel_ref_xy: tuple[float, float] | None = field(default=None, metadata=_vel())
 
 
 @dataclass(frozen=True, slots=True)

@@ -31,17 +31,19 @@ class VehicleParams:
     margin_track_m: float = 0.0  # one UAV's tracking error bound [m]
     margin_est_obs_m: float = 0.0  # estimate error against a remembered obstacle [m]
     margin_est_pair_m: float = 0.0  # estimate error between two UAVs [m]
+    lag_s: float = 0.0  # how long the flown velocity trails the commanded one (a quadrotor's) [s]
 
     def __post_init__(self) -> None:
         for name in VEHICLE_FIELDS:
             value = getattr(self, name)
-            if name.startswith("margin_") and not value >= 0:
+            if name in _MAY_BE_ZERO and not value >= 0:
                 raise ConfigError(f"vehicle parameter {name}={value!r} must be >= 0")
-            if not name.startswith("margin_") and not value > 0:
+            if name not in _MAY_BE_ZERO and not value > 0:
                 raise ConfigError(f"vehicle parameter {name}={value!r} must be > 0")
 
 
 VEHICLE_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VehicleParams))
+_MAY_BE_ZERO = frozenset(("margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "lag_s"))
 
 
 def vehicle_of(params: VehicleParams) -> VehicleParams:
