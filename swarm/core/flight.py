@@ -141,7 +141,7 @@ def l1_gain_s(kv: float, ki: float, horizon_s: float = 60.0, h_s: float = 2e-3) 
         term = term @ a / k
         phi = phi + term
     x = np.array([0.0, 1.0])  # the state just after a unit impulse; the output is x[1]
-    total = abs(x[1])
+    total = 0.5 * abs(x[1])  # the trapezoid rule
     for _ in range(int(horizon_s / h_s)):
         x = phi @ x
         total += abs(x[1])
