@@ -28,15 +28,15 @@ _HELP = f"write off, on or key=value,... with keys {', '.join(_KEYS)}"
 def _check(what: str, value: float) -> None:
     """One-line ConfigError unless `value` suits the field or key `what`."""
     if not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"noise {what}={value!r} must be a finite number; {_HELP}")
+        raise ConfigError(f"--noise {what}={value!r} must be a finite number; {_HELP}")
     if what in ("bias_time", "bias_time_s"):
         if not value > 0:
-            raise ConfigError(f"noise {what}={value!r} must be > 0 [s]; {_HELP}")
+            raise ConfigError(f"--noise {what}={value!r} must be > 0 [s]; {_HELP}")
     elif what in ("dropout", "depth_dropout"):
         if not 0 <= value < 1:
-            raise ConfigError(f"noise {what}={value!r} must be in [0, 1); {_HELP}")
+            raise ConfigError(f"--noise {what}={value!r} must be in [0, 1); {_HELP}")
     elif not value >= 0:
-        raise ConfigError(f"noise {what}={value!r} must be >= 0; {_HELP}")
+        raise ConfigError(f"--noise {what}={value!r} must be >= 0; {_HELP}")
 
 
 @dataclass(frozen=True)
@@ -106,15 +106,15 @@ def parse_noise(text: str) -> NoiseSpec:
     for item in text.split(","):
         key, sep, raw = (s.strip() for s in item.partition("="))
         if not sep:
-            raise ConfigError(f"noise spec item {item.strip()!r} is not key=value; {_HELP}")
+            raise ConfigError(f"--noise item {item.strip()!r} is not key=value; {_HELP}")
         if key not in _KEYS:
-            raise ConfigError(f"noise spec key {key!r} is unknown; {_HELP}")
+            raise ConfigError(f"--noise key {key!r} is unknown; {_HELP}")
         if _KEYS[key] in values:
-            raise ConfigError(f"noise spec key {key!r} is given twice; {_HELP}")
+            raise ConfigError(f"--noise key {key!r} is given twice; {_HELP}")
         try:
             value = float(raw)
         except ValueError:
-            raise ConfigError(f"noise {key}={raw!r} is not a number; {_HELP}") from None
+            raise ConfigError(f"--noise {key}={raw!r} is not a number; {_HELP}") from None
         _check(key, value)
         values[_KEYS[key]] = value
     spec = dataclasses.replace(ON, name="custom", **values)
