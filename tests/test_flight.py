@@ -84,3 +84,26 @@ def test_the_same_flight_is_the_same_record_and_another_seed_another():
 
 def test_flight_options_default_like_the_cli():
     assert Flight().dynamics == "kinematic" and Flight().vehicle.name == "x500"
+
+
+def test_a_quadrotor_world_resumed_from_its_checkpoint_flies_on_as_the_uninterrupted_one(tmp_path):
+    from swarm.core.config import WorldParams
+    from swarm.core.flight import apply
+    from world.checkpoint import load_checkpoint, save_checkpoint
+    from world.engine import WorldEngine
+
+    sc = scenario.load("open", 3)
+    fl = flight("quadrotor", "x500", "moderate", "on", 4, sc.altitude_m)
+    wp = apply(fl, WorldParams(), sc.altitude_m)
+    cmds = {0: (1.5, 0.3), 1: (1.0, -0.8), 2: (2.0, 0.0)}
+    with WorldEngine(sc, wp, fl) as a:
+        for k in range(20):
+            a.step(k, cmds)
+        save_checkpoint(tmp_path, a.checkpoint(20, frozenset(), ()))  # JSON, as a killed world leaves it
+        with WorldEngine(sc, wp, fl) as b:
+            b.restore(load_checkpoint(tmp_path))
+            for k in range(20, 40):
+                a.step(k, cmds)
+                b.step(k, cmds)
+            assert [a.sim.kin(i) for i in a.ids] == [b.sim.kin(i) for i in b.ids]
+            assert a.estimate(40, a.snapshot()) == b.estimate(40, b.snapshot())
