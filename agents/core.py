@@ -197,9 +197,15 @@ class AgentCore:
         as far (`predict`), and the filter allows for the command being flown `hold_ticks`."""
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
+        # a quadrotor's flight controller shapes each command from its last set-point, which the
+        # flown velocity trails (the lag is in the barriers, agents/safety.py): the filter plans
+        # from it, and in realtime the commands still in flight are flown on from it
+        v_set = None if state.vel_ref_xy is None else np.array(state.vel_ref_xy)
         late, hold = 0, 1
         if lead is not None:
-            own, late, hold = ahead(own, lead.pending, self.p), len(lead.pending), lead.hold_ticks
+            start = own if v_set is None else dataclasses.replace(own, vel_xy=v_set)
+            own, late, hold = ahead(start, lead.pending, self.p), len(lead.pending), lead.hold_ticks
+            v_set = None if v_set is None else own.vel_xy
         predicted = tuple(predict(heard, self.p.dt_s, state.header.tick, late))
         memory = self.memory
         out = self._plan(own, predicted, memory, self.pstate, self.p)
@@ -208,10 +214,7 @@ class AgentCore:
         if self.safety == "off":
             return StepResult(cmd, out)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
-        # a quadrotor's flight controller shapes the command from its last set-point, which the
-        # flown velocity trails (the lag is in the barriers, agents/safety.py): plan from it
-        v_set = own.vel_xy if state.vel_ref_xy is None or lead is not None else np.array(state.vel_ref_xy)
-        res = cbf_filter(own.pos_xy, v_set, v_nom, predicted, memory, self.p, hold)
+        res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)
