@@ -56,6 +56,7 @@ class WorldEngine:
         self.sim = WorldSim(scenario, params, airframe=fl.vehicle if fl.quadrotor else None,
                             trim_wind_xy=fl.wind.mean_xy_mps())
         self._est: tuple[int, dict[int, Kin]] | None = None  # (tick, estimates) of the last `estimate`
+        self._wind_by_tick: dict[int, np.ndarray] = {}  # the wind of the ticks just asked for
         self.arrived: set[int] = set()
         self.collisions = {kind.value: 0 for kind in CollisionWith}
         self.min_sep_m = math.inf  # UAV-UAV centre distance [m]
@@ -100,8 +101,15 @@ class WorldEngine:
                     self.sim.vel_ref_xy(i)) for i in self.ids}
 
     def wind_at(self, tick: int) -> np.ndarray | None:
-        """Each UAV's wind (n, 3) [m/s] at tick `tick`; None for kinematic points."""
-        return None if self.wind is None else self.wind.at(tick * self.p.dt_s)
+        """Each UAV's wind (n, 3) [m/s] at tick `tick`; None for kinematic points. A tick's wind
+        is asked for by the state messages, the step (at its start and end) and the row: it is
+        drawn once (the field is a pure function of time, so this only saves the work)."""
+        if self.wind is None:
+            return None
+        if tick not in self._wind_by_tick:
+            self._wind_by_tick = {t: w for t, w in self._wind_by_tick.items() if t >= tick - 1}
+            self._wind_by_tick[tick] = self.wind.at(tick * self.p.dt_s)
+        return self._wind_by_tick[tick]
 
     def step(self, tick: int, cmds: dict[int, tuple[float, float]],
              lost: frozenset[int] | set[int] = frozenset()) -> list[EventRow]:

@@ -1,8 +1,9 @@
-"""Rigid-body quadrotors under a cascaded flight controller, integrated in numpy for every UAV at once.
+"""Rigid-body quadrotors under a cascaded flight controller, every UAV at once.
 
 Pure float math, no PyBullet and no randomness: the world server and the in-process evaluator that
-feed it the same commands and wind get bitwise identical flights (component-wise numpy only, no
-BLAS products whose rounding could depend on the array's size).
+feed it the same commands and wind get bitwise identical flights. The substeps run in one numba
+kernel (`_fly`, scalar IEEE arithmetic, no fast-math), compiled on first use and cached beside
+this module; the state lives in numpy arrays over UAVs.
 
 The vehicle (swarm/core/airframe.py), X configuration, body frame x forward, y left, z up:
 - rotor i spins at w_i [rad/s] with a first-order lag towards its command (tau_up_s, tau_down_s);
@@ -75,7 +76,7 @@ class Quadrotors:
         a = af.arm_m / math.sqrt(2.0)
         mix = np.array([np.ones(4), a * _RY, -a * _RX, af.torque_per_thrust_m * _S])
         h = self.h
-        self._k = np.array([  # the kernel's constants, in _K order
+        self._k = np.array([  # the kernel's constants, in the order `_fly` unpacks them
             params.dt_s, h, params.a_max_mps2, params.v_max_mps, self.z_ref, af.mass_kg, *af.inertia_kgm2,
             af.thrust_coeff_n_per_radps2, af.torque_per_thrust_m,
             af.thrust_coeff_n_per_radps2 * af.max_speed_radps ** 2,

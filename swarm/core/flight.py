@@ -20,7 +20,6 @@ from swarm.core.airframe import DEFAULT_VEHICLE, Airframe, load_vehicle
 from swarm.core.config import apply_overrides
 from swarm.core.errors import ConfigError
 from swarm.core.noise import NoiseSpec, estimate_margins_m, parse_noise
-from swarm.core.vehicle import VehicleParams
 from swarm.core.wind import GUSTS, WindSpec, dryden_params, dryden_psd, parse_wind
 
 DYNAMICS = ("kinematic", "quadrotor")
@@ -148,7 +147,7 @@ def l1_gain_s(kv: float, ki: float, horizon_s: float = 60.0, h_s: float = 2e-3) 
     return total * h_s
 
 
-def vehicle_params(fl: Flight, base: VehicleParams, altitude_m: float) -> dict[str, float]:
+def vehicle_params(fl: Flight, altitude_m: float) -> dict[str, float]:
     """The vehicle fields of world and planner parameters under `fl` (dataclasses.replace them)."""
     obs, pair = estimate_margins_m(fl.noise)
     return {"v_max_mps": fl.vehicle.v_max_mps, "a_max_mps2": fl.vehicle.a_max_mps2,
@@ -159,6 +158,6 @@ def vehicle_params(fl: Flight, base: VehicleParams, altitude_m: float) -> dict[s
 def apply(fl: Flight, params, altitude_m: float, sets: tuple[str, ...] = ()):
     """`params` (world or planner) with the vehicle fields of `fl`, then the `--set` assignments
     (`swarm.core.config.apply_overrides`), checked against what the vehicle can reach."""
-    out = apply_overrides(dataclasses.replace(params, **vehicle_params(fl, params, altitude_m)), sets)
+    out = apply_overrides(dataclasses.replace(params, **vehicle_params(fl, altitude_m)), sets)
     check_reach(fl, out.a_max_mps2, altitude_m)
     return out
