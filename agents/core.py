@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.neighbours import heard_radius_m
-from agents.params import PlannerParams
 from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, PlannerState, PlanOutput
 from agents.safety import SAFETY_MODES, cbf_filter, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
+from swarm.core.config import PlannerParams
 from swarm.core.errors import ConfigError
 from swarm.core.messages import (
     FILTER_INFEASIBLE,

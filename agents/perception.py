@@ -29,8 +29,8 @@ from agents.geometry import (
     polygon_overlap_m,
     thinnest_direction,
 )
-from agents.params import PlannerParams
 from agents.types import MemObstacle
+from swarm.core.config import PlannerParams
 from swarm.core.messages import SEG_OBSTACLE_BASE, Camera
 
 _COLLINEAR_REL = 1e-12  # circle fit degenerate below this det / trace^2 of the point scatter

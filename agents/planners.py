@@ -21,8 +21,8 @@ import pyrvo
 
 from agents.geometry import polygon_distance
 from agents.neighbours import select_neighbours
-from agents.params import PlannerParams
 from agents.types import MemObstacle, Neighbour, Own
+from swarm.core.config import PlannerParams
 
 
 @dataclass(frozen=True)

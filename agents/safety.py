@@ -29,8 +29,8 @@ import numpy as np
 import quadprog
 
 from agents.geometry import polygon_distance
-from agents.params import PlannerParams
 from agents.types import MemObstacle, Neighbour
+from swarm.core.config import PlannerParams
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED
 
 SAFETY_MODES = ("off", "cbf")

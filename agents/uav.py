@@ -40,10 +40,10 @@ from pathlib import Path
 from agents import checkpoint
 from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
-from agents.params import PlannerParams
 from swarm.core import keys, vehicle
 from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.core.clock import Clock, Stopwatch, WallClock
+from swarm.core.config import PlannerParams
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.lifecycle import run_until_stopped
 from swarm.core.messages import (

@@ -1,5 +1,5 @@
 """`python -m swarm COMMAND ARGS` is `swarm COMMAND ARGS`: how the supervisor starts each child
-(world, agent, router, observe), so every process's options are defined once, in swarm/cli.py.
+(world, agent, router, observe), so every process's options are defined once, in swarm/cli/.
 
 SIGINT is the supervisor's clean stop. A shell starts background jobs (`swarm up ... &` in a
 script) with SIGINT ignored, every descendant inherits that, and Python then installs no

@@ -47,7 +47,7 @@ def swarm_evaluator():
                  safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
                  until_done: bool = True, dynamics: str = "kinematic", vehicle: str = "x500",
                  wind: str = "calm", noise: str = "off"):
-        from swarm.cli import split_sets
+        from swarm.core.config import split_sets
         from swarm.core import scenario as scenarios
         from swarm.core.flight import flight
         from swarm.runtime import evaluator

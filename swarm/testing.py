@@ -69,7 +69,7 @@ def free_endpoint() -> str:
 
 def up_options() -> frozenset[str]:
     """The keyword names `Swarm` takes: the parameters of `swarm up`."""
-    from swarm.cli import up
+    from swarm.cli.run import up
 
     return frozenset(inspect.signature(up).parameters) | {"set", "run_id"}
 

@@ -9,8 +9,8 @@ import pytest
 
 from agents import checkpoint
 from agents.core import AgentCore
-from agents.params import PlannerParams
 from agents.planners import MemObstacle
+from swarm.core.config import PlannerParams
 from swarm.core.messages import Command, Header, NeighbourState, UavState
 
 

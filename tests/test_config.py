@@ -2,8 +2,13 @@
 
 import pytest
 
-from agents.params import M_SAFE_FILTERED_M, PlannerParams, planner_params
-from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.config import (
+    M_SAFE_FILTERED_M,
+    PlannerParams,
+    WorldParams,
+    apply_overrides,
+    planner_params,
+)
 from swarm.core.errors import ConfigError
 
 
@@ -50,10 +55,10 @@ def test_world_params_reject_non_positive_values():
 def test_render_workers_auto_is_one_per_usable_core_and_bad_values_name_the_fix():
     import os
 
-    from swarm.cli import _workers
+    from swarm.cli.options import render_workers_of
 
-    assert _workers("auto") == max(1, min(8, len(os.sched_getaffinity(0))))
-    assert _workers("0") == 0 and _workers("3") == 3
+    assert render_workers_of("auto") == max(1, min(8, len(os.sched_getaffinity(0))))
+    assert render_workers_of("0") == 0 and render_workers_of("3") == 3
     for bad in ("9", "-1", "many"):
         with pytest.raises(ConfigError, match="choose auto"):
-            _workers(bad)
+            render_workers_of(bad)

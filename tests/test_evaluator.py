@@ -8,10 +8,9 @@ import math
 import pytest
 
 from agents import core
-from agents.params import planner_params
-from swarm.cli import split_sets
+from swarm.core.config import split_sets
 from swarm.core import scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import WorldParams, planner_params
 from swarm.core.flight import flight
 from swarm.core.record import read_ticks
 from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, options, simulate

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from agents.params import planner_params
 from swarm.core import scenario
+from swarm.core.config import planner_params
 from swarm.core.errors import ConfigError
 from swarm.core.flight import Flight, apply, flight, l1_gain_s, tracking_margin_m
 from swarm.core.noise import estimate_margins_m

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 
 from agents.geometry import box_polygon, polygon_distance
-from agents.params import PlannerParams
 from agents.perception import perceive
 from swarm.core import scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import ConfigError
 from swarm.core.messages import Header
 from swarm.core.noise import MEMORY_AGE_S, OFF, ON, NoiseSpec, estimate_margins_m, parse_noise

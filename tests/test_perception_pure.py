@@ -19,7 +19,6 @@ from agents.geometry import (
     polygon_overlap_m,
     thinnest_direction,
 )
-from agents.params import PlannerParams
 from agents.perception import (
     GRADE_BOX,
     GRADE_FIT,
@@ -35,6 +34,7 @@ from agents.perception import (
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Own
 from swarm.core import scenario
+from swarm.core.config import PlannerParams
 from swarm.core.messages import SEG_OBSTACLE_BASE, Camera, Header
 
 P = PlannerParams()

@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 from agents.geometry import box_polygon, polygon_distance
-from agents.params import PlannerParams
 from agents.perception import Observation, merge_memory, perceive
 from swarm.core import codec, scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.messages import SEG_OBSTACLE_BASE, Camera, Header
 from world.frames import camera_msg
 from world.kinematics import Kin

@@ -11,11 +11,10 @@ import pytest
 
 from agents import planners as pl
 from agents.geometry import box_polygon, convex_hull, enclosing_circle, polygon_distance
-from agents.params import PlannerParams
 from agents.planners import PlannerState
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core import scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import ConfigError
 from world.kinematics import Kin, step_kinematics
 

@@ -11,10 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents import safety
-from agents.params import PlannerParams
 from agents.planners import PLANNERS, PlannerState
 from agents.types import MemObstacle, Neighbour, Own
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import ConfigError
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED
 from world.kinematics import Kin, step_kinematics

@@ -13,10 +13,9 @@ from hypothesis import strategies as st
 from agents import safety
 from agents.core import AgentCore, jam_bias
 from agents.geometry import box_polygon, polygon_distance
-from agents.params import PlannerParams
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core import scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE
 from swarm.runtime.evaluator import EvalOptions, evaluate
 from world.kinematics import Kin, step_kinematics

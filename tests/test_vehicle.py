@@ -10,10 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from agents.params import PlannerParams
-from swarm.cli import split_sets
+from swarm.core.config import split_sets
 from swarm.core import scenario, vehicle
-from swarm.core.config import WorldParams, apply_overrides
+from swarm.core.config import PlannerParams, WorldParams, apply_overrides
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.record import read_ticks
 from swarm.core.vehicle import VEHICLE_FIELDS, VehicleParams

@@ -21,10 +21,9 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.core import AgentCore
-from agents.params import planner_params
 from agents.planners import PLANNERS
 from swarm.core import codec, scenario
-from swarm.core.config import WorldParams
+from swarm.core.config import WorldParams, planner_params
 from swarm.core.errors import ConfigError
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
 from swarm.core.record import write_json

@@ -27,10 +27,9 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from agents.params import PlannerParams
 from swarm.analysis import metrics
 from swarm.core import scenario as scenarios
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import SwarmError
 from swarm.core.record import TickRow, read_ticks, write_json
 from swarm.runtime.evaluator import EvalOptions, max_ticks_for, simulate

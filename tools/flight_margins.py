@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from agents.params import planner_params
+from swarm.core.config import planner_params
 from swarm.core.flight import apply, flight
 
 ALTITUDE_M = 3.0  # the built-in scenarios fly at 3 m (the Dryden model clamps below 10 ft = 3.05 m)

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.params import PlannerParams
+from swarm.core.config import PlannerParams
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED, EventKind
 from swarm.core.record import CollisionWith, TickRow
 from swarm.core.scenario import Obstacle, Scenario

@@ -97,7 +97,7 @@ def velocity_gain_s(af: Airframe, omega_rps: np.ndarray) -> np.ndarray:
 
 def horizon_s(fl: Flight) -> float:
     """How far ahead the filter's braking plan reaches: a stop from v_max at the filter's default
-    braking share of a_max (0.8, agents/params.py cbf_brake_share), plus the period [s]."""
+    braking share of a_max (0.8, swarm/core/config.py cbf_brake_share), plus the period [s]."""
     return fl.vehicle.v_max_mps / (0.8 * fl.vehicle.a_max_mps2) + 0.1
 
 

@@ -1,6 +1,6 @@
 """The vehicle's parameters, defined once for the world and the agents.
 
-`WorldParams` (swarm/core/config.py) and `PlannerParams` (agents/params.py) both derive from
+`WorldParams` and `PlannerParams` (swarm/core/config.py) both derive from
 `VehicleParams`, so `P.v_max_mps` reads the same wherever it is read. In a distributed run the
 world owns them: it flies the UAVs with them and serves them on `keys.vehicle_key(run)`; every
 agent plans with what the world serves (`swarm up --set v_max_mps=1.5` is one setting), and an

@@ -30,10 +30,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
-from agents.params import PlannerParams, planner_params
 from swarm.analysis import metrics
 from swarm.core import flight, vehicle
-from swarm.core.config import WorldParams
+from swarm.core.config import PlannerParams, WorldParams, planner_params
 from swarm.core.errors import ConfigError
 from swarm.core.flight import Flight
 from swarm.core.messages import Header, NeighbourState
@@ -49,7 +48,7 @@ ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 class EvalOptions:
     planner: str = "oapf"
     safety: str = "off"  # agents.safety SAFETY_MODES: the filter after the planner
-    planner_params: PlannerParams | None = None  # None: agents.params.planner_params(safety), as swarm up
+    planner_params: PlannerParams | None = None  # None: swarm.core.config.planner_params(safety), as swarm up
     world_params: WorldParams = field(default_factory=WorldParams)
     flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (kinematic: as before)
     until_done: bool = True

@@ -18,12 +18,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from agents.params import planner_params
 from swarm.analysis import summary
 from swarm.core import keys, security
 from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.core.clock import Clock, WallClock
-from swarm.core.config import WorldParams
+from swarm.core.config import WorldParams, planner_params
 from swarm.core.errors import RecordError
 from swarm.core.flight import Flight
 from swarm.core.messages import Status, Tick

@@ -1,0 +1,68 @@
+"""The `swarm` app: its error handling and the helpers every command module shares. User errors
+become one line on stderr and exit code 1."""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+
+import typer
+from rich.console import Console
+
+from swarm.core.errors import ExitCode, SwarmError
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
+                  help="A Zenoh-distributed, multi-process UAV swarm runtime.")
+err = Console(stderr=True)
+
+
+def help_without_command(ctx: typer.Context) -> None:
+    """`swarm` or `swarm bench` alone: the help, exit 0."""
+    if ctx.invoked_subcommand is None:
+        typer.echo(ctx.get_help())
+        raise typer.Exit(0)
+
+
+app.callback(invoke_without_command=True)(help_without_command)
+
+
+def user_errors(fn):
+    """Turn the project's errors into one line naming the problem and the fix."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except SwarmError as exc:
+            err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
+
+    return wrapper
+
+
+def setup_logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def watch_parent(enabled: bool) -> None:
+    if enabled:
+        from swarm.core.lifecycle import exit_when_orphaned
+
+        exit_when_orphaned()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The console script: a usage error (unknown flag, bad value) is one line and exit 1, like
+    every other user error (click's own exit 2 would read as "ran without success")."""
+    try:
+        code = app(args=argv, prog_name="swarm", standalone_mode=False)
+    except typer.Abort:  # end of input at a prompt
+        sys.exit(ExitCode.INTERRUPTED)
+    except typer.TyperException as exc:  # typer's click errors: usage, bad parameter
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+        err.print(f"[bold red]error:[/] {exc.format_message()}{hint}", highlight=False, soft_wrap=True)
+        sys.exit(ExitCode.USER_ERROR)
+    sys.exit(code if isinstance(code, int) else 0)

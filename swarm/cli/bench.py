@@ -1,0 +1,171 @@
+"""`swarm bench ...`: benchmarks that print figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm.cli.app import app, help_without_command, user_errors
+from swarm.cli.options import DynamicsOpt, SafetyOpt, SetOpt, VehicleOpt, render_workers_of
+from swarm.core.config import split_sets
+from swarm.core.errors import ConfigError
+
+bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
+bench_app.callback(invoke_without_command=True)(help_without_command)
+app.add_typer(bench_app, name="bench")
+
+JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to this JSON file")]
+
+
+@bench_app.command("runtime")
+@user_errors
+def bench_runtime(
+    json_: JsonOpt = None,
+    n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
+    planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
+    safety: SafetyOpt = "cbf",
+    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
+) -> None:
+    """Tick split, round trip and real-time factor of a real run."""
+    from agents.core import check_safety
+    from swarm.core.flight import DYNAMICS
+    from tools.bench_mc import parse_list
+    from tools.bench_runtime import run
+
+    kinds = tuple(parse_list(dynamics, "--dynamics"))
+    for d in kinds:
+        if d not in DYNAMICS:
+            raise ConfigError(f"--dynamics {d!r}; choose from {', '.join(DYNAMICS)}")
+    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=render_workers_of(render_workers),
+        safety=check_safety(safety), dynamics=kinds)
+
+
+@bench_app.command("scale")
+@user_errors
+def bench_scale(
+    json_: JsonOpt = None,
+    n: Annotated[str, typer.Option(help="swarm sizes, comma-separated")] = "5,10,20,50",
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "open",
+    planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
+    plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
+    dynamics: DynamicsOpt = "kinematic",
+) -> None:
+    """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
+    from swarm.core.flight import DYNAMICS
+    from tools.bench_scale import parse_ns, run
+
+    render_workers_of(render_workers)
+    if dynamics not in DYNAMICS:
+        raise ConfigError(f"--dynamics {dynamics!r}; choose from {', '.join(DYNAMICS)}")
+    run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
+        plots_dir=plots, dynamics=dynamics)
+
+
+@bench_app.command("agent")
+@user_errors
+def bench_agent(
+    json_: JsonOpt = None,
+    planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
+    frames: Annotated[int, typer.Option(help="frames to time")] = 300,
+    safety: SafetyOpt = "cbf",
+    neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
+) -> None:
+    """Per-step cost of one agent: decode, perception, planning, safety filter."""
+    from agents.core import check_safety
+    from tools.bench_agent import run
+
+    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety), neighbours=neighbours)
+
+
+@bench_app.command("step")
+@user_errors
+def bench_step(
+    json_: JsonOpt = None,
+    vehicle: Annotated[list[str] | None, typer.Option(help="vehicle preset or file (repeatable; default every preset)")] = None,
+    periods: Annotated[int, typer.Option(min=10, help="control periods timed for the cost")] = 200,
+) -> None:
+    """Each vehicle's velocity step, hover, wind hold and the cost of its dynamics."""
+    from swarm.core.airframe import load_vehicle
+    from tools.bench_step import run
+
+    for v in vehicle or []:
+        load_vehicle(v)  # a bad name or file: one line, before anything runs
+    run(vehicles=vehicle, periods=periods, json_path=json_)
+
+
+@bench_app.command("faults")
+@user_errors
+def bench_faults(
+    json_: JsonOpt = None,
+    trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
+    safety: SafetyOpt = "cbf",
+) -> None:
+    """Detection and recovery time of each fault."""
+    from agents.core import check_safety
+    from tools.bench_faults import run
+
+    run(json_path=json_, trials=trials, safety=check_safety(safety))
+
+
+@bench_app.command("paper")
+@user_errors
+def bench_paper(
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the Fig. 8 / Fig. 9 PNG files")] = None,
+    distributed: Annotated[bool, typer.Option(help="run through the real multi-process system")] = False,
+    safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf; both with the paper's m_safe_m 1.5 m")] = "off",
+) -> None:
+    """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
+    from agents.core import check_safety
+    from tools.bench_paper import run
+
+    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=check_safety(safety))
+
+
+@bench_app.command("mc")
+@user_errors
+def bench_mc(
+    scenarios: Annotated[str, typer.Option(help="comma-separated: random-K and random-boxes-K (K = 4, 6, 10), crossing-G (G = 2, 3, 4), circle-N (N = 2 to 50; --n overrides N), paper, open, .toml paths")] = "random-4,random-6,random-10",
+    seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
+    n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
+    planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
+    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = "cbf",
+    workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+    dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
+    set_: SetOpt = None,
+    dynamics: Annotated[str, typer.Option(help="comma-separated: kinematic, quadrotor")] = "kinematic",
+    wind: Annotated[str, typer.Option(help="comma-separated winds: calm, light, moderate, severe (quadrotor only)")] = "calm",
+    noise: Annotated[str, typer.Option(help="comma-separated: off, on")] = "off",
+    vehicle: VehicleOpt = "x500",
+) -> None:
+    """Monte Carlo: dynamics x wind x noise x planners x safety x n x scenarios x seeds through the in-process evaluator."""
+    from tools.bench_mc import parse_list, parse_ns, parse_seeds, run
+
+    psets, wsets = split_sets(set_ or [])
+    run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+        scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
+        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
+        dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),
+        noises=parse_list(noise, "--noise"), vehicle=vehicle)
+
+
+@bench_app.command("mc-report")
+@user_errors
+def bench_mc_report(
+    files: Annotated[list[Path], typer.Argument(help="JSON files written by swarm bench mc --json")],
+    json_: JsonOpt = None,
+    plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
+    markdown: Annotated[Path | None, typer.Option(help="write the tables as Markdown to this file")] = None,
+) -> None:
+    """The tables, issue 9's targets and the plots of several bench mc runs merged (a grid run in parts)."""
+    from tools.bench_mc import report
+
+    report(list(files), json_path=json_, plots_dir=plots, markdown_path=markdown)
+

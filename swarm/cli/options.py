@@ -1,0 +1,77 @@
+"""Options and option parsers that several commands share."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.config import WorldParams
+from swarm.core.errors import ConfigError
+
+MAX_RENDER_WORKERS = 8
+
+
+def render_workers_of(value: str | int) -> int:
+    """`--render-workers`: auto (one per core this process may use, at most 8) or 0 to 8."""
+    if value == "auto":
+        return max(1, min(MAX_RENDER_WORKERS, len(os.sched_getaffinity(0))))
+    try:
+        count = int(value)
+    except ValueError:
+        count = -1
+    if not 0 <= count <= MAX_RENDER_WORKERS:
+        raise ConfigError(f"--render-workers {value}; choose auto (one per core), 0 (render in the "
+                          f"world's main thread) or up to {MAX_RENDER_WORKERS}")
+    return count
+
+
+
+def tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
+    """The router's TLS listener files; required with a tls/ endpoint, refused without one."""
+    from swarm.core.security import TlsFiles
+
+    wants = any(ep.startswith("tls/") for ep in listen)
+    if (cert is None) != (key is None):
+        raise ConfigError("give both --tls-cert and --tls-key, or neither")
+    if cert is None:
+        if wants:
+            raise ConfigError("a tls/ --listen endpoint needs --tls-cert FILE.pem and --tls-key FILE.pem")
+        return None
+    if not wants:
+        raise ConfigError("--tls-cert/--tls-key given but no --listen tls/HOST:PORT endpoint uses them")
+    for what, path in (("--tls-cert", cert), ("--tls-key", key)):
+        if not path.is_file():
+            raise ConfigError(f"{what} {str(path)!r} is not a readable file")
+    return TlsFiles(cert.resolve(), key.resolve())
+
+
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
+RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
+ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
+DynamicsOpt = Annotated[str, typer.Option(help="how the UAVs fly: kinematic (ideal points) or quadrotor (rigid bodies under a flight controller)")]
+VehicleOpt = Annotated[str, typer.Option(help="vehicle preset (x500, cf2x) or a vehicle .toml: body, rotors, controller and the planner's v_max, a_max, r_uav")]
+WindOpt = Annotated[str, typer.Option(help="calm, light, moderate, severe, or a SPEC such as speed=6,dir=90,turbulence=moderate,gusts=on (quadrotor only)")]
+NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-grade state estimate, noisy depth) or a SPEC such as pos=0.05,bias=0.1")]
+
+
+def flight_of(dynamics: str, vehicle: str, wind: str, noise: str, seed: int, sc) -> tuple:
+    """(Flight, the world's flight arguments) of the flight options; ConfigError for bad ones."""
+    from swarm.core.flight import flight
+
+    fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
+    return fl, ("--dynamics", dynamics, "--vehicle", vehicle, "--wind", wind, "--noise", noise)
+
+
+def flown_params(fl, sc, wsets: tuple[str, ...]) -> WorldParams:
+    """The world parameters of a flight: the vehicle's limits and margins, then --set."""
+    from swarm.core import flight
+
+    return flight.apply(fl, WorldParams(), sc.altitude_m, wsets)
+
+
+SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
+

@@ -1,0 +1,180 @@
+"""The processes of a swarm, each also started alone (`python -m swarm world ...`): world, router, agent, observe."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm.cli.app import app, setup_logging, user_errors, watch_parent
+from swarm.cli.options import (
+    ConnectOpt,
+    DynamicsOpt,
+    NoiseOpt,
+    RunOpt,
+    SafetyOpt,
+    SetOpt,
+    VehicleOpt,
+    WindOpt,
+    flight_of,
+    flown_params,
+    render_workers_of,
+    tls_files,
+)
+from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.errors import ConfigError
+
+
+@app.command()
+@user_errors
+def world(
+    run: RunOpt,
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
+    n: Annotated[int | None, typer.Option(help="number of UAVs (default: the scenario's)")] = None,
+    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N)")] = 0,
+    clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
+    run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
+    connect: ConnectOpt = None,
+    until_done: Annotated[bool, typer.Option(help="end when every live UAV has arrived")] = True,
+    set_: SetOpt = None,
+    barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
+    start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
+    resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
+    restart_wait: Annotated[float, typer.Option(
+        help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
+    render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    dynamics: DynamicsOpt = "kinematic",
+    vehicle: VehicleOpt = "x500",
+    wind: WindOpt = "calm",
+    noise: NoiseOpt = "off",
+) -> None:
+    """The world server alone (python -m swarm world).
+
+    PyBullet world, cameras, clock and run record; writes summary.json at the end."""
+    from swarm.core import scenario as scenarios
+    from swarm.core.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
+    from world.barrier import BarrierTimes
+    from world.server import ClockMode, WorldOptions, serve
+
+    setup_logging()
+    workers = render_workers_of(render_workers)
+    watch_parent(exit_with_parent)
+    modes = {m.value: m for m in ClockMode}
+    if clock not in modes:
+        raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
+    sc = scenarios.load(scenario, n, seed)
+    fl, _ = flight_of(dynamics, vehicle, wind, noise, seed, sc)
+    folder = run_dir or Path("runs") / run
+    if not resume:  # a world started by `swarm up` finds only the supervisor's meta.json and logs
+        prepare_run_dir(folder, flag="--run-dir" if run_dir else "--run",
+                        record_files=(TICKS_FILE, SUMMARY_FILE), only_runs=False)
+    opts = WorldOptions(
+        run=run, scenario=sc, run_dir=folder,
+        connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
+        params=flown_params(fl, sc, tuple(set_ or [])), flight=fl,
+        barrier=BarrierTimes(barrier_timeout_s=barrier_timeout, restart_wait_s=restart_wait),
+        start_timeout_s=start_timeout, resume=resume, render_workers=workers,
+    )
+    raise typer.Exit(serve(opts))
+
+
+@app.command()
+@user_errors
+def router(
+    run: RunOpt,
+    listen: Annotated[list[str] | None, typer.Option(help="endpoint to listen on (repeatable)")] = None,
+    auth_dir: Annotated[Path | None, typer.Option(
+        help="credentials folder with users.txt: authentication and access control on")] = None,
+    tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
+    tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+) -> None:
+    """The swarm's Zenoh router alone (python -m swarm router); `swarm up` starts one."""
+    from swarm.runtime.router import RouterOptions, serve
+
+    setup_logging()
+    watch_parent(exit_with_parent)
+    endpoints = tuple(listen or [DEFAULT_ENDPOINT])
+    raise typer.Exit(serve(RouterOptions(run, endpoints, auth_dir, tls_files(endpoints, tls_cert, tls_key))))
+
+
+@app.command()
+@user_errors
+def agent(
+    run: RunOpt,
+    id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
+    connect: ConnectOpt = None,
+    set_: SetOpt = None,
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    safety: SafetyOpt = "cbf",
+    checkpoint: Annotated[Path | None, typer.Option(
+        help="lockstep: save this agent's state here every tick (swarm up --restart does)")] = None,
+    resume: Annotated[bool, typer.Option(help="continue from --checkpoint if it is there")] = False,
+) -> None:
+    """One UAV agent alone (python -m swarm agent).
+
+    Perception, neighbours, planner and safety filter; exits when its run ends. It flies with
+    the vehicle parameters the world serves (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m):
+    a --set of one of them must agree with the world's."""
+    from agents.core import check_safety
+    from agents.uav import AgentOptions, serve
+    from swarm.core.config import planner_params
+    from swarm.core.vehicle import VEHICLE_FIELDS
+
+    setup_logging()
+    watch_parent(exit_with_parent)
+    pinned = tuple(dict.fromkeys(n for n in (s.partition("=")[0].strip() for s in set_ or []) if n in VEHICLE_FIELDS))
+    opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
+                        params=planner_params(check_safety(safety), set_ or []), safety=safety,
+                        vehicle_sets=pinned, checkpoint=checkpoint, resume=resume)
+    raise typer.Exit(serve(opts))
+
+
+
+@app.command()
+@user_errors
+def observe(
+    connect: ConnectOpt = None,
+    run: Annotated[str | None, typer.Option("--run", help="run id (default: the only run with a live world)")] = None,
+    save: Annotated[Path | None, typer.Option(help="write the recording to this .rrd file")] = None,
+    serve: Annotated[bool, typer.Option(
+        help="serve Rerun's gRPC endpoint; a viewer connects with rerun rerun+http://HOST:PORT/proxy")] = False,
+    bind: Annotated[str, typer.Option(help="address --serve listens on (0.0.0.0: every interface)")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="port of the served endpoint (--serve, --spawn)")] = 9876,
+    spawn: Annotated[bool, typer.Option(help="open a local Rerun viewer (a client of the served endpoint)")] = False,
+    memory_limit: Annotated[str, typer.Option(
+        help="memory for the served recording (late viewers) and the spawned viewer, e.g. 512MiB or 25%")] = "512MiB",
+    image_hz: Annotated[float, typer.Option(help="camera frames per UAV per simulated second (0: no images)")] = 5.0,
+    trail_hz: Annotated[float, typer.Option(help="trail samples per simulated second")] = 1.0,
+    auth_file: Annotated[Path | None, typer.Option(
+        help="Zenoh credentials (user:password), e.g. the observer.cred `swarm up` wrote")] = None,
+    tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) that signed a tls/ router's")] = None,
+    until_done: Annotated[bool, typer.Option(help="exit when the run is over")] = False,
+    wait: Annotated[float, typer.Option(help="how long to wait for the router and a live run [s]")] = 30.0,
+    ident: Annotated[str, typer.Option(hidden=True, help="liveliness id (default: the pid)")] = "",
+    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+) -> None:
+    """Stream a run to Rerun, read-only.
+
+    A local viewer, an .rrd file and/or a served gRPC endpoint."""
+    from swarm.analysis.observer import ObserveOptions
+    from swarm.analysis.observer import observe as run_observer
+    from swarm.core.security import client_tls_json5, read_credentials
+
+    setup_logging("WARNING")
+    watch_parent(exit_with_parent)
+    cred = read_credentials(auth_file) if auth_file is not None else None
+    if tls_ca is not None and not tls_ca.is_file():
+        raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
+    opts = ObserveOptions(
+        run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), save=save, serve=serve, serve_bind=bind,
+        serve_port=port, spawn=spawn, memory_limit=memory_limit,
+        image_hz=image_hz, trail_hz=trail_hz, until_done=until_done, wait_s=wait,
+        user=cred.user if cred else None, password=cred.password if cred else None,
+        extra_json5=client_tls_json5(tls_ca) if tls_ca else (), ident=ident,
+    )
+    raise typer.Exit(run_observer(opts))
+

@@ -1,0 +1,235 @@
+"""The commands a user runs a swarm with: up, join, ps, kill."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from swarm.cli.app import app, setup_logging, user_errors
+from swarm.cli.options import (
+    DynamicsOpt,
+    NoiseOpt,
+    RunOpt,
+    SafetyOpt,
+    SetOpt,
+    VehicleOpt,
+    WindOpt,
+    flight_of,
+    flown_params,
+    render_workers_of,
+    tls_files,
+)
+from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.config import split_sets
+from swarm.core.errors import ConfigError
+
+EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
+              "2 the run ended without success (lost, collided, not arrived, timed out, failed); "
+              "130 interrupted (Ctrl-C, SIGTERM). summary.json repeats it as outcome and exit_code.")
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM stops `swarm up` like Ctrl-C: every child stopped, the summary written."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+@app.command(epilog=EXIT_CODES)
+@user_errors
+def up(
+    n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
+    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
+    clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
+    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also picks chaos targets")] = 0,
+    run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
+    run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
+    until_done: Annotated[bool, typer.Option(
+        help="end when every live UAV has arrived; --no-until-done flies on to the time limit, "
+        "time_limit_factor (3) x the nominal flight time")] = True,
+    overwrite: Annotated[bool, typer.Option(help="replace a run record already in the run folder")] = False,
+    timeout: Annotated[float, typer.Option(help="wall-clock limit of the whole run [s]")] = 600.0,
+    listen: Annotated[list[str] | None, typer.Option(help=f"router endpoint (default {DEFAULT_ENDPOINT})")] = None,
+    set_: SetOpt = None,
+    restart: Annotated[str, typer.Option(help="restart policy: never, on-failure, always")] = "never",
+    max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
+    chaos: Annotated[str | None, typer.Option(
+        help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
+    render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
+    observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
+    observe_serve: Annotated[bool, typer.Option(
+        help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
+    record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
+    auth: Annotated[bool | None, typer.Option(
+        "--auth/--no-auth", help="Zenoh user/password and access control, per-run credentials in "
+        "<run dir>/auth (default: on, on loopback too; --no-auth warns)")] = None,
+    auth_dir: Annotated[Path | None, typer.Option(
+        help="credentials folder, reused if present (default <run dir>/auth)")] = None,
+    tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
+    tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
+    agents: Annotated[str | None, typer.Option(
+        help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
+    safety: SafetyOpt = "cbf",
+    dynamics: DynamicsOpt = "kinematic",
+    vehicle: VehicleOpt = "x500",
+    wind: WindOpt = "calm",
+    noise: NoiseOpt = "off",
+) -> None:
+    """Fly a swarm: a world server and one agent process per UAV.
+
+    Prints progress and a summary table, and writes the run folder (ticks.jsonl, summary.json,
+    logs)."""
+    from agents.core import check_safety
+    from agents.planners import PLANNERS
+    from swarm.core import scenario as scenarios
+    from swarm.runtime import chaos as chaos_rules
+    from swarm.runtime.launch import UpOptions, new_run_id, run_swarm
+    from swarm.runtime.supervisor import Restart
+
+    setup_logging("WARNING")
+    if not 1 <= n <= scenarios.MAX_UAVS:
+        raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
+    if planner not in PLANNERS:
+        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    if clock not in ("lockstep", "realtime"):
+        raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
+    restarts = {r.value: r for r in Restart}
+    if restart not in restarts:
+        raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
+    sc = scenarios.load(scenario, n, seed)
+    psets, wsets = split_sets(set_ or [])
+    fl, flight_args = flight_of(dynamics, vehicle, wind, noise, seed, sc)
+    endpoints = tuple(listen or [DEFAULT_ENDPOINT])
+    if endpoints[0].startswith("tls/"):
+        raise ConfigError(f"--listen {endpoints[0]}: the processes on this machine dial the first "
+                          "endpoint; pass --listen tcp/127.0.0.1:PORT first, then the tls/ one")
+    opts = UpOptions(
+        scenario_ref=scenario, scenario=sc, n=n, planner=planner, clock=clock, seed=seed,
+        run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
+        timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
+        world_sets=wsets, world_params=flown_params(fl, sc, wsets), flight=fl, flight_args=flight_args,
+        restart=restarts[restart], max_restarts=max_restarts,
+        chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=render_workers_of(render_workers),
+        observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
+        tls=tls_files(endpoints, tls_cert, tls_key), safety=check_safety(safety),
+        local_agents=local_agents(agents, n), join_timeout_s=join_timeout,
+    )
+    from swarm.core import keys
+
+    keys.check_run_id(opts.run_id)
+    _stop_on_sigterm()
+    raise typer.Exit(run_swarm(opts, Console())["exit_code"])
+
+
+def local_agents(agents: str | None, n: int) -> tuple[int, ...] | None:
+    if agents is None:
+        return None
+    from swarm.runtime.join import parse_ids
+
+    ids = parse_ids(agents)
+    if ids[-1] >= n:
+        raise ConfigError(f"--agents {agents}: UAV {ids[-1]} does not exist with --n {n}; use ids 0 to {n - 1}")
+    return ids
+
+
+@app.command()
+@user_errors
+def join(
+    run: RunOpt,
+    agents: Annotated[str, typer.Option(help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9")],
+    connect: Annotated[list[str], typer.Option(help="the world host's router, e.g. tcp/HOST:7447")],
+    auth_file: Annotated[Path | None, typer.Option(help="the agent.cred that `swarm up` wrote there")] = None,
+    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf (as on the world's host)")] = "oapf",
+    set_: SetOpt = None,
+    listen: Annotated[str | None, typer.Option(
+        help="this host's router endpoint for its agents (default: a free loopback port)")] = None,
+    tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) of a tls/ router")] = None,
+    run_dir: Annotated[Path | None, typer.Option(help="logs folder (default runs/<run>/join-<host>)")] = None,
+    join_timeout: Annotated[float, typer.Option(help="how long to try to reach the router and the world [s]")] = 60.0,
+) -> None:
+    """Run some agents of a swarm whose world runs on another host (one router per host)."""
+    from agents.planners import PLANNERS
+    from swarm.runtime.join import JoinOptions, parse_ids
+    from swarm.runtime.join import join as run_join
+
+    setup_logging("WARNING")
+    if planner not in PLANNERS:
+        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    if tls_ca is not None and not tls_ca.is_file():
+        raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
+    psets, _ = split_sets(set_ or [])
+    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents), planner=planner,
+                       planner_sets=psets, auth_file=auth_file, tls_ca=tls_ca, listen=listen or "",
+                       run_dir=run_dir, join_timeout_s=join_timeout)
+    raise typer.Exit(run_join(opts, Console()))
+
+
+
+@app.command()
+@user_errors
+def ps(
+    run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
+    json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+) -> None:
+    """List a running swarm's processes: name, pid, state, restarts."""
+    import json
+
+    from rich.table import Table
+
+    from swarm.runtime import runs
+
+    run_dir = runs.find_run_dir(run)
+    table = runs.read_processes(run_dir)
+    rows = []
+    for p in table["processes"]:
+        state = p["state"]
+        if state == "running":
+            state = runs.proc_state(p["pid"])
+        rows.append({**p, "state": state})
+    if json_:
+        print(json.dumps({"run_id": table["run_id"], "run_dir": str(run_dir), "processes": rows}))
+        return
+    t = Table(title=f"run {table['run_id']} ({run_dir})")
+    for col in ("name", "pid", "state", "restarts", "exit code"):
+        t.add_column(col)
+    for p in rows:
+        t.add_row(p["name"], str(p["pid"]), p["state"], str(p["restarts"]),
+                  "-" if p["exit_code"] is None else str(p["exit_code"]))
+    Console().print(t)
+
+
+@app.command()
+@user_errors
+def kill(
+    name: Annotated[str, typer.Argument(help="process name from `swarm ps` (world, uav-3, observer)")],
+    signal_: Annotated[str, typer.Option("--signal", help="KILL, TERM, INT, STOP or CONT")] = "KILL",
+    run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
+) -> None:
+    """Signal one process of a running swarm (fault injection)."""
+    import os
+    import signal as signals
+
+    from swarm.runtime import runs
+
+    allowed = {"KILL", "TERM", "INT", "STOP", "CONT"}
+    sig_name = signal_.upper().removeprefix("SIG")
+    if sig_name not in allowed:
+        raise ConfigError(f"--signal {signal_!r}; choose one of {', '.join(sorted(allowed))}")
+    table = runs.read_processes(runs.find_run_dir(run))
+    procs = {p["name"]: p for p in table["processes"] if p["name"] != "supervisor"}
+    if name not in procs:
+        raise ConfigError(f"no process {name!r} in run {table['run_id']}; choose one of {', '.join(procs)}")
+    pid = procs[name]["pid"]
+    try:
+        os.killpg(pid, getattr(signals, f"SIG{sig_name}"))
+    except ProcessLookupError:
+        raise ConfigError(f"{name} (pid {pid}) is not running any more; see `swarm ps`") from None
+    Console().print(f"sent SIG{sig_name} to {name} (pid {pid})")
+
