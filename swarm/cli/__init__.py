@@ -3,6 +3,7 @@
 the order `swarm --help` lists them."""
 
 from swarm.cli.app import app, main
+
 from swarm.cli import run  # noqa: F401  isort: skip
 from swarm.cli import processes  # noqa: F401  isort: skip
 from swarm.cli import bench  # noqa: F401  isort: skip
