@@ -14,11 +14,10 @@ import numpy as np
 
 from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
-from agents.planners import PLANNERS, PlannerState, PlanOutput
-from agents.safety import SAFETY_MODES, cbf_filter, reachable_velocity
+from agents.planners import PLANNERS, PlannerState, PlanOutput, check_planner
+from agents.safety import cbf_filter, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
-from swarm.core.config import PlannerParams
-from swarm.core.errors import ConfigError
+from swarm.core.config import PlannerParams, Safety, safety_mode
 from swarm.core.messages import (
     FILTER_INFEASIBLE,
     FILTER_INTERVENED,
@@ -97,19 +96,11 @@ class StepResult:
     filter_flags: int = 0  # swarm.core.messages FILTER_* bits
 
 
-def check_safety(safety: str) -> str:
-    if safety not in SAFETY_MODES:
-        raise ConfigError(f"--safety {safety!r}; choose one of {', '.join(SAFETY_MODES)}")
-    return safety
-
-
 class AgentCore:
-    def __init__(self, uav_id: int, planner: str, params: PlannerParams, safety: str = "off"):
-        if planner not in PLANNERS:
-            raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    def __init__(self, uav_id: int, planner: str, params: PlannerParams, safety: Safety | str = Safety.OFF):
         self.uav_id = uav_id
-        self.planner = planner
-        self.safety = check_safety(safety)
+        self.planner = check_planner(planner)
+        self.safety = safety_mode(safety)
         self.p = params
         self.filter_interventions = 0  # ticks the filter changed the command by > 1 cm/s
         self.filter_infeasible = 0  # ticks it found no safe command (it sent the least violating one)
@@ -211,7 +202,7 @@ class AgentCore:
         out = self._plan(own, predicted, memory, self.pstate, self.p)
         self.pstate = out.state
         cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
-        if self.safety == "off":
+        if self.safety is Safety.OFF:
             return StepResult(cmd, out)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
         res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold)
@@ -246,7 +237,7 @@ class AgentCore:
         return Debug(hdr, self.uav_id, self.planner, _vec(out.f_att), _vec(out.f_rep), _vec(out.f_int),
                      res.vel_cmd_xy, None if sub is None else _vec(sub),
                      float(min(1.0, max(risks, default=0.0))), tuple(out.neighbours), obstacles,
-                     self.safety, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
+                     self.safety.value, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
 
 
 def jam_bias(v_nom: np.ndarray, jammed: bool, params: PlannerParams) -> np.ndarray:

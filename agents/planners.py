@@ -23,6 +23,7 @@ from agents.geometry import polygon_distance
 from agents.neighbours import select_neighbours
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams
+from swarm.core.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -492,3 +493,10 @@ PLANNERS: dict[str, Planner] = {
     "oapf": oapf,
     "orca": orca,
 }
+
+
+def check_planner(name: str) -> str:
+    """`--planner NAME` checked: ConfigError naming the choices."""
+    if name not in PLANNERS:
+        raise ConfigError(f"unknown planner {name!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    return name

@@ -33,7 +33,6 @@ from agents.types import MemObstacle, Neighbour
 from swarm.core.config import PlannerParams
 from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED
 
-SAFETY_MODES = ("off", "cbf")
 POLYGON_SIDES = 32  # sides of the polygons inscribed in the speed and acceleration discs
 INTERVENTION_MPS = 0.01  # a change of the command larger than this counts as an intervention [m/s]
 

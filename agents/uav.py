@@ -1,7 +1,7 @@
 """One UAV agent process: receive -> perceive -> neighbours -> plan -> filter -> publish.
 
-At start it takes the vehicle parameters (dt, v_max, a_max, r_uav, eps_goal) the world serves
-(swarm/core/vehicle.py), then declares itself alive. Per tick k, on its own state and camera of tick k:
+At start it takes the run's configuration the world serves (planner, safety mode, every
+parameter; swarm/core/run_config.py), then declares itself alive. Per tick k, on its own state and camera of tick k:
 1. re-declare its neighbour-cell subscriptions if it crossed a cell border;
 2. publish its own neighbour state for tick k on its cell's key;
 3. take the neighbour states of tick k-1 (every live agent published them before its command
@@ -40,11 +40,10 @@ from pathlib import Path
 from agents import checkpoint
 from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
-from swarm.core import keys, vehicle
+from swarm.core import keys, run_config
 from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.core.clock import Clock, Stopwatch, WallClock
-from swarm.core.config import PlannerParams
-from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import run_until_stopped
 from swarm.core.messages import (
     Camera,
@@ -56,6 +55,7 @@ from swarm.core.messages import (
     UavMode,
     UavState,
 )
+from swarm.core.run_config import Overrides, RunConfig
 
 log = logging.getLogger("agent")
 
@@ -64,12 +64,9 @@ log = logging.getLogger("agent")
 class AgentOptions:
     run: str
     uav_id: int
-    planner: str = "oapf"
-    safety: str = "cbf"  # agents.safety SAFETY_MODES: the filter after the planner
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    params: PlannerParams = field(default_factory=PlannerParams)  # its vehicle fields: the world's
-    vehicle_sets: tuple[str, ...] = ()  # vehicle fields set on the command line: must match the world's
-    vehicle_wait_log_s: float = 5.0  # still no vehicle parameters from the world after this long is logged
+    overrides: Overrides = field(default_factory=Overrides)  # its own options: must agree with the run's
+    config_wait_log_s: float = 5.0  # still no run configuration from the world after this long is logged
     lease_ms: int = 1000  # a frozen agent is declared dead after about 0.75 s
     frame_wait_s: float = 1.0  # a state still without its camera frame after this long is logged
     nbr_wait_s: float = 0.5  # a tick still without the neighbour states it must have is logged
@@ -166,10 +163,10 @@ class _Inbox:
 
 class Agent:
     def __init__(self, opts: AgentOptions, clock: Clock):
-        # checks the planner and filter before a session opens; rebuilt with the world's vehicle in run()
-        self.core = AgentCore(opts.uav_id, opts.planner, opts.params, opts.safety)
         self.o = opts
-        self.p = opts.params
+        self.cfg = RunConfig()  # the run's, once the world serves it (_take_config)
+        self.p = self.cfg.planner_params
+        self.core: AgentCore | None = None
         self.clock = clock
         self.inbox = _Inbox()
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
@@ -181,7 +178,7 @@ class Agent:
         self.bus.subscribe(keys.STATUS, self.inbox.on_status, sent_by("world"))
         self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
         self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
-        self._cell_side = 0.0  # set with the world's vehicle parameters
+        self._cell_side = 0.0  # set with the run's configuration
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
         self._cell_subs: dict[tuple[int, int], object] = {}
@@ -194,34 +191,29 @@ class Agent:
         self._cmds: dict[int, tuple[float, float]] = {}
         self._lags: deque[int] = deque(maxlen=LAG_WINDOW)
 
-    def _take_vehicle(self) -> bool:
-        """Wait for the vehicle parameters the world serves, plan with them, then declare this
-        agent alive (the world and the supervisor wait for that). False: the run ended first, or
-        idle_exit_s passed. Raises ConfigError if this agent's own --set says otherwise."""
-        where = keys.vehicle_key(self.o.run)
+    def _take_config(self) -> bool:
+        """Wait for the run's configuration the world serves, fly with it, then declare this agent
+        alive (the world and the supervisor wait for that). False: the run ended first, or
+        idle_exit_s passed. Raises ConfigError if this agent's own options say otherwise."""
+        where = keys.meta_key(self.o.run)
         t0 = self.clock.now_s()
         logged = False
         while (payload := self.bus.fetch(where, timeout_s=1.0)) is None:
             waited_s = self.clock.now_s() - t0
             if self.inbox.over or (self.o.idle_exit_s is not None and waited_s > self.o.idle_exit_s):
                 return False
-            if not logged and waited_s > self.o.vehicle_wait_log_s:
-                log.warning("no vehicle parameters on %s after %.0f s; is the world up? waiting", where, waited_s)
+            if not logged and waited_s > self.o.config_wait_log_s:
+                log.warning("no run configuration on %s after %.0f s; is the world up? waiting", where, waited_s)
                 logged = True
             self.clock.sleep_s(0.2)
-        world = vehicle.decode(payload, where)
-        mine = vehicle.vehicle_of(self.o.params)
-        clash = [name for name in self.o.vehicle_sets if getattr(mine, name) != getattr(world, name)]
-        if clash:
-            raise ConfigError(
-                f"--set {', '.join(f'{n}={getattr(mine, n)!r}' for n in clash)} differs from the world's "
-                f"{', '.join(f'{n}={getattr(world, n)!r}' for n in clash)}; the world serves the vehicle "
-                f"parameters: drop the --set from the agent (or give it to the world)")
-        self.p = vehicle.with_vehicle(self.o.params, world)
-        self.core = AgentCore(self.o.uav_id, self.o.planner, self.p, self.o.safety)
+        self.cfg = run_config.decode(payload, where)
+        run_config.check_agrees(self.cfg, self.o.overrides, self.o.run)
+        self.p = self.cfg.planner_params
+        self.core = AgentCore(self.o.uav_id, self.cfg.planner, self.p, self.cfg.safety)
         step_m = self.p.v_max_mps * self.p.dt_s
         self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
-        log.info("vehicle parameters from the world: %s", vehicle.encode(world).decode())
+        log.info("run configuration from the world: planner %s, safety %s, m_safe_m %r, v_max_mps %r",
+                 self.cfg.planner, self.cfg.safety.value, self.p.m_safe_m, self.p.v_max_mps)
         if self.o.resume and self.o.checkpoint is not None:
             self._resume(self.o.checkpoint)
         self.bus.declare_alive(keys.Role.UAV, self.o.uav_id)
@@ -239,9 +231,9 @@ class Agent:
         if ckpt is None:
             log.info("no checkpoint at %s yet; starting afresh", path)
             return
-        if (ckpt.uav_id, ckpt.planner) != (self.o.uav_id, self.o.planner):
+        if (ckpt.uav_id, ckpt.planner) != (self.o.uav_id, self.cfg.planner):
             log.warning("%s holds UAV %d's %s state, not UAV %d's %s; starting afresh", path, ckpt.uav_id,
-                        ckpt.planner, self.o.uav_id, self.o.planner)
+                        ckpt.planner, self.o.uav_id, self.cfg.planner)
             return
         self.core.restore(ckpt.core)
         self._steps, self._cell, self._prev_cell, self._sent = ckpt.steps, ckpt.cell, ckpt.prev_cell, ckpt.sent
@@ -253,7 +245,7 @@ class Agent:
 
     def _save(self) -> None:
         checkpoint.save(self.o.checkpoint, checkpoint.AgentCheckpoint(
-            self.o.uav_id, self.o.planner, self.core.state(), self._steps, self._cell, self._prev_cell,
+            self.o.uav_id, self.cfg.planner, self.core.state(), self._steps, self._cell, self._prev_cell,
             dict(self._cell_since), dict(self._sent)))
 
     def _subscribe_cell(self, c: tuple[int, int], since: int) -> None:
@@ -415,7 +407,7 @@ class Agent:
         return cmd
 
     def run(self) -> int:
-        if not self._take_vehicle():
+        if not self._take_config():
             log.info("no vehicle parameters from the world before the run ended (or idle_exit_s); exiting")
             return 0
         seen = 0

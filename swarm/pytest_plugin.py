@@ -5,7 +5,8 @@ real swarms.
   in the test's tmp_path (keywords as for `Swarm`); every swarm it started is stopped at teardown.
 - `swarm_evaluator`: runs a scenario in this process (swarm.runtime.evaluator), for the trajectory of an
   unfaulted run: `swarm_evaluator(n=5, scenario="paper", planner="oapf", safety="cbf", set={...},
-  seed=0)` (swarm up's defaults), or `swarm_evaluator(s)` with the options of a `Swarm`.
+  seed=0)` (swarm up's defaults), or `swarm_evaluator(s)`: the configuration a `Swarm` flies (its
+  meta.json).
 
 A failing test's report gets a section per swarm: run folder, summary, last lines of each log.
 """
@@ -43,28 +44,25 @@ def swarm(request, tmp_path):
 
 @pytest.fixture
 def swarm_evaluator():
-    def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str = "oapf",
-                 safety: str = "cbf", seed: int = 0, set: Mapping[str, Any] | None = None,
-                 until_done: bool = True, dynamics: str = "kinematic", vehicle: str = "x500",
+    def evaluate(swarm=None, *, n: int = 5, scenario: str = "paper", planner: str | None = None,
+                 safety: str | None = None, seed: int = 0, set: Mapping[str, Any] | None = None,
+                 until_done: bool = True, dynamics: str | None = None, vehicle: str | None = None,
                  wind: str = "calm", noise: str = "off"):
-        from swarm.core.config import split_sets
-        from swarm.core import scenario as scenarios
-        from swarm.core.flight import flight
+        from swarm.core import run_config
+        from swarm.core.record import META_FILE
         from swarm.runtime import evaluator
 
-        if swarm is not None:  # swarm up's defaults where the Swarm did not say
-            o = swarm.options
-            n, scenario, planner = o["n"], o["scenario"], o["planner"]
-            seed, set, until_done = o.get("seed", 0), o.get("set"), o.get("until_done", True)
-            safety = o.get("safety", "cbf")
-            dynamics, vehicle = o.get("dynamics", "kinematic"), o.get("vehicle", "x500")
-            wind, noise = o.get("wind", "calm"), o.get("noise", "off")
-        items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
-        psets, wsets = split_sets(items)
-        sc = scenarios.load(str(scenario), n, seed)
-        fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
-        return evaluator.evaluate(sc, evaluator.options(sc, planner=planner, safety=safety, fl=fl, planner_sets=psets,
-                                                        world_sets=wsets, until_done=until_done))
+        if swarm is not None:  # the configuration that run flies, as its world serves it
+            path = swarm.run_dir / META_FILE
+            cfg = run_config.decode(path.read_bytes(), str(path))
+            until_done = swarm.options.get("until_done", True)
+        else:  # None: swarm up's default
+            items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
+            given = {k: v for k, v in (("planner", planner), ("safety", safety), ("dynamics", dynamics),
+                                       ("vehicle", vehicle)) if v is not None}
+            cfg, _, _ = run_config.build(str(scenario), n, seed, sets=items, wind=wind, noise=noise, **given)
+        sc, opts = evaluator.of_config(cfg, until_done=until_done)
+        return evaluator.evaluate(sc, opts)
 
     return evaluate
 

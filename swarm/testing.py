@@ -26,7 +26,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,6 +38,8 @@ from typing import Any
 
 from swarm.core import codec
 from swarm.core.errors import ConfigError, RunError, WaitTimeout
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_endpoint
 from swarm.core.record import SUMMARY_FILE, TICKS_FILE, TickRow, iter_ticks
 from swarm.runtime import chaos as chaos_rules
 from swarm.runtime.runs import PROCESSES_FILE, proc_state
@@ -58,13 +59,6 @@ class Event:
     kind: str  # collision, arrival, lost, restarted, silent, finished, ...
     uav_id: int
     detail: str
-
-
-def free_endpoint() -> str:
-    """A loopback TCP endpoint on a port free now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def up_options() -> frozenset[str]:
@@ -155,17 +149,8 @@ class Swarm:
         for t in self._chaos_threads:
             t.join(5.0)
         p = self._proc
-        if p is not None and p.poll() is None:
-            for sig, wait_s in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-                try:
-                    os.killpg(p.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    p.wait(wait_s)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+        if p is not None:
+            stop_groups([p], STOP_GRACE_S)
         self.ps()  # notes every child pid
         for pid in sorted(self._pids):  # children live in process groups of their own
             if self._ours(pid):
@@ -173,12 +158,6 @@ class Swarm:
                     os.killpg(pid, signal.SIGKILL)
                 except (ProcessLookupError, PermissionError):
                     pass
-        if p is not None:
-            p.wait()
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
         self._keep_supervisor_log()
 
     def _keep_supervisor_log(self) -> None:
@@ -320,7 +299,9 @@ class Swarm:
         `duration_s`. Returns how many samples were sent."""
         if key not in INJECT_KEYS:
             raise ConfigError(f"inject key {key!r}; choose one of {', '.join(INJECT_KEYS)}")
-        args = [sys.executable, "-m", "tools.inject", "--run", self.run_id, "--connect", self.endpoint,
+        from tools import inject as injector  # run as its own process: this one never opens Zenoh
+
+        args = [sys.executable, "-m", injector.__name__, "--run", self.run_id, "--connect", self.endpoint,
                 "--key", key, "--id", str(uav), "--rate", str(rate_hz), "--duration", str(duration_s)]
         if kind is not None:
             args += ["--kind", kind]

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,13 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port  # noqa: F401  the tests import it from here
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(autouse=True)
@@ -87,25 +82,10 @@ class Procs:
 
     @staticmethod
     def stop(p: subprocess.Popen) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if p.poll() is not None:
-                break
-            try:
-                os.killpg(p.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                pass
+        stop_groups([p], 5.0)
 
     def stop_all(self) -> None:
-        for p in self.procs:
-            self.stop(p)
-            try:
-                os.killpg(p.pid, signal.SIGKILL)  # anything left in its group
-            except (ProcessLookupError, PermissionError):
-                pass
+        stop_groups(self.procs, 5.0)
 
 
 @pytest.fixture

@@ -11,15 +11,15 @@ from pathlib import Path
 
 import pytest
 
-from swarm.core import scenario
+from swarm.core import run_config
 from swarm.core.messages import Command, Header
 from swarm.runtime.launch import UpOptions
 
 
 def test_auth_is_on_by_default_on_loopback_and_off_only_when_asked():
-    sc = scenario.load("open", 1)
-    assert UpOptions("open", sc, 1, listen=("tcp/127.0.0.1:7447",)).auth_on is True
-    assert UpOptions("open", sc, 1, listen=("tcp/127.0.0.1:7447",), auth=False).auth_on is False
+    cfg, sc, fl = run_config.build("open", 1)
+    assert UpOptions(cfg, sc, fl, listen=("tcp/127.0.0.1:7447",)).auth_on is True
+    assert UpOptions(cfg, sc, fl, listen=("tcp/127.0.0.1:7447",), auth=False).auth_on is False
 
 
 def _inject_cmd(s, env: dict[str, str], tmp: Path) -> subprocess.CompletedProcess:

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from swarm.core.errors import ConfigError
-from tools import bench_mc
+from tools import bench_mc, common
 
 RUN_KEYS = {"planner", "safety", "n", "scenario", "seed", "success", "arrived", "collisions",
             "min_separation_m", "min_clearance_m", "path_length_m", "heading_changes",
@@ -24,13 +24,13 @@ def test_the_grid_is_the_cross_product_and_a_fixed_scenario_runs_once():
     assert len(keys) == len(tasks)
     assert {t.seed for t in tasks if t.scenario == "random-4"} == {3, 4, 5}
     assert {t.seed for t in tasks if t.scenario == "paper"} == {3}
-    assert bench_mc.parse_seeds("0:100") == range(0, 100) and bench_mc.parse_seeds("7") == range(7, 8)
+    assert common.parse_seeds("0:100") == range(0, 100) and common.parse_seeds("7") == range(7, 8)
 
 
 @pytest.mark.parametrize("call,match", [
-    (lambda: bench_mc.parse_seeds("5:2"), "--seeds"),
-    (lambda: bench_mc.parse_seeds("a:b"), "--seeds"),
-    (lambda: bench_mc.parse_ns("1,x"), "--n"),
+    (lambda: common.parse_seeds("5:2"), "--seeds"),
+    (lambda: common.parse_seeds("a:b"), "--seeds"),
+    (lambda: common.parse_ns("1,x"), "--n"),
     (lambda: bench_mc.grid(["apf"], ["off"], [1], ["open"], range(1)), "unknown planner"),
     (lambda: bench_mc.grid(["oapf"], ["on"], [1], ["open"], range(1)), "--safety"),
     (lambda: bench_mc.grid(["oapf"], ["off"], [1], ["random-5"], range(1)), "random-5"),

@@ -8,9 +8,8 @@ import math
 import pytest
 
 from agents import core
-from swarm.core.config import split_sets
 from swarm.core import scenario
-from swarm.core.config import WorldParams, planner_params
+from swarm.core.config import WorldParams, planner_params, split_sets
 from swarm.core.flight import flight
 from swarm.core.record import read_ticks
 from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, options, simulate

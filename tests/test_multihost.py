@@ -1,23 +1,23 @@
 """One swarm across hosts: `swarm up --agents` on one, `swarm join` on the other, one Zenoh router
 per host. For real: two network namespaces joined by a veth pair, a relay adding 10 ms each way
 on the link, authentication and access control on; the lockstep record equals the in-process
-evaluator's."""
+evaluator's. The agents of both hosts fly the host's configuration (here `--safety off` and a
+margin of its own), which its world serves; a joining host that says otherwise is refused."""
 
 from __future__ import annotations
 
 import json
 import math
 import sys
-from pathlib import Path
 
 import pytest
 from conftest import ROOT, free_port, wait_until
 from test_remote_attach import in_ns, two_hosts  # noqa: F401  (a fixture)
 
-from swarm.core import scenario
+from swarm.core import run_config
 from swarm.core.errors import ConfigError
 from swarm.core.record import read_ticks
-from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.evaluator import of_config, simulate
 from swarm.runtime.join import format_ids, parse_ids
 
 
@@ -45,6 +45,7 @@ def test_up_refuses_agents_beyond_n(procs):
 
 N, HERE, THERE = 6, "0-2", "3-5"
 PLANNER = "oapf"
+M_SAFE_M = 0.9  # neither safety mode's default
 DELAY_MS = 10.0
 
 
@@ -65,7 +66,8 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     assert wait_until(lambda: "ready" in (tmp_path / "relay.log").read_text() or relay.poll() is not None, 30)
 
     up = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), "--agents", HERE, "--until-done",
-                           "--planner", PLANNER, "--scenario", "open", "--run", run, "--listen", router,
+                           "--planner", PLANNER, "--safety", "off", "--set", f"m_safe_m={M_SAFE_M}",
+                           "--scenario", "open", "--run", run, "--listen", router,
                            "--run-dir", str(tmp_path / "a"), "--join-timeout", "120"),
                      log=tmp_path / "a.log", env=env)
     cred = tmp_path / "a" / "auth" / "agent.cred"
@@ -88,8 +90,16 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
                                "--run-dir", str(tmp_path / "beyond")), log=tmp_path / "beyond.log", env=env)
     assert beyond.wait(60) == 1
     assert f"error: --agents 3-6: run {run} has {N} UAVs" in (tmp_path / "beyond.log").read_text()
+    clash = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+                              "--run", run, "--agents", THERE, "--auth-file", str(cred), "--safety", "cbf",
+                              "--join-timeout", "20", "--run-dir", str(tmp_path / "clash")),
+                        log=tmp_path / "clash.log", env=env)
+    assert clash.wait(60) == 1
+    clash_log = (tmp_path / "clash.log").read_text()
+    assert f"error: --safety cbf (the run's: off): run {run} flies its own configuration" in clash_log, clash_log
+    assert not (tmp_path / "clash" / "logs" / "uav-3.log").exists()  # refused before any agent started
     join = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
-                             "--run", run, "--agents", THERE, "--auth-file", str(cred), "--planner", PLANNER,
+                             "--run", run, "--agents", THERE, "--auth-file", str(cred),
                              "--run-dir", str(tmp_path / "b"), private_shm=True),
                        log=tmp_path / "b.log", env=env)
     assert up.wait(300) == 0, (tmp_path / "a.log").read_text()[-3000:]
@@ -100,15 +110,19 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     assert summary["success"] is True and summary["arrived"] == list(range(N))  # every agent, both hosts
     assert summary["rejected_messages"] == 0
     dist = read_ticks(tmp_path / "a")
-    ours = simulate(scenario.load("open", N), EvalOptions(planner=PLANNER))
+    cfg = run_config.decode((tmp_path / "a" / "meta.json").read_bytes(), "meta.json")
+    assert (cfg.safety.value, cfg.planner_params.m_safe_m) == ("off", M_SAFE_M)
+    ours = simulate(*of_config(cfg))
     assert len(dist) == len(ours)
     worst = max(math.dist(ud.pos, uo.pos) for rd, ro in zip(dist, ours) for ud, uo in zip(rd.uav, ro.uav))
     assert worst <= 1e-9, f"the two-host run deviates from the evaluator by {worst:.3g} m"
     # host B's agents really were on the far side of the delayed link
     rtt = json.loads((tmp_path / "a" / "world_timing.json").read_text())["cmd_rtt_ms"]
     assert sorted(rtt)[len(rtt) // 2] > 0 and max(rtt) >= 2 * DELAY_MS
-    for i in (3, 4, 5):
-        assert Path(tmp_path / "b" / "logs" / f"uav-{i}.log").exists()
+    flown = f"run configuration from the world: planner {PLANNER}, safety off, m_safe_m {M_SAFE_M}"
+    for i in range(N):  # every agent, on either host, flew the host's safety mode and margin
+        log = tmp_path / ("a" if i < 3 else "b") / "logs" / f"uav-{i}.log"
+        assert flown in log.read_text(), log.read_text()[-2000:]
 
 
 def test_the_agent_login_may_put_only_agent_keys(tmp_path):

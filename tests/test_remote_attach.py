@@ -19,6 +19,7 @@ from conftest import Procs, free_port, netns_pair, wait_until
 from swarm.analysis import metrics
 from swarm.core import security
 from swarm.core.errors import ExitCode
+from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.record import read_ticks
 
 pytestmark = pytest.mark.slow
@@ -159,7 +160,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
 
     obs = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
                             "--auth-file", str(files.credentials("observer")), "--save", str(tmp_path / "remote.rrd"),
-                            "--serve", "--bind", addr["o"], "--port", "9876", "--until-done", "--wait", "120",
+                            "--serve", "--bind", addr["o"], "--port", str(RERUN_GRPC_PORT), "--until-done", "--wait", "120",
                             private_shm=True), log=tmp_path / "observer.log", env=env)
     swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), *RUN_ARGS, "--run", run,
                               "--run-dir", str(tmp_path / "run"), "--listen", router,
@@ -170,7 +171,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     # a Rerun viewer on the router's side pulls the served recording across the link
     from swarm.analysis.observer import rerun_executable
 
-    viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:9876/proxy",
+    viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:{RERUN_GRPC_PORT}/proxy",
                                "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
                                str(free_port())), log=tmp_path / "viewer.log", env={**env, "CI": "1"})
 

@@ -84,8 +84,8 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
     cli = [sys.executable, "-m", "swarm"]
     login = {"SWARM_AUTH_FILE": str(alpha / "auth" / "swarm.cred")}  # the router wants alpha's credentials
     world = procs.start([*cli, "world", "--run", "beta", "--connect", endpoint, "--scenario", "open", "--n", "1",
-                         "--run-dir", str(beta)], log=tmp_path / "beta-world.log", env=login)
-    agent = procs.start([*cli, "agent", "--run", "beta", "--id", "0", "--connect", endpoint, "--planner", "straight"],
+                         "--planner", "straight", "--run-dir", str(beta)], log=tmp_path / "beta-world.log", env=login)
+    agent = procs.start([*cli, "agent", "--run", "beta", "--id", "0", "--connect", endpoint],
                         log=tmp_path / "beta-agent.log", env=login)
     assert world.wait(120) == 0, (tmp_path / "beta-world.log").read_text()
     assert agent.wait(60) == 0, (tmp_path / "beta-agent.log").read_text()  # it ends with its run

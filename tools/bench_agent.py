@@ -21,10 +21,9 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.core import AgentCore
-from agents.planners import PLANNERS
+from agents.planners import check_planner
 from swarm.core import codec, scenario
 from swarm.core.config import WorldParams, planner_params
-from swarm.core.errors import ConfigError
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
 from swarm.core.record import write_json
 from tools.common import stats
@@ -68,8 +67,7 @@ def _crowd(state: UavState, count: int, hdr: Header) -> dict[int, NeighbourState
 
 def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = "cbf",
         neighbours: int = 0) -> dict:
-    if planner not in PLANNERS:
-        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
+    check_planner(planner)
     console = Console()
     params = planner_params(safety)
     data = _frames(frames)

@@ -28,10 +28,12 @@ from rich.table import Table
 
 from swarm.core import scenario
 from swarm.core.errors import SwarmError
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port
 from swarm.core.record import read_ticks, write_json
 from swarm.runtime.evaluator import EvalOptions, simulate
 from swarm.runtime.runs import proc_state
-from tools.common import free_port, stats, stop_group
+from tools.common import stats
 
 
 def _rows(run_dir: Path) -> int:
@@ -66,7 +68,7 @@ def _start(work: Path, name: str, *extra: str, safety: str = "cbf") -> tuple[sub
                           f"tcp/127.0.0.1:{free_port()}", "--run", name, *extra],
                          stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     if _until(lambda: _rows(run_dir) > 20, 60) is None:
-        stop_group(p)
+        stop_groups([p])
         raise SwarmError(f"swarm for {name} did not start; see {run_dir / 'logs'}")
     return p, run_dir
 
@@ -126,7 +128,7 @@ def _stall(work: Path, name: str, target: str, stop_s: float | None) -> tuple[fl
         p.wait(300)
         return took, p.returncode == 0 and _identical(d)
     finally:
-        stop_group(p)
+        stop_groups([p])
 
 
 def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
@@ -145,7 +147,7 @@ def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
             os.killpg(_pid(d, "uav-1"), signal.SIGKILL)
             out["agent_sigkill_to_lost_s"].append(_until(lambda d=d: _has_event(d, "lost", 1), 10))
         finally:
-            stop_group(p)
+            stop_groups([p])
         p, d = _start(work, f"stop{k}", "--until-done", safety=safety)
         try:
             pid = _pid(d, "uav-1")
@@ -153,14 +155,14 @@ def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
             out["agent_sigstop_to_lost_s"].append(_until(lambda d=d: _has_event(d, "lost", 1), 10))
             os.killpg(pid, signal.SIGCONT)
         finally:
-            stop_group(p)
+            stop_groups([p])
         p, d = _start(work, f"world{k}", "--until-done", "--restart", "on-failure", safety=safety)
         try:
             os.killpg(_pid(d, "world"), signal.SIGKILL)
             rows = _rows(d)
             out["world_sigkill_to_resumed_tick_s"].append(_until(lambda d=d, rows=rows: _rows(d) > rows + 1, 60))
         finally:
-            stop_group(p)
+            stop_groups([p])
         p, d = _start(work, f"sup{k}", safety=safety)
         try:
             children = [_pid(d, n) for n in ("world", "uav-0", "uav-1", "uav-2")]
@@ -168,7 +170,7 @@ def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
             out["supervisor_sigkill_to_no_child_s"].append(
                 _until(lambda cs=children: all(proc_state(c) in ("gone", "zombie") for c in cs), 20, 0.02))
         finally:
-            stop_group(p)
+            stop_groups([p])
     return out, identical
 
 

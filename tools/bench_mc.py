@@ -34,9 +34,9 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from agents.core import check_safety
-from agents.planners import PLANNERS
+from agents.planners import check_planner
 from swarm.core import scenario as scenarios
+from swarm.core.config import safety_mode
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.flight import flight
 from swarm.core.record import write_json
@@ -66,39 +66,6 @@ class Task:
     vehicle: str = "x500"
 
 
-def parse_list(text: str, what: str) -> list[str]:
-    items = [t.strip() for t in text.split(",") if t.strip()]
-    if not items:
-        raise ConfigError(f"{what} {text!r} is empty; give one or more comma-separated values")
-    return items
-
-
-def parse_seeds(text: str) -> range:
-    """`A:B`, the half-open range A, A+1, ..., B-1, or one seed `A`."""
-    a, sep, b = text.partition(":")
-    try:
-        lo = int(a)
-        hi = int(b) if sep else lo + 1
-    except ValueError:
-        raise ConfigError(f"--seeds {text!r}; write A:B (seeds A to B-1) or one integer") from None
-    if not 0 <= lo < hi:
-        raise ConfigError(f"--seeds {text!r} is empty or negative; write A:B with 0 <= A < B")
-    return range(lo, hi)
-
-
-def parse_ns(text: str) -> list[int]:
-    out = []
-    for item in parse_list(text, "--n"):
-        try:
-            n = int(item)
-        except ValueError:
-            raise ConfigError(f"--n {item!r} is not an integer; write e.g. --n 1,3,5") from None
-        if not 1 <= n <= scenarios.MAX_UAVS:
-            raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
-        out.append(n)
-    return out
-
-
 def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: list[str], seeds: range,
          planner_sets: tuple[str, ...] = (), world_sets: tuple[str, ...] = (),
          dynamics: list[str] = ("kinematic",), winds: list[str] = ("calm",), noises: list[str] = ("off",),
@@ -106,10 +73,9 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
     """The cross product, in this order (dynamics, wind, noise, planner, safety, n, scenario, seed);
     a scenario without a seeded layout gets the first seed only. Every name is checked first."""
     for p in planners:
-        if p not in PLANNERS:
-            raise ConfigError(f"--planners: unknown planner {p!r}; choose from {', '.join(sorted(PLANNERS))}")
+        check_planner(p)
     for s in safety:
-        check_safety(s)
+        safety_mode(s)
     for ref in scenario_refs:  # a broken scenario fails here, before any run starts
         scenarios.load(ref, max(ns), seeds[0])
     for d in dynamics:  # and so does a flight that cannot fly

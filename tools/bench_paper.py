@@ -31,9 +31,10 @@ from swarm.analysis import metrics
 from swarm.core import scenario as scenarios
 from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import SwarmError
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port
 from swarm.core.record import TickRow, read_ticks, write_json
 from swarm.runtime.evaluator import EvalOptions, max_ticks_for, simulate
-from tools.common import free_port, stop_group
 
 SCENARIO = "paper"
 METHODS = ("tapf", "iapf", "oapf")
@@ -103,7 +104,7 @@ def run_distributed(method: str, n: int, run_dir: Path, on_tick: Tick,
                         on_tick(sum(1 for _ in f), limit)
                 time.sleep(0.2)
         finally:
-            stop_group(proc)
+            stop_groups([proc])
     if proc.returncode != 0:
         tail = log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
         raise SwarmError(f"swarm up {method} n={n} exited with {proc.returncode}; see {log_path}:\n{tail}")

@@ -24,9 +24,11 @@ from rich.table import Table
 
 from swarm.core import security
 from swarm.core.errors import SwarmError
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port
 from swarm.core.record import write_json
 from tools import pingpong
-from tools.common import free_port, stats, stop_group
+from tools.common import stats
 
 
 def _wait_port(port: int, timeout_s: float) -> bool:
@@ -77,8 +79,8 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
         else:
             os.environ[security.AUTH_FILE_ENV] = saved_auth
         if pong is not None:
-            stop_group(pong)
-        stop_group(up)
+            stop_groups([pong])
+        stop_groups([up])
     timing = json.loads((run_dir / "world_timing.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
     frames = [n] * len(timing["render_ms"])

@@ -24,25 +24,16 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.uav import STATS_PREFIX
-from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.errors import SwarmError
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port
 from swarm.core.record import write_json
 from swarm.runtime.runs import PROCESSES_FILE
-from tools.common import free_port, stats, stop_group
+from tools.common import stats
 
 WARMUP_TICKS = 5  # ticks after which CPU counting starts (caches, first subscriptions)
 POLL_S = 0.25
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def parse_ns(text: str) -> list[int]:
-    """`5,10,20,50` -> [5, 10, 20, 50]."""
-    try:
-        ns = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"--n {text!r}: give swarm sizes separated by commas, e.g. 5,10,20,50") from None
-    if not ns or any(not 1 <= n <= 50 for n in ns):
-        raise ConfigError(f"--n {text!r}: every size must be 1 to 50, e.g. 5,10,20,50")
-    return ns
 
 
 def cpu_s(pid: int) -> float | None:
@@ -184,7 +175,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
         if up.returncode != 0:
             raise SwarmError(f"swarm up --n {n} failed (exit {up.returncode}): {out[-800:]}")
     finally:
-        stop_group(up)
+        stop_groups([up])
     wall_s = time.monotonic() - t0
     timing = json.loads((run_dir / "world_timing.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())

@@ -1,37 +1,11 @@
-"""What the benchmark tools share: loopback ports, stopping process groups, percentiles."""
+"""What the benchmark tools share: their list options (--n 1,3,5, --seeds A:B, ...) and percentiles."""
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-
 import numpy as np
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def stop_group(proc: subprocess.Popen) -> None:
-    """SIGINT, SIGTERM, then SIGKILL to the process group `proc` leads, until it is gone."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(5)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    try:  # anything left behind in the group
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
+from swarm.core import scenario as scenarios
+from swarm.core.errors import ConfigError
 
 
 def stats(values) -> dict:
@@ -40,3 +14,36 @@ def stats(values) -> dict:
     if v.size == 0:
         return {"p50": None, "p99": None, "n": 0}
     return {"p50": float(np.median(v)), "p99": float(np.percentile(v, 99)), "n": int(v.size)}
+
+
+def parse_list(text: str, what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ConfigError(f"{what} {text!r} is empty; give one or more comma-separated values")
+    return items
+
+
+def parse_seeds(text: str) -> range:
+    """`A:B`, the half-open range A, A+1, ..., B-1, or one seed `A`."""
+    a, sep, b = text.partition(":")
+    try:
+        lo = int(a)
+        hi = int(b) if sep else lo + 1
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}; write A:B (seeds A to B-1) or one integer") from None
+    if not 0 <= lo < hi:
+        raise ConfigError(f"--seeds {text!r} is empty or negative; write A:B with 0 <= A < B")
+    return range(lo, hi)
+
+
+def parse_ns(text: str) -> list[int]:
+    out = []
+    for item in parse_list(text, "--n"):
+        try:
+            n = int(item)
+        except ValueError:
+            raise ConfigError(f"--n {item!r} is not an integer; write e.g. --n 1,3,5") from None
+        if not 1 <= n <= scenarios.MAX_UAVS:
+            raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
+        out.append(n)
+    return out

@@ -27,6 +27,7 @@ the timing. `swarm world --help` lists the options (the supervisor starts it as
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 from collections.abc import Iterator
@@ -35,7 +36,7 @@ from enum import Enum
 from pathlib import Path
 
 from swarm.analysis import summary
-from swarm.core import keys, vehicle
+from swarm.core import keys, run_config
 from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.core.clock import Clock, WallClock
 from swarm.core.config import WorldParams
@@ -51,6 +52,7 @@ from swarm.core.record import (
     truncate_after,
     write_json,
 )
+from swarm.core.run_config import RunConfig
 from swarm.core.scenario import Scenario, to_toml
 from world.barrier import Barrier, BarrierTimes
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
@@ -72,13 +74,12 @@ class ClockMode(str, Enum):
 @dataclass(frozen=True)
 class WorldOptions:
     run: str
-    scenario: Scenario
+    config: RunConfig  # served on the run's meta key: the agents fly with it
+    scenario: Scenario  # the config's, as loaded (run_config.build)
     run_dir: Path
+    flight: Flight = field(default_factory=Flight)  # the config's dynamics, vehicle, wind, noise
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    clock: ClockMode = ClockMode.LOCKSTEP
     until_done: bool = True
-    params: WorldParams = field(default_factory=WorldParams)
-    flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (swarm/core/flight.py)
     barrier: BarrierTimes = field(default_factory=BarrierTimes)  # silence, token and stall timing
     start_timeout_s: float = 60.0  # how long to wait for every agent before tick 0
     silent_after_s: float = 1.0  # realtime: a live UAV without a command for this long is silent
@@ -86,6 +87,14 @@ class WorldOptions:
     resume: bool = False  # continue from the run folder's checkpoint
     lease_ms: int = 1000
     render_workers: int = 1  # processes drawing the cameras; 0 renders in the main thread
+
+    @property
+    def params(self) -> WorldParams:
+        return self.config.world_params
+
+    @property
+    def clock(self) -> ClockMode:
+        return ClockMode(self.config.clock)
 
 
 class WorldServer:
@@ -117,7 +126,8 @@ class WorldServer:
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
         self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
-        self.bus.serve(keys.vehicle_key(opts.run), vehicle.encode(self.p))  # the agents plan with these
+        meta = run_config.meta(opts.config, opts.run, self.sc, opts.flight)
+        self.bus.serve(keys.meta_key(opts.run), json.dumps(meta).encode())  # the agents fly with it
         self.bus.subscribe(keys.CMD, self._on_cmd)
         self.bus.watch_alive(self._on_alive)
         self.bus.declare_alive(keys.Role.WORLD, 0)
@@ -336,7 +346,8 @@ class WorldServer:
             "rejected_by_reason": self.bus.rejections.snapshot(), "lost": sorted(self.barrier.lost()),
             "min_clearance_m": self.world.min_clear_m if math.isfinite(self.world.min_clear_m) else None,
         })
-        head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": None, **self.o.flight.to_json(),
+        head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": self.o.config.planner,
+                "safety": self.o.config.safety.value, **self.o.flight.to_json(),
                 "clock": self.o.clock.value, "n": self.sc.n}
         write_json(self.o.run_dir / SUMMARY_FILE, summary.build(
             self.o.run_dir, self.sc, self.p.dt_s, head, wall_s=wall_s, interrupted=not finished, vehicle=self.p))

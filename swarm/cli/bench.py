@@ -31,17 +31,17 @@ def bench_runtime(
     dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
-    from agents.core import check_safety
+    from swarm.core.config import safety_mode
     from swarm.core.flight import DYNAMICS
-    from tools.bench_mc import parse_list
     from tools.bench_runtime import run
+    from tools.common import parse_list
 
     kinds = tuple(parse_list(dynamics, "--dynamics"))
     for d in kinds:
         if d not in DYNAMICS:
             raise ConfigError(f"--dynamics {d!r}; choose from {', '.join(DYNAMICS)}")
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=render_workers_of(render_workers),
-        safety=check_safety(safety), dynamics=kinds)
+        safety=safety_mode(safety), dynamics=kinds)
 
 
 @bench_app.command("scale")
@@ -57,7 +57,8 @@ def bench_scale(
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
     from swarm.core.flight import DYNAMICS
-    from tools.bench_scale import parse_ns, run
+    from tools.bench_scale import run
+    from tools.common import parse_ns
 
     render_workers_of(render_workers)
     if dynamics not in DYNAMICS:
@@ -76,10 +77,10 @@ def bench_agent(
     neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
 ) -> None:
     """Per-step cost of one agent: decode, perception, planning, safety filter."""
-    from agents.core import check_safety
+    from swarm.core.config import safety_mode
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames, safety=check_safety(safety), neighbours=neighbours)
+    run(json_path=json_, planner=planner, frames=frames, safety=safety_mode(safety), neighbours=neighbours)
 
 
 @bench_app.command("step")
@@ -106,10 +107,10 @@ def bench_faults(
     safety: SafetyOpt = "cbf",
 ) -> None:
     """Detection and recovery time of each fault."""
-    from agents.core import check_safety
+    from swarm.core.config import safety_mode
     from tools.bench_faults import run
 
-    run(json_path=json_, trials=trials, safety=check_safety(safety))
+    run(json_path=json_, trials=trials, safety=safety_mode(safety))
 
 
 @bench_app.command("paper")
@@ -121,10 +122,10 @@ def bench_paper(
     safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf; both with the paper's m_safe_m 1.5 m")] = "off",
 ) -> None:
     """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
-    from agents.core import check_safety
+    from swarm.core.config import safety_mode
     from tools.bench_paper import run
 
-    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=check_safety(safety))
+    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=safety_mode(safety))
 
 
 @bench_app.command("mc")
@@ -146,7 +147,8 @@ def bench_mc(
     vehicle: VehicleOpt = "x500",
 ) -> None:
     """Monte Carlo: dynamics x wind x noise x planners x safety x n x scenarios x seeds through the in-process evaluator."""
-    from tools.bench_mc import parse_list, parse_ns, parse_seeds, run
+    from tools.bench_mc import run
+    from tools.common import parse_list, parse_ns, parse_seeds
 
     psets, wsets = split_sets(set_ or [])
     run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),

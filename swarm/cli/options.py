@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from swarm.core.bus import DEFAULT_ENDPOINT
-from swarm.core.config import WorldParams
 from swarm.core.errors import ConfigError
 
 MAX_RENDER_WORKERS = 8
@@ -58,20 +57,45 @@ WindOpt = Annotated[str, typer.Option(help="calm, light, moderate, severe, or a 
 NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-grade state estimate, noisy depth) or a SPEC such as pos=0.05,bias=0.1")]
 
 
-def flight_of(dynamics: str, vehicle: str, wind: str, noise: str, seed: int, sc) -> tuple:
-    """(Flight, the world's flight arguments) of the flight options; ConfigError for bad ones."""
-    from swarm.core.flight import flight
-
-    fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
-    return fl, ("--dynamics", dynamics, "--vehicle", vehicle, "--wind", wind, "--noise", noise)
+ScenarioOpt = Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")]
+SeedOpt = Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also draws the wind and the noise")]
+ClockOpt = Annotated[str, typer.Option(help="lockstep or realtime")]
+PlannerOpt = Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")]
 
 
-def flown_params(fl, sc, wsets: tuple[str, ...]) -> WorldParams:
-    """The world parameters of a flight: the vehicle's limits and margins, then --set."""
-    from swarm.core import flight
+def config_of(scenario: str, n: int | None, seed: int, clock: str, planner: str, safety: str,
+              sets: list[str] | None, dynamics: str, vehicle: str, wind: str, noise: str):
+    """(RunConfig, Scenario, Flight) of a run's options, checked: one line for a bad one."""
+    from agents.planners import check_planner
+    from swarm.core import run_config
 
-    return flight.apply(fl, WorldParams(), sc.altitude_m, wsets)
+    check_planner(planner)
+    return run_config.build(scenario, n, seed, clock, planner, safety, tuple(sets or ()), dynamics, vehicle,
+                            wind, noise)
 
 
 SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
 
+
+
+OverridePlannerOpt = Annotated[str | None, typer.Option(
+    "--planner", help="refuse to start unless the run flies this planner (default: the run's)")]
+OverrideSafetyOpt = Annotated[str | None, typer.Option(
+    "--safety", help="refuse to start unless the run flies this safety mode (default: the run's)")]
+OverrideSetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", help="name=value: refuse to start unless the run's parameter has this value (repeatable)")]
+
+
+def overrides_of(planner: str | None, safety: str | None, sets: list[str] | None):
+    """An agent's own --planner, --safety, --set, each checked for form now; whether they agree
+    with the run's configuration is checked once the world serves it."""
+    from agents.planners import check_planner
+    from swarm.core.config import safety_mode, split_sets
+    from swarm.core.run_config import Overrides
+
+    if planner is not None:
+        check_planner(planner)
+    if safety is not None:
+        safety_mode(safety)
+    split_sets(list(sets or ()))
+    return Overrides(planner, safety, tuple(sets or ()))

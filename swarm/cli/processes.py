@@ -10,34 +10,46 @@ import typer
 from swarm.cli.app import app, setup_logging, user_errors, watch_parent
 from swarm.cli.options import (
     ConnectOpt,
-    DynamicsOpt,
-    NoiseOpt,
+    OverridePlannerOpt,
+    OverrideSafetyOpt,
+    OverrideSetOpt,
     RunOpt,
-    SafetyOpt,
     SetOpt,
-    VehicleOpt,
-    WindOpt,
-    flight_of,
-    flown_params,
+    config_of,
+    overrides_of,
     render_workers_of,
     tls_files,
 )
+from swarm.core.airframe import DEFAULT_VEHICLE
 from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
+from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.ports import RERUN_GRPC_PORT
+from swarm.core.run_config import DEFAULT_PLANNER
 
 
 @app.command()
 @user_errors
 def world(
     run: RunOpt,
-    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
+    config: Annotated[Path | None, typer.Option(
+        help="the run's configuration, a meta.json that swarm up wrote (then no scenario, planner, "
+        "flight or --set option here)")] = None,
+    scenario: Annotated[str | None, typer.Option(help="as swarm up's (default paper)")] = None,
     n: Annotated[int | None, typer.Option(help="number of UAVs (default: the scenario's)")] = None,
-    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N)")] = 0,
-    clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
+    seed: Annotated[int | None, typer.Option(help="as swarm up's (default 0)")] = None,
+    clock: Annotated[str | None, typer.Option(help="lockstep (default) or realtime")] = None,
+    planner: Annotated[str | None, typer.Option(help=f"the planner the agents fly (default {DEFAULT_PLANNER})")] = None,
+    safety: Annotated[str | None, typer.Option(help=f"the agents' safety filter, off or cbf (default {DEFAULT_SAFETY.value})")] = None,
+    set_: SetOpt = None,
+    dynamics: Annotated[str | None, typer.Option(help=f"kinematic or quadrotor (default {DEFAULT_DYNAMICS})")] = None,
+    vehicle: Annotated[str | None, typer.Option(help=f"vehicle preset or .toml (default {DEFAULT_VEHICLE})")] = None,
+    wind: Annotated[str | None, typer.Option(help="as swarm up's (default calm)")] = None,
+    noise: Annotated[str | None, typer.Option(help="as swarm up's (default off)")] = None,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     connect: ConnectOpt = None,
     until_done: Annotated[bool, typer.Option(help="end when every live UAV has arrived")] = True,
-    set_: SetOpt = None,
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
     start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
@@ -45,35 +57,43 @@ def world(
         help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
-    dynamics: DynamicsOpt = "kinematic",
-    vehicle: VehicleOpt = "x500",
-    wind: WindOpt = "calm",
-    noise: NoiseOpt = "off",
 ) -> None:
     """The world server alone (python -m swarm world).
 
-    PyBullet world, cameras, clock and run record; writes summary.json at the end."""
-    from swarm.core import scenario as scenarios
+    PyBullet world, cameras, clock and run record; serves the run's configuration to the agents;
+    writes summary.json at the end."""
+    from swarm.core import run_config
     from swarm.core.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
     from world.barrier import BarrierTimes
-    from world.server import ClockMode, WorldOptions, serve
+    from world.server import WorldOptions, serve
 
     setup_logging()
     workers = render_workers_of(render_workers)
     watch_parent(exit_with_parent)
-    modes = {m.value: m for m in ClockMode}
-    if clock not in modes:
-        raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
-    sc = scenarios.load(scenario, n, seed)
-    fl, _ = flight_of(dynamics, vehicle, wind, noise, seed, sc)
+    given = {"--scenario": scenario, "--n": n, "--seed": seed, "--clock": clock, "--planner": planner,
+             "--safety": safety, "--set": set_, "--dynamics": dynamics, "--vehicle": vehicle, "--wind": wind,
+             "--noise": noise}
+    if config is not None:
+        clash = [flag for flag, value in given.items() if value is not None]
+        if clash:
+            raise ConfigError(f"--config {config} holds the run's configuration; drop {', '.join(clash)}")
+        try:
+            cfg = run_config.decode(config.read_bytes(), str(config))
+        except OSError as exc:
+            raise ConfigError(f"--config {str(config)!r} cannot be read ({exc.strerror})") from None
+        sc = cfg.scenario()
+        fl = cfg.flight(sc.altitude_m)
+    else:
+        cfg, sc, fl = config_of(scenario or "paper", n, seed or 0, clock or "lockstep", planner or DEFAULT_PLANNER,
+                                safety or DEFAULT_SAFETY.value, set_, dynamics or DEFAULT_DYNAMICS,
+                                vehicle or DEFAULT_VEHICLE, wind or "calm", noise or "off")
     folder = run_dir or Path("runs") / run
     if not resume:  # a world started by `swarm up` finds only the supervisor's meta.json and logs
         prepare_run_dir(folder, flag="--run-dir" if run_dir else "--run",
                         record_files=(TICKS_FILE, SUMMARY_FILE), only_runs=False)
     opts = WorldOptions(
-        run=run, scenario=sc, run_dir=folder,
-        connect=tuple(connect or [DEFAULT_ENDPOINT]), clock=modes[clock], until_done=until_done,
-        params=flown_params(fl, sc, tuple(set_ or [])), flight=fl,
+        run=run, config=cfg, scenario=sc, flight=fl, run_dir=folder,
+        connect=tuple(connect or [DEFAULT_ENDPOINT]), until_done=until_done,
         barrier=BarrierTimes(barrier_timeout_s=barrier_timeout, restart_wait_s=restart_wait),
         start_timeout_s=start_timeout, resume=resume, render_workers=workers,
     )
@@ -105,33 +125,27 @@ def router(
 def agent(
     run: RunOpt,
     id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
     connect: ConnectOpt = None,
-    set_: SetOpt = None,
     exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
-    safety: SafetyOpt = "cbf",
     checkpoint: Annotated[Path | None, typer.Option(
         help="lockstep: save this agent's state here every tick (swarm up --restart does)")] = None,
     resume: Annotated[bool, typer.Option(help="continue from --checkpoint if it is there")] = False,
+    planner: OverridePlannerOpt = None,
+    safety: OverrideSafetyOpt = None,
+    set_: OverrideSetOpt = None,
 ) -> None:
     """One UAV agent alone (python -m swarm agent).
 
     Perception, neighbours, planner and safety filter; exits when its run ends. It flies with
-    the vehicle parameters the world serves (dt_s, v_max_mps, a_max_mps2, r_uav_m, eps_goal_m):
-    a --set of one of them must agree with the world's."""
-    from agents.core import check_safety
+    the run's configuration, which the world serves (planner, safety mode, every parameter): a
+    --planner, --safety or --set here must agree with it."""
     from agents.uav import AgentOptions, serve
-    from swarm.core.config import planner_params
-    from swarm.core.vehicle import VEHICLE_FIELDS
 
     setup_logging()
     watch_parent(exit_with_parent)
-    pinned = tuple(dict.fromkeys(n for n in (s.partition("=")[0].strip() for s in set_ or []) if n in VEHICLE_FIELDS))
-    opts = AgentOptions(run=run, uav_id=id_, planner=planner, connect=tuple(connect or [DEFAULT_ENDPOINT]),
-                        params=planner_params(check_safety(safety), set_ or []), safety=safety,
-                        vehicle_sets=pinned, checkpoint=checkpoint, resume=resume)
+    opts = AgentOptions(run=run, uav_id=id_, connect=tuple(connect or [DEFAULT_ENDPOINT]),
+                        overrides=overrides_of(planner, safety, set_), checkpoint=checkpoint, resume=resume)
     raise typer.Exit(serve(opts))
-
 
 
 @app.command()
@@ -143,7 +157,7 @@ def observe(
     serve: Annotated[bool, typer.Option(
         help="serve Rerun's gRPC endpoint; a viewer connects with rerun rerun+http://HOST:PORT/proxy")] = False,
     bind: Annotated[str, typer.Option(help="address --serve listens on (0.0.0.0: every interface)")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="port of the served endpoint (--serve, --spawn)")] = 9876,
+    port: Annotated[int, typer.Option(help="port of the served endpoint (--serve, --spawn)")] = RERUN_GRPC_PORT,
     spawn: Annotated[bool, typer.Option(help="open a local Rerun viewer (a client of the served endpoint)")] = False,
     memory_limit: Annotated[str, typer.Option(
         help="memory for the served recording (late viewers) and the spawned viewer, e.g. 512MiB or 25%")] = "512MiB",

@@ -11,21 +11,31 @@ from rich.console import Console
 
 from swarm.cli.app import app, setup_logging, user_errors
 from swarm.cli.options import (
+    ClockOpt,
     DynamicsOpt,
     NoiseOpt,
+    OverridePlannerOpt,
+    OverrideSafetyOpt,
+    OverrideSetOpt,
+    PlannerOpt,
     RunOpt,
     SafetyOpt,
+    ScenarioOpt,
     SetOpt,
     VehicleOpt,
     WindOpt,
-    flight_of,
-    flown_params,
+    config_of,
+    overrides_of,
     render_workers_of,
     tls_files,
 )
+from swarm.core.airframe import DEFAULT_VEHICLE
 from swarm.core.bus import DEFAULT_ENDPOINT
-from swarm.core.config import split_sets
+from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
+from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.ports import RERUN_GRPC_PORT
+from swarm.core.run_config import DEFAULT_PLANNER
 
 EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
               "2 the run ended without success (lost, collided, not arrived, timed out, failed); "
@@ -44,10 +54,10 @@ def _stop_on_sigterm() -> None:
 @user_errors
 def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
-    scenario: Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")] = "paper",
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")] = "oapf",
-    clock: Annotated[str, typer.Option(help="lockstep or realtime")] = "lockstep",
-    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also picks chaos targets")] = 0,
+    scenario: ScenarioOpt = "paper",
+    planner: PlannerOpt = DEFAULT_PLANNER,
+    clock: ClockOpt = "lockstep",
+    seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also draws the wind, the noise and the chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
     until_done: Annotated[bool, typer.Option(
@@ -64,7 +74,7 @@ def up(
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
     observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
     observe_serve: Annotated[bool, typer.Option(
-        help="start an observer serving Rerun's gRPC endpoint on 127.0.0.1:9876")] = False,
+        help=f"start an observer serving Rerun's gRPC endpoint on 127.0.0.1:{RERUN_GRPC_PORT}")] = False,
     record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
     auth: Annotated[bool | None, typer.Option(
         "--auth/--no-auth", help="Zenoh user/password and access control, per-run credentials in "
@@ -76,9 +86,9 @@ def up(
     agents: Annotated[str | None, typer.Option(
         help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
-    safety: SafetyOpt = "cbf",
-    dynamics: DynamicsOpt = "kinematic",
-    vehicle: VehicleOpt = "x500",
+    safety: SafetyOpt = DEFAULT_SAFETY.value,
+    dynamics: DynamicsOpt = DEFAULT_DYNAMICS,
+    vehicle: VehicleOpt = DEFAULT_VEHICLE,
     wind: WindOpt = "calm",
     noise: NoiseOpt = "off",
 ) -> None:
@@ -86,8 +96,6 @@ def up(
 
     Prints progress and a summary table, and writes the run folder (ticks.jsonl, summary.json,
     logs)."""
-    from agents.core import check_safety
-    from agents.planners import PLANNERS
     from swarm.core import scenario as scenarios
     from swarm.runtime import chaos as chaos_rules
     from swarm.runtime.launch import UpOptions, new_run_id, run_swarm
@@ -96,29 +104,21 @@ def up(
     setup_logging("WARNING")
     if not 1 <= n <= scenarios.MAX_UAVS:
         raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
-    if planner not in PLANNERS:
-        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
-    if clock not in ("lockstep", "realtime"):
-        raise ConfigError(f"--clock {clock!r}; choose lockstep or realtime")
     restarts = {r.value: r for r in Restart}
     if restart not in restarts:
         raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
-    sc = scenarios.load(scenario, n, seed)
-    psets, wsets = split_sets(set_ or [])
-    fl, flight_args = flight_of(dynamics, vehicle, wind, noise, seed, sc)
+    cfg, sc, fl = config_of(scenario, n, seed, clock, planner, safety, set_, dynamics, vehicle, wind, noise)
     endpoints = tuple(listen or [DEFAULT_ENDPOINT])
     if endpoints[0].startswith("tls/"):
         raise ConfigError(f"--listen {endpoints[0]}: the processes on this machine dial the first "
                           "endpoint; pass --listen tcp/127.0.0.1:PORT first, then the tls/ one")
     opts = UpOptions(
-        scenario_ref=scenario, scenario=sc, n=n, planner=planner, clock=clock, seed=seed,
+        config=cfg, scenario=sc, flight=fl,
         run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
-        timeout_s=timeout, listen=tuple(listen or [DEFAULT_ENDPOINT]), planner_sets=psets,
-        world_sets=wsets, world_params=flown_params(fl, sc, wsets), flight=fl, flight_args=flight_args,
-        restart=restarts[restart], max_restarts=max_restarts,
+        timeout_s=timeout, listen=endpoints, restart=restarts[restart], max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=render_workers_of(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
-        tls=tls_files(endpoints, tls_cert, tls_key), safety=check_safety(safety),
+        tls=tls_files(endpoints, tls_cert, tls_key),
         local_agents=local_agents(agents, n), join_timeout_s=join_timeout,
     )
     from swarm.core import keys
@@ -146,30 +146,29 @@ def join(
     agents: Annotated[str, typer.Option(help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9")],
     connect: Annotated[list[str], typer.Option(help="the world host's router, e.g. tcp/HOST:7447")],
     auth_file: Annotated[Path | None, typer.Option(help="the agent.cred that `swarm up` wrote there")] = None,
-    planner: Annotated[str, typer.Option(help="straight, tapf, iapf or oapf (as on the world's host)")] = "oapf",
-    set_: SetOpt = None,
     listen: Annotated[str | None, typer.Option(
         help="this host's router endpoint for its agents (default: a free loopback port)")] = None,
     tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) of a tls/ router")] = None,
     run_dir: Annotated[Path | None, typer.Option(help="logs folder (default runs/<run>/join-<host>)")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long to try to reach the router and the world [s]")] = 60.0,
+    planner: OverridePlannerOpt = None,
+    safety: OverrideSafetyOpt = None,
+    set_: OverrideSetOpt = None,
 ) -> None:
-    """Run some agents of a swarm whose world runs on another host (one router per host)."""
-    from agents.planners import PLANNERS
+    """Run some agents of a swarm whose world runs on another host (one router per host).
+
+    They fly the run's configuration (planner, safety filter, parameters, vehicle), which the
+    world serves: nothing of it is given here."""
     from swarm.runtime.join import JoinOptions, parse_ids
     from swarm.runtime.join import join as run_join
 
     setup_logging("WARNING")
-    if planner not in PLANNERS:
-        raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(sorted(PLANNERS))}")
     if tls_ca is not None and not tls_ca.is_file():
         raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
-    psets, _ = split_sets(set_ or [])
-    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents), planner=planner,
-                       planner_sets=psets, auth_file=auth_file, tls_ca=tls_ca, listen=listen or "",
-                       run_dir=run_dir, join_timeout_s=join_timeout)
+    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents),
+                       overrides=overrides_of(planner, safety, set_), auth_file=auth_file, tls_ca=tls_ca,
+                       listen=listen or "", run_dir=run_dir, join_timeout_s=join_timeout)
     raise typer.Exit(run_join(opts, Console()))
-
 
 
 @app.command()

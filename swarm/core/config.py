@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import TypeVar
 
 from swarm.core.errors import ConfigError
@@ -39,6 +40,25 @@ class WorldParams(VehicleParams):
 
 
 WEIGHTINGS = ("continuous", "binary")
+
+
+class Safety(StrEnum):
+    """The safety filter after the planner (agents/safety.py)."""
+
+    OFF = "off"  # the planner's command as it is
+    CBF = "cbf"  # the discrete barrier-function filter
+
+
+DEFAULT_SAFETY = Safety.CBF  # what a run flies unless told otherwise
+
+
+def safety_mode(text: str) -> Safety:
+    """`--safety TEXT` checked: ConfigError naming the choices."""
+    try:
+        return Safety(text)
+    except ValueError:
+        raise ConfigError(f"--safety {text!r}; choose one of {', '.join(s.value for s in Safety)}") from None
+
 M_SAFE_FILTERED_M = 0.3  # the sub-goal margin's default with the safety filter on [m] (planner_params)
 
 
@@ -120,7 +140,7 @@ class PlannerParams(VehicleParams):
                               f"choose one of {', '.join(WEIGHTINGS)}")
 
 
-def planner_params(safety: str, assignments: list[str] | tuple[str, ...] = ()) -> PlannerParams:
+def planner_params(safety: Safety | str, assignments: list[str] | tuple[str, ...] = ()) -> PlannerParams:
     """The parameters an agent plans with under `--safety safety`, `--set` assignments applied.
 
     With the filter on ("cbf") the sub-goal margin m_safe defaults to M_SAFE_FILTERED_M instead
@@ -128,7 +148,7 @@ def planner_params(safety: str, assignments: list[str] | tuple[str, ...] = ()) -
     footprint, and the wide margin only makes the swarm break formation and fly around gaps
     (docs/safety.md, measured). `--set m_safe_m=...` sets the margin in either mode.
     """
-    base = PlannerParams(m_safe_m=M_SAFE_FILTERED_M) if safety == "cbf" else PlannerParams()
+    base = PlannerParams(m_safe_m=M_SAFE_FILTERED_M) if safety_mode(safety) is Safety.CBF else PlannerParams()
     return apply_overrides(base, assignments)
 
 

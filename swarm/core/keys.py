@@ -65,7 +65,6 @@ OBSERVER_TOPICS: tuple[Topic, ...] = (OBS_TICK, STATUS, OBS_STATE, DEBUG, EVENTS
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"
-VEHICLE_TEMPLATE = "world/vehicle"
 META_TEMPLATE = "run/meta"
 
 
@@ -127,13 +126,9 @@ def scenario_key(run: str) -> str:
     return f"{ROOT}/{run}/{SCENARIO_TEMPLATE}"
 
 
-def vehicle_key(run: str) -> str:
-    """The vehicle parameters the world flies with (swarm/core/vehicle.py), served for the agents."""
-    return f"{ROOT}/{run}/{VEHICLE_TEMPLATE}"
-
-
 def meta_key(run: str) -> str:
-    """The run's meta.json (planner, n, --set, ...), served by `swarm up` for observers."""
+    """The run's configuration as meta.json holds it (swarm/core/run_config.py), served by the
+    world: the agents fly with it, observers show it."""
     return f"{ROOT}/{run}/{META_TEMPLATE}"
 
 

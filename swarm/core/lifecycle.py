@@ -5,9 +5,13 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import subprocess
 import threading
 import time
+from collections.abc import Sequence
 from typing import Protocol
+
+from swarm.core.clock import Clock, WallClock
 
 log = logging.getLogger(__name__)
 
@@ -44,3 +48,31 @@ def run_until_stopped(component: Component) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         component.close()
 
+
+
+def stop_groups(procs: Sequence[subprocess.Popen], grace_s: float = 3.0, clock: Clock | None = None) -> None:
+    """Stop processes that each lead a process group: SIGINT to every group (a clean stop), up to
+    `grace_s` for them to end, then SIGTERM (2 s), then SIGKILL (5 s); last a SIGKILL to each
+    group for anything a leader left behind. Every leader is reaped."""
+    clock = clock or WallClock()
+    for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+        running = [p for p in procs if p.poll() is None]
+        if not running:
+            break
+        for p in running:
+            try:
+                os.killpg(p.pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = clock.now_s() + wait_s
+        for p in running:
+            try:
+                p.wait(max(0.0, deadline - clock.now_s()))
+            except subprocess.TimeoutExpired:
+                pass
+    for p in procs:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        p.wait()

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from swarm.core import keys
 from swarm.core.errors import ConfigError
+from swarm.core.ports import RERUN_GRPC_PORT
 
 SWARM_USER = "swarm"
 OBSERVER_USER = "observer"
@@ -212,5 +213,5 @@ def attach_instructions(listen: tuple[str, ...], run: str, files: AuthFiles | No
         auth = " --auth-file observer.cred" if files is not None else ""
         tls = " --tls-ca ca.pem" if proto == "tls" else ""
         lines.append(f"  {'2. ' if files else ''}swarm observe --connect {target} --run {run}{auth}{tls} --spawn")
-    lines.append("  (--serve instead of --spawn serves a viewer: rerun rerun+http://HOST:9876/proxy)")
+    lines.append(f"  (--serve instead of --spawn serves a viewer: rerun rerun+http://HOST:{RERUN_GRPC_PORT}/proxy)")
     return lines

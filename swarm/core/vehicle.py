@@ -1,20 +1,18 @@
 """The vehicle's parameters, defined once for the world and the agents.
 
 `WorldParams` and `PlannerParams` (swarm/core/config.py) both derive from
-`VehicleParams`, so `P.v_max_mps` reads the same wherever it is read. In a distributed run the
-world owns them: it flies the UAVs with them and serves them on `keys.vehicle_key(run)`; every
-agent plans with what the world serves (`swarm up --set v_max_mps=1.5` is one setting), and an
-agent whose own `--set` says otherwise refuses to start.
+`VehicleParams`, so `P.v_max_mps` reads the same wherever it is read. The run's configuration
+(swarm/core/run_config.py) resolves them once, from the vehicle and the world's `--set`, into both:
+`swarm up --set v_max_mps=1.5` is one setting for the world and every agent.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from typing import TypeVar
 
-from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.errors import ConfigError
 
 P = TypeVar("P", bound="VehicleParams")
 
@@ -59,20 +57,3 @@ def with_vehicle(params: P, vehicle: VehicleParams) -> P:
 def differences(a: VehicleParams, b: VehicleParams) -> list[str]:
     """The vehicle fields in which `a` and `b` differ, as `name=a_value`."""
     return [f"{name}={getattr(a, name)!r}" for name in VEHICLE_FIELDS if getattr(a, name) != getattr(b, name)]
-
-
-def encode(vehicle: VehicleParams) -> bytes:
-    """What the world serves: the vehicle fields as one JSON object."""
-    return json.dumps(dataclasses.asdict(vehicle_of(vehicle)), sort_keys=True).encode()
-
-
-def decode(payload: bytes, where: str) -> VehicleParams:
-    """The inverse of `encode`; raises SwarmError naming `where` for anything else."""
-    try:
-        values = json.loads(payload)
-        if not isinstance(values, dict) or set(values) != set(VEHICLE_FIELDS):
-            raise ValueError(f"expected the fields {', '.join(VEHICLE_FIELDS)}")
-        return VehicleParams(**{name: float(values[name]) for name in VEHICLE_FIELDS})
-    except (ValueError, TypeError, ConfigError) as exc:
-        raise SwarmError(f"the vehicle parameters on {where} are unusable ({exc}); "
-                         "is the world of this run the same version as this agent?") from None

@@ -31,12 +31,20 @@ from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
 from swarm.analysis import metrics
-from swarm.core import flight, vehicle
-from swarm.core.config import PlannerParams, WorldParams, planner_params
+from swarm.core import run_config, vehicle
+from swarm.core.config import (
+    DEFAULT_SAFETY,
+    PlannerParams,
+    Safety,
+    WorldParams,
+    planner_params,
+    safety_mode,
+)
 from swarm.core.errors import ConfigError
 from swarm.core.flight import Flight
 from swarm.core.messages import Header, NeighbourState
 from swarm.core.record import TickRow
+from swarm.core.run_config import DEFAULT_PLANNER, RunConfig
 from swarm.core.scenario import Scenario
 from world.engine import WorldEngine, max_ticks_for
 from world.frames import camera_msg, state_msg
@@ -46,8 +54,8 @@ ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 
 @dataclass(frozen=True)
 class EvalOptions:
-    planner: str = "oapf"
-    safety: str = "off"  # agents.safety SAFETY_MODES: the filter after the planner
+    planner: str = DEFAULT_PLANNER
+    safety: Safety = Safety.OFF  # the filter after the planner; off: the paper's method as it is
     planner_params: PlannerParams | None = None  # None: swarm.core.config.planner_params(safety), as swarm up
     world_params: WorldParams = field(default_factory=WorldParams)
     flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (kinematic: as before)
@@ -56,19 +64,28 @@ class EvalOptions:
     run: str = "eval"  # run id stamped into the message headers
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "safety", safety_mode(self.safety))
         if self.planner_params is None:
             object.__setattr__(self, "planner_params", planner_params(self.safety))
 
 
-def options(scenario: Scenario, *, planner: str = "oapf", safety: str = "cbf", fl: Flight | None = None,
-            planner_sets: tuple[str, ...] | list[str] = (), world_sets: tuple[str, ...] | list[str] = (),
-            **kw) -> EvalOptions:
-    """EvalOptions as `swarm up` sets them: the world's parameters from the flight's vehicle, then
-    the world's --set; the planner's with the world's vehicle fields, as an agent takes them."""
+def options(scenario: Scenario, *, planner: str = DEFAULT_PLANNER, safety: Safety | str = DEFAULT_SAFETY,
+            fl: Flight | None = None, planner_sets: tuple[str, ...] | list[str] = (),
+            world_sets: tuple[str, ...] | list[str] = (), **kw) -> EvalOptions:
+    """EvalOptions as `swarm up` sets them (swarm.core.run_config.resolve): the world's parameters
+    from the flight's vehicle, then the world's --set; the planner's with the world's vehicle
+    fields, as an agent flies."""
     fl = fl if fl is not None else Flight()
-    wp = flight.apply(fl, WorldParams(), scenario.altitude_m, tuple(world_sets))
-    pp = vehicle.with_vehicle(planner_params(safety, tuple(planner_sets)), wp)
-    return EvalOptions(planner=planner, safety=safety, planner_params=pp, world_params=wp, flight=fl, **kw)
+    wp, pp = run_config.resolve(scenario, fl, safety, tuple(planner_sets), tuple(world_sets))
+    return EvalOptions(planner=planner, safety=safety_mode(safety), planner_params=pp, world_params=wp, flight=fl,
+                       **kw)
+
+
+def of_config(cfg: RunConfig, **kw) -> tuple[Scenario, EvalOptions]:
+    """The scenario and EvalOptions of a run's configuration: the run `swarm up` would fly."""
+    sc = cfg.scenario()
+    return sc, EvalOptions(planner=cfg.planner, safety=cfg.safety, planner_params=cfg.planner_params,
+                           world_params=cfg.world_params, flight=cfg.flight(sc.altitude_m), **kw)
 
 
 @dataclass(frozen=True)

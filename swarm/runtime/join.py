@@ -14,16 +14,18 @@ import json
 import os
 import socket
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from rich.console import Console
 
-from swarm.core import keys, scenario, security
+from swarm.core import keys, run_config, scenario, security
 from swarm.core.bus import sent_by
 from swarm.core.clock import Clock, WallClock
 from swarm.core.errors import BusError, ConfigError, SwarmError
 from swarm.core.messages import Status
+from swarm.core.ports import free_endpoint
+from swarm.core.run_config import Overrides
 from swarm.core.scenario import MAX_UAVS
 from swarm.runtime.supervisor import ProcSpec, Supervisor
 
@@ -79,19 +81,12 @@ class JoinOptions:
     run: str
     connect: tuple[str, ...]
     agents: tuple[int, ...]
-    planner: str = "oapf"
-    planner_sets: tuple[str, ...] = ()
+    overrides: Overrides = field(default_factory=Overrides)  # must agree with the run's configuration
     auth_file: Path | None = None
     tls_ca: Path | None = None
     listen: str = ""  # this host's router endpoint for its agents (default: a free loopback port)
     run_dir: Path | None = None
     join_timeout_s: float = JOIN_TIMEOUT_S
-
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def router_json5(o: JoinOptions, dictionary: Path | None) -> tuple[tuple[str, str], ...]:
@@ -139,7 +134,7 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
     keys.check_run_id(o.run)
     run_dir = o.run_dir or Path("runs") / o.run / f"join-{socket.gethostname()}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    listen = o.listen or _free_endpoint()
+    listen = o.listen or free_endpoint()
     dictionary = _local_dictionary(o.auth_file, run_dir) if o.auth_file is not None else None
     try:
         sup = Supervisor(o.run, run_dir, (listen,), clock, router_json5(o, dictionary))
@@ -160,13 +155,13 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
         sup.bus.subscribe(keys.STATUS, done.on_status, sent_by("world"))
         _wait_world(sup, o, clock)
         _check_ids(sup, o)
+        _check_config(sup, o)
         taken = sorted(int(i) for _, i in sup.bus.alive_now(keys.Role.UAV) if i.isdigit() and int(i) in o.agents)
         if taken:
             raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
                              "choose other ids with --agents")
         specs = [ProcSpec(f"uav-{i}", "agent",
-                          ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i),
-                           "--planner", o.planner, *(a for s in o.planner_sets for a in ("--set", s))),
+                          ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i)),
                           keys.Role.UAV, str(i)) for i in o.agents]
         for spec in specs:
             sup.spawn(spec)
@@ -200,6 +195,16 @@ def _check_ids(sup: Supervisor, o: JoinOptions) -> None:
     n = scenario.parse(payload.decode("utf-8"), f"run {o.run}'s scenario").n
     if o.agents[-1] >= n:
         raise SwarmError(f"--agents {format_ids(o.agents)}: run {o.run} has {n} UAVs (ids 0 to {n - 1})")
+
+
+def _check_config(sup: Supervisor, o: JoinOptions) -> None:
+    """This host's own options must agree with the configuration the run's world serves (its
+    agents fly that one; they check it again themselves)."""
+    where = keys.meta_key(o.run)
+    payload = sup.bus.fetch(where, timeout_s=o.join_timeout_s)
+    if payload is None:
+        raise SwarmError(f"cannot join run {o.run}: its world did not send its configuration; check the link")
+    run_config.check_agrees(run_config.decode(payload, where), o.overrides, o.run)
 
 
 def _watch(sup: Supervisor, o: JoinOptions, done: _Done, console: Console, clock: Clock) -> int:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import os
 import shutil
@@ -19,16 +17,16 @@ from rich.console import Console
 from rich.table import Table
 
 from swarm.analysis import summary
-from swarm.core import keys, security
+from swarm.core import keys, run_config, security
 from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.core.clock import Clock, WallClock
-from swarm.core.config import WorldParams, planner_params
 from swarm.core.errors import RecordError
 from swarm.core.flight import Flight
 from swarm.core.messages import Status, Tick
+from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
+from swarm.core.run_config import RunConfig
 from swarm.core.scenario import Scenario
-from swarm.core.vehicle import VEHICLE_FIELDS
 from swarm.runtime import runs
 from swarm.runtime.chaos import ChaosRule, ChaosSchedule
 from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor
@@ -48,27 +46,21 @@ FROZEN_ROUTER_S = 5.0
 
 @dataclass(frozen=True)
 class UpOptions:
-    scenario_ref: str  # the name or path the user gave (children load the same)
-    scenario: Scenario
-    n: int
-    planner: str = "oapf"
-    clock: str = "lockstep"
-    seed: int = 0
+    config: RunConfig  # what every process flies with (swarm/core/run_config.py)
+    scenario: Scenario  # the config's, as loaded (run_config.build)
+    flight: Flight = field(default_factory=Flight)  # the config's dynamics, vehicle, wind, noise
     run_id: str = ""
     run_dir: Path | None = None
     until_done: bool = True  # False: fly to the time limit (time_limit_factor x nominal time)
     overwrite: bool = False  # replace a run record already in run_dir
     timeout_s: float = 600.0  # wall-clock limit of the whole run
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    planner_sets: tuple[str, ...] = ()
-    world_sets: tuple[str, ...] = ()
-    world_params: WorldParams = field(default_factory=WorldParams)
     restart: Restart = Restart.NEVER
     max_restarts: int = 3
     extra_specs: tuple[ProcSpec, ...] = ()
     chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/runtime/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
-    # an observer started with the swarm (swarm/analysis/observer.py): local viewer, served, recorded
+    # an observer started with the swarm (swarm/observer/): local viewer, served, recorded
     observe: bool = False
     observe_serve: bool = False
     record: Path | None = None
@@ -79,8 +71,22 @@ class UpOptions:
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
     local_agents: tuple[int, ...] | None = None  # UAVs whose agents run here (None: all); `swarm join` runs the rest
     join_timeout_s: float = 60.0  # how long the world waits for every agent before tick 0
-    flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (swarm/core/flight.py)
-    flight_args: tuple[str, ...] = ()  # the same as the world's command line: --dynamics ... --noise ...
+
+    @property
+    def n(self) -> int:
+        return self.config.n
+
+    @property
+    def planner(self) -> str:
+        return self.config.planner
+
+    @property
+    def clock(self) -> str:
+        return self.config.clock
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
 
     @property
     def agent_ids(self) -> tuple[int, ...]:
@@ -89,7 +95,6 @@ class UpOptions:
     @property
     def remote_agents(self) -> tuple[int, ...]:
         return tuple(i for i in range(self.n) if i not in self.agent_ids)
-    safety: str = "cbf"  # the agents' safety filter (agents/safety.py): off or cbf
 
     @property
     def auth_on(self) -> bool:
@@ -131,13 +136,12 @@ def restart_wait_s(max_restarts: int, backoff_s: float = ProcSpec.backoff_s) -> 
 
 
 def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
-    """World first, then one agent per UAV: plain data, no per-process branches. The vehicle's
-    --set (v_max_mps, ...) goes to the world only: the agents take those from the world."""
+    """World first, then one agent per UAV: plain data, no per-process branches. The world reads
+    the run's configuration from meta.json and serves it; the agents take it from the world."""
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
-    world_args = (*common, "--scenario", o.scenario_ref, "--n", str(o.n), "--seed", str(o.seed), "--clock", o.clock,
-                  "--run-dir", str(run_dir), "--until-done" if o.until_done else "--no-until-done",
-                  "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s),
-                  *o.flight_args, *(a for s in o.world_sets for a in ("--set", s)))
+    world_args = (*common, "--config", str(run_dir / META_FILE), "--run-dir", str(run_dir),
+                  "--until-done" if o.until_done else "--no-until-done",
+                  "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s))
     # lockstep under a restart policy: the world waits for a dead agent's restart, and the
     # restarted agent takes back its state (its checkpoint), so the run goes on unchanged
     resumable = o.restart is not Restart.NEVER and o.clock == "lockstep"
@@ -145,10 +149,8 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
         world_args += ("--restart-wait", str(restart_wait_s(o.max_restarts)))
     table = [ProcSpec("world", "world", world_args, keys.Role.WORLD, "0",
                       restart=o.restart, max_restarts=o.max_restarts, restart_args=("--resume",))]
-    agent_sets = [s for s in o.planner_sets if s.partition("=")[0].strip() not in VEHICLE_FIELDS]
     for i in o.agent_ids:
-        args = (*common, "--id", str(i), "--planner", o.planner, "--safety", o.safety,
-                *(a for s in agent_sets for a in ("--set", s)))
+        args = (*common, "--id", str(i))
         if resumable:
             args += ("--checkpoint", str(run_dir / AGENT_CHECKPOINTS / f"uav-{i}.json"))
         table.append(ProcSpec(f"uav-{i}", "agent", args, keys.Role.UAV, str(i),
@@ -234,16 +236,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     interrupted, started = False, False
     end = _End()
     try:
-        meta = {
-            "run_id": o.run_id, "scenario": o.scenario.name, "scenario_ref": o.scenario_ref,
-            "planner": o.planner, "safety": o.safety, "clock": o.clock, "n": o.n, "seed": o.seed,
-            **o.flight.to_json(), "vehicle_params": o.flight.vehicle.to_json(),
-            "planner_sets": list(o.planner_sets), "world_sets": list(o.world_sets),
-            "world_params": dataclasses.asdict(o.world_params),
-            "planner_params": dataclasses.asdict(planner_params(o.safety, o.planner_sets)),
-        }
-        write_json(run_dir / META_FILE, meta)
-        sup.bus.serve(keys.meta_key(o.run_id), json.dumps(meta).encode())  # the observer's summary panel
+        write_json(run_dir / META_FILE, run_config.meta(o.config, o.run_id, o.scenario, o.flight))
         sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
         sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
         runs.register(o.run_id, run_dir)
@@ -258,7 +251,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         console.print(f"[bold]run {o.run_id}[/]: world + {len(o.agent_ids)} agents alive ({o.planner}, {o.clock}); "
                       f"record in {run_dir}")
         if o.observe_serve:
-            console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{OBSERVE_PORT}/proxy`",
+            console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{RERUN_GRPC_PORT}/proxy`",
                           highlight=False, soft_wrap=True)
         if o.remote_agents:
             from swarm.runtime.join import join_instructions
@@ -304,9 +297,6 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     print_summary(console, summary, run_dir)
     _report_recording(console, o, observer_codes, run_dir)
     return summary
-
-
-OBSERVE_PORT = 9876  # the gRPC port of `swarm up --observe-serve` (the observer's default)
 
 
 def _discard(run_dir: Path, created: bool, keep_logs: bool) -> None:
@@ -433,10 +423,10 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
                   failure: str | None = None, rejected: dict[str, int] | None = None) -> dict:
     """summary.json of a `swarm up` run: formation figures use the run's own --set values;
     `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
-    pp = planner_params(o.safety, o.planner_sets)
-    head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.safety,
+    pp, wp = o.config.planner_params, o.config.world_params
+    head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.config.safety.value,
             "clock": o.clock, "n": o.n, "seed": o.seed, **o.flight.to_json()}
-    s = summary.build(run_dir, o.scenario, o.world_params.dt_s, head, d_m=pp.d_m, vehicle=o.world_params,
+    s = summary.build(run_dir, o.scenario, wp.dt_s, head, d_m=pp.d_m, vehicle=wp,
                       phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m, wall_s=wall_s,
                       interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     s["processes"] = [{"name": p["name"], "pid": p["pid"], "exit_code": p["exit_code"],

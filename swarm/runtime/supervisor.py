@@ -23,6 +23,7 @@ from swarm.core import keys
 from swarm.core.bus import Bus, SessionConfig
 from swarm.core.clock import Clock
 from swarm.core.errors import RecordError, SwarmError
+from swarm.core.lifecycle import stop_groups
 from swarm.core.record import write_json
 from swarm.runtime.runs import PROCESSES_FILE
 
@@ -236,37 +237,16 @@ class Supervisor:
                 return
 
     def stop(self, names: list[str] | None = None, grace_s: float = 3.0) -> None:
-        """SIGINT, then SIGTERM, then SIGKILL to each child's process group; reaps all."""
+        """SIGINT, then SIGTERM, then SIGKILL to each child's process group (lifecycle.stop_groups)."""
         targets = [self.children[n] for n in (names or list(self.children))]
         for child in targets:
             if child.state is ChildState.RESTARTING:
                 child.state = ChildState.STOPPED
-        for sig, wait_s in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
-            running = [c for c in targets if c.proc.poll() is None]
-            if not running:
-                break
-            for c in running:
-                try:
-                    os.killpg(c.pid, sig)
-                except ProcessLookupError:
-                    pass
-            deadline = self.clock.now_s() + wait_s
-            for c in running:
-                try:
-                    c.proc.wait(max(0.0, deadline - self.clock.now_s()))
-                except subprocess.TimeoutExpired:
-                    pass
+        stop_groups([c.proc for c in targets], grace_s, self.clock)  # a child's own children too
         for c in targets:
             if c.state is ChildState.RUNNING:
-                c.exit_codes.append(c.proc.wait())
+                c.exit_codes.append(c.proc.returncode)
                 c.state = ChildState.STOPPED
-            else:
-                c.proc.poll()
-            # a child's own children (if any) share its group: make sure none survive
-            try:
-                os.killpg(c.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
         self._write_table()
 
     def processes(self) -> list[dict]:

@@ -1,0 +1,165 @@
+"""A run's configuration, built once and served once.
+
+`swarm up` (or `swarm world` alone, or the evaluator) builds it with `build`: the scenario, the
+planner, the safety mode, the clock, the seed, the flight (dynamics, vehicle, wind, noise) and
+the `--set` assignments, resolved into the world's and the planner's parameters. It is the run
+record's meta.json, and the world serves the same JSON on `keys.meta_key(run)`. Every agent,
+local or joined from another host, takes its planner, safety mode and parameters from there;
+one whose own options say otherwise refuses to start (`differences`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from swarm.core import scenario as scenarios
+from swarm.core.airframe import DEFAULT_VEHICLE
+from swarm.core.config import (
+    DEFAULT_SAFETY,
+    PlannerParams,
+    Safety,
+    WorldParams,
+    apply_overrides,
+    planner_params,
+    safety_mode,
+    split_sets,
+)
+from swarm.core.errors import ConfigError, SwarmError
+from swarm.core.flight import DEFAULT_DYNAMICS, Flight, apply, flight
+from swarm.core.scenario import Scenario
+from swarm.core.vehicle import with_vehicle
+
+CLOCKS = ("lockstep", "realtime")
+DEFAULT_PLANNER = "oapf"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What every process of a run flies with. The `*_ref` fields are what the user gave (a
+    name, a family, a path or a SPEC); the parameters are resolved from them once."""
+
+    scenario_ref: str = "paper"
+    n: int = 5
+    seed: int = 0  # the seeded family's layout, the wind's and the noise's draws
+    clock: str = "lockstep"
+    planner: str = DEFAULT_PLANNER
+    safety: Safety = DEFAULT_SAFETY
+    dynamics: str = DEFAULT_DYNAMICS
+    vehicle_ref: str = DEFAULT_VEHICLE
+    wind_ref: str = "calm"
+    noise_ref: str = "off"
+    planner_sets: tuple[str, ...] = ()  # the --set assignments as routed by split_sets
+    world_sets: tuple[str, ...] = ()
+    world_params: WorldParams = field(default_factory=WorldParams)
+    planner_params: PlannerParams = field(default_factory=PlannerParams)  # its vehicle fields: the world's
+
+    def scenario(self) -> Scenario:
+        return scenarios.load(self.scenario_ref, self.n, self.seed)
+
+    def flight(self, altitude_m: float) -> Flight:
+        return flight(self.dynamics, self.vehicle_ref, self.wind_ref, self.noise_ref, self.seed, altitude_m)
+
+    def to_json(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["safety"] = self.safety.value
+        out["planner_sets"], out["world_sets"] = list(self.planner_sets), list(self.world_sets)
+        return out
+
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(RunConfig))
+
+
+def resolve(sc: Scenario, fl: Flight, safety: Safety | str, planner_sets: tuple[str, ...] = (),
+            world_sets: tuple[str, ...] = ()) -> tuple[WorldParams, PlannerParams]:
+    """The world's parameters (the flight's vehicle, then the world's --set) and the planner's
+    (the safety mode's defaults, its --set, then the world's vehicle fields, as an agent flies)."""
+    wp = apply(fl, WorldParams(), sc.altitude_m, tuple(world_sets))
+    return wp, with_vehicle(planner_params(safety, tuple(planner_sets)), wp)
+
+
+def build(scenario_ref: str = "paper", n: int | None = None, seed: int = 0, clock: str = "lockstep",
+          planner: str = DEFAULT_PLANNER, safety: Safety | str = DEFAULT_SAFETY, sets: tuple[str, ...] | list[str] = (),
+          dynamics: str = DEFAULT_DYNAMICS, vehicle: str = DEFAULT_VEHICLE, wind: str = "calm",
+          noise: str = "off") -> tuple[RunConfig, Scenario, Flight]:
+    """The configuration of these options, checked (one-line ConfigError), with the scenario and
+    the flight it loaded. The planner's name is checked by the caller (agents.planners)."""
+    if clock not in CLOCKS:
+        raise ConfigError(f"--clock {clock!r}; choose {' or '.join(CLOCKS)}")
+    mode = safety_mode(safety)
+    sc = scenarios.load(scenario_ref, n, seed)
+    fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
+    psets, wsets = split_sets(list(sets))
+    wp, pp = resolve(sc, fl, mode, psets, wsets)
+    cfg = RunConfig(scenario_ref=scenario_ref, n=sc.n, seed=seed, clock=clock, planner=planner, safety=mode,
+                    dynamics=dynamics, vehicle_ref=vehicle, wind_ref=wind, noise_ref=noise, planner_sets=psets,
+                    world_sets=wsets, world_params=wp, planner_params=pp)
+    return cfg, sc, fl
+
+
+def meta(cfg: RunConfig, run_id: str, sc: Scenario, fl: Flight) -> dict:
+    """meta.json, which the world also serves (as JSON): the configuration, and beside it for
+    readers the run id, the scenario's name and the flight's labels."""
+    return {"run_id": run_id, "scenario": sc.name, **fl.to_json(), "vehicle_params": fl.vehicle.to_json(),
+            **cfg.to_json()}
+
+
+def decode(payload: bytes, where: str) -> RunConfig:
+    """The configuration in `meta` JSON (its other fields ignored); SwarmError naming `where` otherwise."""
+    try:
+        values = json.loads(payload)
+        if not isinstance(values, dict) or not set(_FIELDS) <= set(values):
+            raise ValueError(f"expected the fields {', '.join(_FIELDS)}")
+        mine = {name: values[name] for name in _FIELDS}
+        mine["safety"] = safety_mode(mine["safety"])
+        mine["planner_sets"], mine["world_sets"] = tuple(mine["planner_sets"]), tuple(mine["world_sets"])
+        mine["world_params"] = _params(WorldParams, mine["world_params"])
+        mine["planner_params"] = _params(PlannerParams, mine["planner_params"])
+        return RunConfig(**mine)
+    except (ValueError, TypeError, KeyError, ConfigError) as exc:
+        raise SwarmError(f"the run configuration on {where} is unusable ({exc}); is the world of this run "
+                         "the same version as this process?") from None
+
+
+def _params(kind: type, values: dict):
+    """A parameter object from its JSON, each field converted to the type of its default."""
+    defaults = kind()
+    return kind(**{f.name: type(getattr(defaults, f.name))(values[f.name]) for f in dataclasses.fields(kind)})
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """An agent's or a joining host's own --planner, --safety and --set: optional, and each
+    must agree with the run's configuration (None and () say nothing)."""
+
+    planner: str | None = None
+    safety: str | None = None
+    sets: tuple[str, ...] = ()
+
+
+def differences(cfg: RunConfig, mine: Overrides) -> list[str]:
+    """What `mine` says otherwise than the run's configuration, as `--option value (the run's:
+    value)`; empty when they agree."""
+    out = []
+    if mine.planner is not None and mine.planner != cfg.planner:
+        out.append(f"--planner {mine.planner} (the run's: {cfg.planner})")
+    if mine.safety is not None and safety_mode(mine.safety) is not cfg.safety:
+        out.append(f"--safety {mine.safety} (the run's: {cfg.safety.value})")
+    psets, wsets = split_sets(list(mine.sets))
+    for params, items in ((cfg.planner_params, psets), (cfg.world_params, wsets)):
+        for item in items:
+            name = item.partition("=")[0].strip()
+            theirs = getattr(params, name)
+            line = f"--set {item} (the run's: {name}={theirs!r})"
+            if getattr(apply_overrides(params, [item]), name) != theirs and line not in out:
+                out.append(line)
+    return out
+
+
+def check_agrees(cfg: RunConfig, mine: Overrides, run: str) -> None:
+    """ConfigError in one line where `mine` disagrees with run `run`'s configuration."""
+    clash = differences(cfg, mine)
+    if clash:
+        raise ConfigError(f"{'; '.join(clash)}: run {run} flies its own configuration, which its world "
+                          "serves; drop these options (or give them to swarm up)")
