@@ -16,16 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun.chunk as rr_chunk
 from conftest import ROOT, free_port, wait_until
 
-from swarm.analysis import metrics
+from swarm.analysis import metrics, observer
 from swarm.core import keys, security
 from swarm.core.errors import ConfigError, ExitCode
 from swarm.core.messages import Header, UavState
 from swarm.core.record import read_ticks
-
-rr_chunk = pytest.importorskip("rerun.chunk")
-observer = pytest.importorskip("swarm.analysis.observer")
 
 N = 3
 RUN_ARGS = ("--until-done", "--planner", "straight", "--safety", "off", "--scenario", "paper")

@@ -16,10 +16,10 @@ import time
 import cv2
 import numpy as np
 import pytest
+import rerun as rr
 from conftest import ROOT, free_port, wait_until
 
-observer = pytest.importorskip("swarm.analysis.observer")
-rr = pytest.importorskip("rerun")
+from swarm.analysis import observer
 
 N = 3
 WINDOW = "1920x1080"

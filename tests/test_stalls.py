@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 
 import pytest
+import rerun.chunk as rr_chunk
 
 pytestmark = pytest.mark.slow
 
@@ -50,9 +51,8 @@ def test_a_router_frozen_for_good_is_killed_restarted_and_the_run_unchanged(swar
 
 def _state_ticks(rrd) -> dict[str, list[int]]:
     """The tick of every logged pose row, per UAV entity of a recording."""
-    chunk = pytest.importorskip("rerun.chunk")
     out: dict[str, list[int]] = {}
-    for ch in chunk.RrdReader(rrd).stream():
+    for ch in rr_chunk.RrdReader(rrd).stream():
         if not ch.is_static and ch.entity_path.count("/") == 3 and ch.entity_path.startswith("/world/uav/"):
             out.setdefault(ch.entity_path, []).extend(ch.to_record_batch().column("tick").to_pylist())
     return out
