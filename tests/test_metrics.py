@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm.analysis import metrics
-from swarm.core.messages import EventKind
+from swarm.core.messages import EventKind, Header, UavState
 from swarm.core.record import CollisionWith, EventRow, TickRow, UavRow
 from swarm.core.scenario import Obstacle, parse
 
@@ -208,3 +208,45 @@ def test_command_change_counts_flying_ticks_only():
     # UAV 0 flips 2 -> 0 -> 2 m/s (two changes of 2.0), UAV 1 changes once by 0.5 before arriving
     assert c["max"] == 2.0 and c["p50"] == 2.0 and 0.5 < c["p99"] <= 2.0
     assert metrics.command_change_mps(rows[:1]) == {"p50": None, "p99": None, "max": None}
+
+
+# --- tick by tick (the observer's TickMetrics) -----------------------------------------------
+
+def _state(uav: int, tick: int, xy, start) -> UavState:
+    return UavState(Header("r", "world", tick, tick, tick * 0.1), uav, (xy[0], xy[1], 3.0), (0.0, 0.0, 0.0),
+                    0.0, start, (45.0, 0.0))
+
+
+def test_tick_metrics_match_the_batch_metrics():
+    rng = np.random.default_rng(3)
+    starts = [(0.0, 0.0), (-3.4641016151377544, 2.0), (-3.4641016151377544, -2.0)]
+    paths = {i: np.array(starts[i]) + np.cumsum(rng.normal(0.2, 0.1, (60, 2)), axis=0) for i in range(3)}
+    paths[0][20:25] = paths[0][19]  # a hover: no heading, no change counted
+    tm = metrics.TickMetrics()
+    for k in range(60):
+        out = tm.update({i: _state(i, k, paths[i][k], starts[i]) for i in range(3)})
+    for i in range(3):
+        assert tm.path_m[i] == pytest.approx(metrics.path_length_m(paths[i]))
+        assert tm.heading_changes[i] == metrics.heading_changes(paths[i])
+    assert out["min_separation_m"] == pytest.approx(metrics.min_separation_m({i: p[-1:] for i, p in paths.items()}))
+    edges = metrics.design_edges(starts)
+    last = np.stack([paths[i][-1] for i in range(3)])[None]
+    assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
+    # the run's own spacing: edges chosen and errors measured with it, not with the default 4 m
+    tm.set_formation(3.0, 1.2)
+    wide = metrics.design_edges(starts, 3.0, 1.2)
+    assert wide == edges  # the same triangle of 4 m edges, within 3 +- 1.2
+    again = tm.update({i: _state(i, 60, paths[i][-1], starts[i]) for i in range(3)})
+    assert again["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, wide) - 3.0).max())
+    assert again["formation_error_m"] != pytest.approx(out["formation_error_m"])
+
+
+def test_clearance_and_speed_per_tick():
+    ob = Obstacle("cylinder", 10.0, 0.0, 8.0, radius_m=1.5)
+    tm = metrics.TickMetrics((ob,))
+    a = UavState(Header("r", "world", 0, 0, 0.0), 0, (6.0, 0.0, 3.0), (1.2, 1.6, 0.0), 0.0, (0.0, 0.0), (45.0, 0.0))
+    b = UavState(Header("r", "world", 0, 0, 0.0), 1, (10.0, 4.0, 3.0), (0.0, 0.0, 0.0), 0.0, (0.0, 4.0), (45.0, 4.0))
+    out = tm.update({0: a, 1: b})
+    assert out["min_clearance_m"] == pytest.approx(2.5)  # uav 1: 4 m from the axis, radius 1.5
+    assert tm.speed_mps == {0: pytest.approx(2.0), 1: 0.0}
+    assert "min_clearance_m" not in metrics.TickMetrics().update({0: a})  # no obstacles known

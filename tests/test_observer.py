@@ -22,7 +22,6 @@ from conftest import ROOT, free_port, wait_until
 from swarm.analysis import metrics, observer
 from swarm.core import keys, security
 from swarm.core.errors import ConfigError, ExitCode
-from swarm.core.messages import Header, UavState
 from swarm.core.record import read_ticks
 
 N = 3
@@ -107,48 +106,6 @@ def test_arrows_are_clamped_and_camera_frame_is_rdf():
     r = observer.camera_rotation(math.pi / 2)  # looking north
     assert np.allclose(r.T @ r, np.eye(3))
     assert np.allclose(r[:, 2], [0, 1, 0]) and np.allclose(r[:, 0], [1, 0, 0]) and np.allclose(r[:, 1], [0, 0, -1])
-
-
-def _state(uav: int, tick: int, xy, start) -> UavState:
-    return UavState(Header("r", "world", tick, tick, tick * 0.1), uav, (xy[0], xy[1], 3.0), (0.0, 0.0, 0.0),
-                    0.0, start, (45.0, 0.0))
-
-
-def test_tick_metrics_match_the_batch_metrics():
-    rng = np.random.default_rng(3)
-    starts = [(0.0, 0.0), (-3.4641016151377544, 2.0), (-3.4641016151377544, -2.0)]
-    paths = {i: np.array(starts[i]) + np.cumsum(rng.normal(0.2, 0.1, (60, 2)), axis=0) for i in range(3)}
-    paths[0][20:25] = paths[0][19]  # a hover: no heading, no change counted
-    tm = observer.TickMetrics()
-    for k in range(60):
-        out = tm.update({i: _state(i, k, paths[i][k], starts[i]) for i in range(3)})
-    for i in range(3):
-        assert tm.path_m[i] == pytest.approx(metrics.path_length_m(paths[i]))
-        assert tm.heading_changes[i] == metrics.heading_changes(paths[i])
-    assert out["min_separation_m"] == pytest.approx(metrics.min_separation_m({i: p[-1:] for i, p in paths.items()}))
-    edges = metrics.design_edges(starts)
-    last = np.stack([paths[i][-1] for i in range(3)])[None]
-    assert out["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, edges) - metrics.D_M).max())
-    # the run's own spacing: edges chosen and errors measured with it, not with the default 4 m
-    tm.set_formation(3.0, 1.2)
-    wide = metrics.design_edges(starts, 3.0, 1.2)
-    assert wide == edges  # the same triangle of 4 m edges, within 3 +- 1.2
-    again = tm.update({i: _state(i, 60, paths[i][-1], starts[i]) for i in range(3)})
-    assert again["formation_error_m"] == pytest.approx(np.abs(metrics.edge_lengths_m(last, wide) - 3.0).max())
-    assert again["formation_error_m"] != pytest.approx(out["formation_error_m"])
-
-
-def test_clearance_and_speed_per_tick():
-    from swarm.core.scenario import Obstacle
-
-    ob = Obstacle("cylinder", 10.0, 0.0, 8.0, radius_m=1.5)
-    tm = observer.TickMetrics((ob,))
-    a = UavState(Header("r", "world", 0, 0, 0.0), 0, (6.0, 0.0, 3.0), (1.2, 1.6, 0.0), 0.0, (0.0, 0.0), (45.0, 0.0))
-    b = UavState(Header("r", "world", 0, 0, 0.0), 1, (10.0, 4.0, 3.0), (0.0, 0.0, 0.0), 0.0, (0.0, 4.0), (45.0, 4.0))
-    out = tm.update({0: a, 1: b})
-    assert out["min_clearance_m"] == pytest.approx(2.5)  # uav 1: 4 m from the axis, radius 1.5
-    assert tm.speed_mps == {0: pytest.approx(2.0), 1: 0.0}
-    assert "min_clearance_m" not in observer.TickMetrics().update({0: a})  # no obstacles known
 
 
 def test_summary_says_setup_result_and_colours():

@@ -1,6 +1,7 @@
 """Metrics computed from the world's ground truth (the run record), never from agents' beliefs.
-Used by `summary.json`, the benchmarks and the observer alike. Definitions: ALGORITHM.md
-"Metrics"; the choices it leaves open are fixed here:
+Used by `summary.json`, the benchmarks and the observer (`TickMetrics`: tick by tick, from the
+world's states) alike. Definitions: ALGORITHM.md "Metrics"; the choices it leaves open are
+fixed here:
 
 - A step's heading psi_k = atan2(dy, dx) exists only if the step moves (> 1e-6 m); a hovering or
   held UAV has none, so waiting never counts as a heading change.
@@ -27,7 +28,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.params import PlannerParams
-from swarm.core.messages import FILTER_BACKUP, FILTER_INFEASIBLE, FILTER_INTERVENED, EventKind
+from swarm.core.messages import (
+    FILTER_BACKUP,
+    FILTER_INFEASIBLE,
+    FILTER_INTERVENED,
+    EventKind,
+    UavState,
+)
 from swarm.core.record import CollisionWith, TickRow
 from swarm.core.scenario import Obstacle, Scenario
 from swarm.core.vehicle import VehicleParams
@@ -333,3 +340,62 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
 
 def _finite_or_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+class TickMetrics:
+    """The observer's metrics, tick by tick from the world's states, with the functions above.
+    `obstacles` (set once the scenario is known) adds the clearance; the formation error is
+    measured against the run's spacing `d_m`, its design edges chosen with `phi_tol_m` (eq 3)."""
+
+    def __init__(self, obstacles: tuple[Obstacle, ...] = (), d_m: float = D_M,
+                 phi_tol_m: float = PHI_TOL_M) -> None:
+        self.obstacles = obstacles
+        self.d_m = d_m
+        self.phi_tol_m = phi_tol_m
+        self.speed_mps: dict[int, float] = {}
+        self.prev_xy: dict[int, np.ndarray] = {}
+        self.path_m: dict[int, float] = {}
+        self.last_heading: dict[int, float] = {}
+        self.heading_changes: dict[int, int] = {}
+        self._edges: list[tuple[int, int]] | None = None
+        self._edge_ids: list[int] = []
+
+    def update(self, states: dict[int, UavState]) -> dict[str, float]:
+        """Metrics after the tick whose states are `states` (uav id -> state)."""
+        ids = sorted(states)
+        xy = {i: np.array(states[i].pos_world[:2]) for i in ids}
+        for i in ids:
+            self.speed_mps[i] = math.hypot(*states[i].vel_world[:2])
+            prev = self.prev_xy.get(i)
+            if prev is not None:
+                step = np.stack([prev, xy[i]])
+                self.path_m[i] = self.path_m.get(i, 0.0) + path_length_m(step)
+                psi = headings_rad(step)
+                if len(psi):
+                    last = self.last_heading.get(i)
+                    turn = wrap_rad(np.array([psi[0] - last]))[0] if last is not None else 0.0
+                    if abs(turn) > math.radians(HEADING_CHANGE_DEG):
+                        self.heading_changes[i] = self.heading_changes.get(i, 0) + 1
+                    self.last_heading[i] = float(psi[0])
+            self.path_m.setdefault(i, 0.0)
+            self.heading_changes.setdefault(i, 0)
+            self.prev_xy[i] = xy[i]
+        out: dict[str, float] = {}
+        if len(ids) >= 2:
+            out["min_separation_m"] = min_separation_m({i: xy[i][None] for i in ids})
+        if self.obstacles and ids:
+            pos = np.stack([xy[i] for i in ids])[None]
+            out["min_clearance_m"] = float(clearance_per_tick_m(pos, self.obstacles)[0])
+        if self._edges is None or any(i not in states for i in self._edge_ids):
+            self._edge_ids = ids
+            self._edges = design_edges([states[i].start_xy for i in ids], self.d_m, self.phi_tol_m)
+        if self._edges and all(i in states for i in self._edge_ids):
+            pos = np.stack([xy[i] for i in self._edge_ids])[None]
+            err = np.abs(edge_lengths_m(pos, self._edges) - self.d_m)
+            out["formation_error_m"] = float(err.max())
+        return out
+
+    def set_formation(self, d_m: float, phi_tol_m: float) -> None:
+        """The run's own spacing and tolerance: the design edges are chosen again with them."""
+        self.d_m, self.phi_tol_m = d_m, phi_tol_m
+        self._edges = None

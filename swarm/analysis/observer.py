@@ -262,65 +262,6 @@ def camera_rotation(yaw_rad: float) -> np.ndarray:
     return np.array([[s, 0.0, c], [-c, 0.0, s], [0.0, -1.0, 0.0]])
 
 
-class TickMetrics:
-    """Per-tick metrics from the states of one tick, via `swarm.analysis.metrics` (no Rerun).
-    `obstacles` (set once the scenario is known) adds the clearance; the formation error is
-    measured against the run's spacing `d_m`, its design edges chosen with `phi_tol_m` (eq 3)."""
-
-    def __init__(self, obstacles: tuple[scenario.Obstacle, ...] = (), d_m: float = metrics.D_M,
-                 phi_tol_m: float = metrics.PHI_TOL_M) -> None:
-        self.obstacles = obstacles
-        self.d_m = d_m
-        self.phi_tol_m = phi_tol_m
-        self.speed_mps: dict[int, float] = {}
-        self.prev_xy: dict[int, np.ndarray] = {}
-        self.path_m: dict[int, float] = {}
-        self.last_heading: dict[int, float] = {}
-        self.heading_changes: dict[int, int] = {}
-        self._edges: list[tuple[int, int]] | None = None
-        self._edge_ids: list[int] = []
-
-    def update(self, states: dict[int, UavState]) -> dict[str, float]:
-        """Metrics after the tick whose states are `states` (uav id -> state)."""
-        ids = sorted(states)
-        xy = {i: np.array(states[i].pos_world[:2]) for i in ids}
-        for i in ids:
-            self.speed_mps[i] = math.hypot(*states[i].vel_world[:2])
-            prev = self.prev_xy.get(i)
-            if prev is not None:
-                step = np.stack([prev, xy[i]])
-                self.path_m[i] = self.path_m.get(i, 0.0) + metrics.path_length_m(step)
-                psi = metrics.headings_rad(step)
-                if len(psi):
-                    last = self.last_heading.get(i)
-                    turn = metrics.wrap_rad(np.array([psi[0] - last]))[0] if last is not None else 0.0
-                    if abs(turn) > math.radians(metrics.HEADING_CHANGE_DEG):
-                        self.heading_changes[i] = self.heading_changes.get(i, 0) + 1
-                    self.last_heading[i] = float(psi[0])
-            self.path_m.setdefault(i, 0.0)
-            self.heading_changes.setdefault(i, 0)
-            self.prev_xy[i] = xy[i]
-        out: dict[str, float] = {}
-        if len(ids) >= 2:
-            out["min_separation_m"] = metrics.min_separation_m({i: xy[i][None] for i in ids})
-        if self.obstacles and ids:
-            pos = np.stack([xy[i] for i in ids])[None]
-            out["min_clearance_m"] = float(metrics.clearance_per_tick_m(pos, self.obstacles)[0])
-        if self._edges is None or any(i not in states for i in self._edge_ids):
-            self._edge_ids = ids
-            self._edges = metrics.design_edges([states[i].start_xy for i in ids], self.d_m, self.phi_tol_m)
-        if self._edges and all(i in states for i in self._edge_ids):
-            pos = np.stack([xy[i] for i in self._edge_ids])[None]
-            err = np.abs(metrics.edge_lengths_m(pos, self._edges) - self.d_m)
-            out["formation_error_m"] = float(err.max())
-        return out
-
-    def set_formation(self, d_m: float, phi_tol_m: float) -> None:
-        """The run's own spacing and tolerance: the design edges are chosen again with them."""
-        self.d_m, self.phi_tol_m = d_m, phi_tol_m
-        self._edges = None
-
-
 # --- the observer ---------------------------------------------------------------------------
 
 class _Inbox:
@@ -389,7 +330,7 @@ class Observer:
         self.served_url = self.sinks.served_url
         self.rec.send_recording_name(f"swarm run {run}")
         self.inbox = _Inbox(opts.image_hz, self.clock)
-        self.metrics = TickMetrics()
+        self.metrics = metrics.TickMetrics()
         self.ticks: dict[int, dict[int, UavState]] = {}  # the last few ticks' states, by uav id
         self.state_tick: dict[int, int] = {}  # the newest tick whose state was logged, by uav id
         self.duplicates = 0  # states of a tick already logged, left out
