@@ -1,5 +1,5 @@
-"""Import boundaries (Zenoh only in swarm/core/bus.py, PyBullet only in world/, Rerun only in the
-observer, msgpack only in the codec) are enforced by ruff's banned-api rule; this runs it."""
+"""Import boundaries (Zenoh only in swarm/core/bus.py, PyBullet only in world/, Rerun only in
+swarm/observer/, msgpack only in the codec) are enforced by ruff's banned-api rule; this runs it."""
 
 import subprocess
 import sys
@@ -16,7 +16,8 @@ def test_ruff_finds_no_boundary_or_lint_violation():
 
 def test_import_linter_keeps_the_layers():
     """The layer contracts in pyproject.toml ([tool.importlinter]): entry points > tools > runtime >
-    world > analysis > agents > core, and world never importing agents."""
+    world and the observer (neither importing the other) > analysis > agents > core, and world
+    never importing agents."""
     out = subprocess.run([str(Path(sys.executable).parent / "lint-imports"), "--no-cache"], cwd=ROOT,
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -19,10 +19,24 @@ import pytest
 import rerun.chunk as rr_chunk
 from conftest import ROOT, free_port, wait_until
 
-from swarm.analysis import metrics, observer
+from swarm.analysis import metrics
 from swarm.core import keys, security
 from swarm.core.errors import ConfigError, ExitCode
 from swarm.core.record import read_ticks
+from swarm.observer import ObserveOptions
+from swarm.observer.inbox import next_sample_t
+from swarm.observer.rerun_env import RERUN_PRIVACY_ENV
+from swarm.observer.scene import Observer, default_blueprint
+from swarm.observer.sinks import rerun_executable, start_viewer
+from swarm.observer.style import (
+    RunInfo,
+    camera_rotation,
+    clamp_arrow,
+    eye_for,
+    ring,
+    scene_bounds,
+    summary_markdown,
+)
 
 N = 3
 RUN_ARGS = ("--until-done", "--planner", "straight", "--safety", "off", "--scenario", "paper")
@@ -73,8 +87,8 @@ def event_rows(path: Path) -> list[tuple[int, str]]:
 
 def verify_rrd(path: Path) -> subprocess.CompletedProcess:
     """`rerun rrd verify` (footer included) on `path`."""
-    return subprocess.run([observer.rerun_executable(), "rrd", "verify", str(path)], capture_output=True,
-                          text=True, timeout=60, env={**os.environ, **observer.RERUN_PRIVACY_ENV})
+    return subprocess.run([rerun_executable(), "rrd", "verify", str(path)], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, **RERUN_PRIVACY_ENV})
 
 
 def picks(times: list[float], hz: float) -> int:
@@ -83,7 +97,7 @@ def picks(times: list[float], hz: float) -> int:
     for t in times:
         if t + 1e-9 >= nxt:
             n += 1
-            nxt = observer.next_sample_t(t, hz)
+            nxt = next_sample_t(t, hz)
     return n
 
 
@@ -97,43 +111,43 @@ def test_sample_grid_is_deterministic_and_capped():
     times = [k * 0.1 for k in range(231)]
     assert picks(times, 5.0) == 116  # every second tick at 10 Hz
     assert picks(times, 1.0) == 24
-    assert observer.next_sample_t(0.2, 5.0) == pytest.approx(0.4)
+    assert next_sample_t(0.2, 5.0) == pytest.approx(0.4)
 
 
 def test_arrows_are_clamped_and_camera_frame_is_rdf():
-    assert np.hypot(*observer.clamp_arrow((300.0, 400.0))[:2]) == pytest.approx(4.0)
-    assert observer.clamp_arrow((1.0, 0.5)) == (1.0, 0.5, 0.0)
-    r = observer.camera_rotation(math.pi / 2)  # looking north
+    assert np.hypot(*clamp_arrow((300.0, 400.0))[:2]) == pytest.approx(4.0)
+    assert clamp_arrow((1.0, 0.5)) == (1.0, 0.5, 0.0)
+    r = camera_rotation(math.pi / 2)  # looking north
     assert np.allclose(r.T @ r, np.eye(3))
     assert np.allclose(r[:, 2], [0, 1, 0]) and np.allclose(r[:, 0], [1, 0, 0]) and np.allclose(r[:, 1], [0, 0, -1])
 
 
 def test_summary_says_setup_result_and_colours():
-    info = observer.RunInfo("r1", scenario="paper", n_obstacles=5, planner="oapf", ids=(0, 1),
-                            meta={"planner": "tapf", "n": 2, "clock": "lockstep", "seed": 3,
-                                  "planner_sets": ["k_rep=300"], "world_sets": ["v_max_mps=1.5"]})
-    text = observer.summary_markdown(info)
+    info = RunInfo("r1", scenario="paper", n_obstacles=5, planner="oapf", ids=(0, 1),
+                   meta={"planner": "tapf", "n": 2, "clock": "lockstep", "seed": 3,
+                         "planner_sets": ["k_rep=300"], "world_sets": ["v_max_mps=1.5"]})
+    text = summary_markdown(info)
     assert "running" in text and "tapf" in text and "`k_rep=300`, `v_max_mps=1.5`" in text
     assert "uav 0 blue, uav 1 orange" in text and "paper (5 obstacles)" in text and "safety" not in text
     info.result = {"tick": 240, "t_sim": 24.0, "arrived": (0, 1), "lost": (), "collisions": 0,
                    "min_separation_m": 2.5, "min_clearance_m": 1.25}
-    assert "success at tick 240" in observer.summary_markdown(info)
+    assert "success at tick 240" in summary_markdown(info)
     info.result = {**info.result, "lost": (1,)}
-    assert "failure" in observer.summary_markdown(info)
+    assert "failure" in summary_markdown(info)
 
 
 def test_eye_frames_the_scene_from_above_and_south():
-    bounds = observer.scene_bounds([(0.0, 0.0), (45.0, 4.0)])
+    bounds = scene_bounds([(0.0, 0.0), (45.0, 4.0)])
     assert bounds == (0.0, 0.0, 45.0, 4.0)
-    eye, target = observer.eye_for(bounds, 3.0)
+    eye, target = eye_for(bounds, 3.0)
     assert target == (22.5, 2.0, 0.0) and eye[1] < 0.0 and eye[2] > 3.0
-    r = observer.ring(1.0, 2.0, 3.0, 0.5)
+    r = ring(1.0, 2.0, 3.0, 0.5)
     assert np.allclose(np.hypot(r[:, 0] - 1.0, r[:, 1] - 2.0), 0.5) and np.allclose(r[0], r[-1])
 
 
 def test_options_need_a_sink():
     with pytest.raises(ConfigError, match="sink"):
-        observer.ObserveOptions(run="r")
+        ObserveOptions(run="r")
 
 
 def _views(node) -> list:
@@ -145,7 +159,7 @@ def _views(node) -> list:
 
 def test_default_blueprint_shows_the_scene_each_camera_and_the_run_s_formation_range():
     eye = ((0.0, -20.0, 15.0), (20.0, 0.0, 0.0))
-    bp = observer.default_blueprint((0, 1, 2), eye, d_m=3.0)
+    bp = default_blueprint((0, 1, 2), eye, d_m=3.0)
     views = {v.name: v for v in _views(bp.root_container)}
     scene = views["swarm"]
     assert scene.origin == "/world"
@@ -159,7 +173,7 @@ def test_default_blueprint_shows_the_scene_each_camera_and_the_run_s_formation_r
     assert formation.properties["ScalarAxis"].range.as_arrow_array().to_pylist() == [[0.0, 3.0]]
     assert {"summary", "events"} <= set(views)
     # no UAVs yet: no camera views, the plots fill the right side; the default range is d = 4 m
-    bare = {v.name: v for v in _views(observer.default_blueprint(()).root_container)}
+    bare = {v.name: v for v in _views(default_blueprint(()).root_container)}
     assert not any("depth" in name for name in bare)
     bare_formation = next(v for name, v in bare.items() if name.startswith("formation error"))
     assert bare_formation.properties["ScalarAxis"].range.as_arrow_array().to_pylist() == [[0.0, metrics.D_M]]
@@ -392,7 +406,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
     assert not list(home.rglob("*")), "Rerun wrote analytics state under HOME"
 
 
-def test_observer_module_is_the_only_rerun_importer():
+def test_observer_package_is_the_only_rerun_importer():
     code = ("import sys, swarm.cli, swarm.runtime.launch, swarm.core.security, swarm.core.bus; "
             "print('rerun' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -404,7 +418,7 @@ def test_a_viewer_without_display_is_a_clear_error(monkeypatch):
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
         monkeypatch.delenv(var, raising=False)
     with pytest.raises(ConfigError, match="needs a display"):
-        observer.start_viewer(f"rerun+http://127.0.0.1:{free_port()}/proxy", "100MiB")
+        start_viewer(f"rerun+http://127.0.0.1:{free_port()}/proxy", "100MiB")
 
 
 def test_a_taken_serve_port_is_a_clear_error(endpoint):
@@ -415,4 +429,4 @@ def test_a_taken_serve_port_is_a_clear_error(endpoint):
         s.listen()
         port = s.getsockname()[1]
         with pytest.raises(ConfigError, match="in use"):
-            observer.Observer(observer.ObserveOptions(run="r", connect=(endpoint,), serve=True, serve_port=port), "r")
+            Observer(ObserveOptions(run="r", connect=(endpoint,), serve=True, serve_port=port), "r")

@@ -19,7 +19,9 @@ import pytest
 import rerun as rr
 from conftest import ROOT, free_port, wait_until
 
-from swarm.analysis import observer
+from swarm.observer.rerun_env import RERUN_PRIVACY_ENV
+from swarm.observer.sinks import rerun_executable
+from swarm.observer.style import OBSTACLE_COLOUR, uav_colour
 
 N = 3
 WINDOW = "1920x1080"
@@ -60,9 +62,9 @@ def viewer(procs, tmp_path):
     """A headless Rerun viewer in its own process group (stopped by `procs`), or a skip."""
     port = free_port()
     log = tmp_path / "viewer.log"
-    p = procs.start([observer.rerun_executable(), "--headless", "--hide-welcome-screen", "--window-size", WINDOW,
+    p = procs.start([rerun_executable(), "--headless", "--hide-welcome-screen", "--window-size", WINDOW,
                      "--port", str(port), "--bind", "127.0.0.1", "--memory-limit", "1GiB"], log=log,
-                    env=observer.RERUN_PRIVACY_ENV)
+                    env=RERUN_PRIVACY_ENV)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     client = None
 
@@ -127,28 +129,28 @@ def test_the_default_view_is_readable(procs, endpoint, tmp_path, viewer):
     assert w > 600 and h > 300, world.shape  # the 3-D view has most of the window
     centres = []
     for i in range(N):
-        ys, xs = np.nonzero(colour_mask(world, observer.uav_colour(i)))
-        assert len(xs) > 40, f"uav {i}'s colour {observer.uav_colour(i)} is not in the 3-D view"
+        ys, xs = np.nonzero(colour_mask(world, uav_colour(i)))
+        assert len(xs) > 40, f"uav {i}'s colour {uav_colour(i)} is not in the 3-D view"
         centres.append((float(np.median(xs)), float(np.median(ys))))
     for a in range(N):
         for b in range(a):
             assert np.hypot(centres[a][0] - centres[b][0], centres[a][1] - centres[b][1]) > 10, centres
     # framed on the scenario: the obstacles spread over the view (the old default eye, far back,
     # gave 0.19 x 0.09; this one about 0.31 x 0.27)
-    width, height = spread(colour_mask(world, observer._OBSTACLE_COLOUR, tol=40))
+    width, height = spread(colour_mask(world, OBSTACLE_COLOUR, tol=40))
     assert width > 0.22 and height > 0.15, (width, height)
     # no rainbow: strong colours other than the UAVs', the obstacles' and the force arrows' are
     # rare (0.010 of the old view, with the depth clouds in it; about 0.0014 here)
-    known = [observer.uav_colour(i) for i in range(N)] + [observer._OBSTACLE_COLOUR, (255, 200, 0),
-                                                            (40, 160, 40), (220, 50, 50), (60, 120, 230)]
+    known = [uav_colour(i) for i in range(N)] + [OBSTACLE_COLOUR, (255, 200, 0),
+                                                 (40, 160, 40), (220, 50, 50), (60, 120, 230)]
     foreign = foreign_colour_fraction(world, known)
     assert foreign < 0.004, f"{foreign:.4f} of the 3-D view in colours no entity has (depth point clouds?)"
 
     classes = decode(shots["observer_camera_classes.png"])  # the old tile, tinted by depth: 0.0
-    assert colour_mask(classes, observer._OBSTACLE_COLOUR, tol=12).mean() > 0.03, \
+    assert colour_mask(classes, OBSTACLE_COLOUR, tol=12).mean() > 0.03, \
         "the segmentation tile does not show the obstacle class colour"
     depth = decode(shots["observer_camera_depth.png"])
-    assert colour_mask(depth, observer._OBSTACLE_COLOUR, tol=12).mean() < 0.01  # depth has its own colormap
+    assert colour_mask(depth, OBSTACLE_COLOUR, tol=12).mean() < 0.01  # depth has its own colormap
 
 
 @pytest.mark.slow

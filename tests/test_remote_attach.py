@@ -168,7 +168,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
                       120), "observer did not start serving"
     assert obs.poll() is None, (tmp_path / "observer.log").read_text()
     # a Rerun viewer on the router's side pulls the served recording across the link
-    from swarm.analysis.observer import rerun_executable
+    from swarm.observer.sinks import rerun_executable
 
     viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:9876/proxy",
                                "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",

@@ -1,1 +1,1 @@
-"""What is computed from a run's record: the metrics, summary.json, the Rerun observer."""
+"""What is computed from a run's record: the metrics and summary.json."""

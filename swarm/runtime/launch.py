@@ -69,7 +69,7 @@ class UpOptions:
     extra_specs: tuple[ProcSpec, ...] = ()
     chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/runtime/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
-    # an observer started with the swarm (swarm/analysis/observer.py): local viewer, served, recorded
+    # an observer started with the swarm (swarm/observer/): local viewer, served, recorded
     observe: bool = False
     observe_serve: bool = False
     record: Path | None = None
