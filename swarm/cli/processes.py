@@ -174,9 +174,9 @@ def observe(
     """Stream a run to Rerun, read-only.
 
     A local viewer, an .rrd file and/or a served gRPC endpoint."""
-    from swarm.analysis.observer import ObserveOptions
-    from swarm.analysis.observer import observe as run_observer
     from swarm.core.security import client_tls_json5, read_credentials
+    from swarm.observer import ObserveOptions
+    from swarm.observer import observe as run_observer
 
     setup_logging("WARNING")
     watch_parent(exit_with_parent)
