@@ -36,8 +36,8 @@ class Shown:
 
 
 def shell_lines(markdown: str) -> list[tuple[int, str]]:
-    """(line number, logical line) of every line of a shell block, continuations joined; of a
-    bare block only the lines that start with `swarm ` or `$ swarm `."""
+    """(line number, logical line) of every command line of the shell blocks (`_is_command_line`),
+    continuations joined."""
     out: list[tuple[int, str]] = []
     fence: str | None = None
     lang = ""
@@ -51,7 +51,7 @@ def shell_lines(markdown: str) -> list[tuple[int, str]]:
         if m and m.group(1).startswith(fence) and not m.group(2):
             fence, pending = None, None
             continue
-        if lang not in SHELL_LANGS and not (lang == "" and (pending or _starts_with_swarm(raw))):
+        if pending is None and not _is_command_line(lang, raw):
             continue
         start, text = pending if pending else (number, "")
         text = f"{text} {raw.strip()}" if text else raw.strip()
@@ -63,9 +63,15 @@ def shell_lines(markdown: str) -> list[tuple[int, str]]:
     return out
 
 
-def _starts_with_swarm(line: str) -> bool:
+def _is_command_line(lang: str, line: str) -> bool:
+    """Whether a block's line is a command: every line of a shell block, the prompted (`$ `)
+    lines of a console block (the rest is output), the `swarm` lines of a bare block."""
     s = line.lstrip()
-    return s.startswith("swarm ") or s.startswith("$ swarm ")
+    if lang == "console":
+        return s.startswith("$ ")
+    if lang in SHELL_LANGS:
+        return True
+    return lang == "" and (s.startswith("swarm ") or s.startswith("$ swarm "))
 
 
 def _words(line: str) -> list[str]:
@@ -194,9 +200,13 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
         "```python",
         "swarm up --not-shell",
         "```",
+        "```console",
+        "$ swarm ps --run R",
+        "swarm up: error: output, not a command --x",
+        "```",
     ])
     lines = shell_lines(doc)
-    assert [n for n, _ in lines] == [3, 5, 6, 7, 11]
+    assert [n for n, _ in lines] == [3, 5, 6, 7, 11, 17]
     argvs = [argv for _, text in lines for argv in commands_in(text)]
     assert argvs == [
         ["up", "--n", "5", "--planner", "tapf"],
@@ -205,6 +215,7 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
         ["bench", "mc", "--seeds", "$r"],
         ["observe", "--save", "x.rrd"],
         ["world", "--run", "R"],
+        ["ps", "--run", "R"],
     ]
 
 
