@@ -166,7 +166,7 @@ def bench_mc_report(
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
     markdown: Annotated[Path | None, typer.Option(help="write the tables as Markdown to this file")] = None,
 ) -> None:
-    """The tables, issue 9's targets and the plots of several bench mc runs merged (a grid run in parts)."""
+    """The tables, the safety targets and the plots of several bench mc runs merged (a grid run in parts)."""
     from tools.bench_mc import report
 
     report(list(files), json_path=json_, plots_dir=plots, markdown_path=markdown)

@@ -68,7 +68,7 @@ def up(
     listen: Annotated[list[str] | None, typer.Option(help=f"router endpoint (default {DEFAULT_ENDPOINT})")] = None,
     set_: SetOpt = None,
     restart: Annotated[str, typer.Option(help="restart policy: never, on-failure, always")] = "never",
-    max_restarts: Annotated[int, typer.Option(help="restarts allowed per process")] = 3,
+    max_restarts: Annotated[int, typer.Option(help="restarts allowed per process (the router: at least 3)")] = 3,
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
