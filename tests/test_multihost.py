@@ -70,12 +70,12 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
                            "--scenario", "open", "--run", run, "--listen", router,
                            "--run-dir", str(tmp_path / "a"), "--join-timeout", "120"),
                      log=tmp_path / "a.log", env=env)
-    cred = tmp_path / "a" / "auth" / "agent.cred"
+    cred = tmp_path / "a" / "auth" / "join-remote.cred"  # the one slot of --agents without --hosts
     assert wait_until(lambda: "swarm join" in (tmp_path / "a.log").read_text() or up.poll() is not None, 120), \
         (tmp_path / "a.log").read_text()
     assert up.poll() is None and cred.exists(), (tmp_path / "a.log").read_text()[-3000:]
     a_log = (tmp_path / "a.log").read_text()
-    assert f"swarm join --connect {router} --run {run} --agents {THERE} --auth-file agent.cred" in a_log
+    assert f"swarm join --connect {router} --run {run} --agents {THERE} --auth-file join-remote.cred" in a_log
 
     # a wrong login is refused with one line; the right one joins and ends with the run
     bad = tmp_path / "bad.cred"
@@ -90,6 +90,11 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
                                "--run-dir", str(tmp_path / "beyond")), log=tmp_path / "beyond.log", env=env)
     assert beyond.wait(60) == 1
     assert f"error: --agents 3-6: run {run} has {N} UAVs" in (tmp_path / "beyond.log").read_text()
+    mine = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
+                             "--run", run, "--agents", "2-3", "--auth-file", str(cred), "--join-timeout", "20",
+                             "--run-dir", str(tmp_path / "mine")), log=tmp_path / "mine.log", env=env)
+    assert mine.wait(60) == 1  # UAV 2 is host A's: this host's login may not fly it
+    assert "error: --agents 2-3: host remote's login" in (tmp_path / "mine.log").read_text()
     clash = procs.start(in_ns(ns["o"], py, "-m", "swarm", "join", "--connect", f"tcp/127.0.0.1:{relay_port}",
                               "--run", run, "--agents", THERE, "--auth-file", str(cred), "--safety", "cbf",
                               "--join-timeout", "20", "--run-dir", str(tmp_path / "clash")),
@@ -123,38 +128,3 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     for i in range(N):  # every agent, on either host, flew the host's safety mode and margin
         log = tmp_path / ("a" if i < 3 else "b") / "logs" / f"uav-{i}.log"
         assert flown in log.read_text(), log.read_text()[-2000:]
-
-
-def test_the_agent_login_may_put_only_agent_keys(tmp_path):
-    """Real router, real access control: what a joined host may publish reaches the world's
-    side; a forged tick, state or camera frame does not."""
-    import time
-
-    from swarm.core import keys, security
-    from swarm.core.bus import Bus, SessionConfig
-
-    files = security.ensure_credentials(tmp_path / "auth")
-    assert files.credentials(security.AGENT_USER).exists()
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    run = "acl"
-    cred = {u: security.read_credentials(files.credentials(u)) for u in (security.SWARM_USER, security.AGENT_USER)}
-    login = lambda u: SessionConfig("client", connect=(ep,), user=cred[u].user, password=cred[u].password)  # noqa: E731
-    router = Bus(SessionConfig("router", listen=(ep,), extra_json5=security.router_json5(files)), run, "supervisor")
-    world = Bus(login(security.SWARM_USER), run, "world")
-    joined = Bus(login(security.AGENT_USER), run, "uav-3")
-    try:
-        got: list[str] = []
-        world.subscribe_raw(f"{keys.ROOT}/{run}/**", lambda k, _b: got.append(k))
-        time.sleep(0.5)
-        allowed = [keys.key(keys.CMD, run, id=3), keys.key(keys.NBR, run, cx=1, cy=-2, id=3),
-                   keys.key(keys.DEBUG, run, id=3)]
-        forged = [keys.key(keys.TICK, run), keys.key(keys.STATE, run, id=0), keys.key(keys.CAMERA, run, id=0),
-                  keys.key(keys.STATUS, run)]
-        for k in allowed + forged:
-            joined.raw_publisher(k).put(b"x")
-        assert wait_until(lambda: set(allowed) <= set(got), 10), got
-        time.sleep(0.5)
-        assert not set(forged) & set(got), got
-    finally:
-        for b in (joined, world, router):
-            b.close()

@@ -191,8 +191,7 @@ def test_credentials_are_private_and_reused(tmp_path):
     again = security.ensure_credentials(tmp_path / "auth")
     assert security.read_credentials(again.credentials("observer")) == cred
     assert files.dictionary.read_text().splitlines() == [
-        f"swarm:{security.read_credentials(files.credentials('swarm')).password}", f"observer:{cred.password}",
-        f"agent:{security.read_credentials(files.credentials('agent')).password}"]
+        f"swarm:{security.read_credentials(files.credentials('swarm')).password}", f"observer:{cred.password}"]
     (tmp_path / "bad.cred").write_text("no colon here\n")
     with pytest.raises(ConfigError, match="user:password"):
         security.read_credentials(tmp_path / "bad.cred")

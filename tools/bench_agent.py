@@ -23,7 +23,7 @@ from rich.table import Table
 from agents.core import AgentCore
 from agents.planners import check_planner
 from swarm.core import codec, scenario
-from swarm.core.config import WorldParams, planner_params
+from swarm.core.config import DEFAULT_SAFETY, WorldParams, planner_params
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
 from swarm.core.record import write_json
 from tools.common import stats
@@ -65,7 +65,7 @@ def _crowd(state: UavState, count: int, hdr: Header) -> dict[int, NeighbourState
     return out
 
 
-def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = "cbf",
+def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety: str = DEFAULT_SAFETY,
         neighbours: int = 0) -> dict:
     check_planner(planner)
     console = Console()

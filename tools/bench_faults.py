@@ -27,6 +27,7 @@ from rich.console import Console
 from rich.table import Table
 
 from swarm.core import scenario
+from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
@@ -61,7 +62,7 @@ def _has_event(run_dir: Path, kind: str, uav: int) -> bool:
         return False
 
 
-def _start(work: Path, name: str, *extra: str, safety: str = "cbf") -> tuple[subprocess.Popen, Path]:
+def _start(work: Path, name: str, *extra: str, safety: str = DEFAULT_SAFETY) -> tuple[subprocess.Popen, Path]:
     run_dir = work / name
     p = subprocess.Popen([sys.executable, "-m", "swarm", "up", "--n", "3", "--scenario", "open",
                           "--planner", "straight", "--safety", safety, "--run-dir", str(run_dir), "--listen",
@@ -131,7 +132,7 @@ def _stall(work: Path, name: str, target: str, stop_s: float | None) -> tuple[fl
         stop_groups([p])
 
 
-def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
+def measure(work: Path, trials: int, safety: str = DEFAULT_SAFETY) -> tuple[dict, dict]:
     out: dict[str, list[float]] = {"agent_sigkill_to_lost_s": [], "agent_sigstop_to_lost_s": [],
                                    "world_sigkill_to_resumed_tick_s": [], "supervisor_sigkill_to_no_child_s": [],
                                    **{k: [] for k in STALLS}}
@@ -174,7 +175,7 @@ def measure(work: Path, trials: int, safety: str = "cbf") -> tuple[dict, dict]:
     return out, identical
 
 
-def run(json_path: Path | None, trials: int = 3, safety: str = "cbf") -> dict:
+def run(json_path: Path | None, trials: int = 3, safety: str = DEFAULT_SAFETY) -> dict:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="swarm-faults-") as tmp:
         raw, identical = measure(Path(tmp), trials, safety)

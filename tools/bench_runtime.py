@@ -23,7 +23,9 @@ from rich.console import Console
 from rich.table import Table
 
 from swarm.core import security
+from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import SwarmError
+from swarm.core.flight import DEFAULT_DYNAMICS
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
 from swarm.core.record import write_json
@@ -42,7 +44,7 @@ def _wait_port(port: int, timeout_s: float) -> bool:
 
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
-            render_workers: int = 1, safety: str = "cbf", dynamics: str = "kinematic") -> dict:
+            render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: str = DEFAULT_DYNAMICS) -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
@@ -103,7 +105,7 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
 
 
 def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper",
-        render_workers: int = 1, safety: str = "cbf", dynamics: tuple[str, ...] = ("kinematic",)) -> dict:
+        render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: tuple[str, ...] = (DEFAULT_DYNAMICS,)) -> dict:
     """One run per dynamics, one after the other on this machine; with several, the real-time
     factor of each against the last's (e.g. quadrotor,kinematic: the quadrotor's cost)."""
     results = {d: _one(n, planner, scenario, render_workers, safety, d) for d in dynamics}

@@ -9,7 +9,7 @@ import typer
 
 from swarm.cli.app import app, help_without_command, user_errors
 from swarm.cli.options import DynamicsOpt, SafetyOpt, SetOpt, VehicleOpt, render_workers_of
-from swarm.core.config import split_sets
+from swarm.core.config import DEFAULT_SAFETY, split_sets
 from swarm.core.errors import ConfigError
 
 bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
@@ -27,7 +27,7 @@ def bench_runtime(
     planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
-    safety: SafetyOpt = "cbf",
+    safety: SafetyOpt = DEFAULT_SAFETY.value,
     dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
@@ -73,7 +73,7 @@ def bench_agent(
     json_: JsonOpt = None,
     planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
-    safety: SafetyOpt = "cbf",
+    safety: SafetyOpt = DEFAULT_SAFETY.value,
     neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
 ) -> None:
     """Per-step cost of one agent: decode, perception, planning, safety filter."""
@@ -104,7 +104,7 @@ def bench_step(
 def bench_faults(
     json_: JsonOpt = None,
     trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
-    safety: SafetyOpt = "cbf",
+    safety: SafetyOpt = DEFAULT_SAFETY.value,
 ) -> None:
     """Detection and recovery time of each fault."""
     from swarm.core.config import safety_mode
@@ -135,7 +135,7 @@ def bench_mc(
     seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
     n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
     planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
-    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = "cbf",
+    safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = DEFAULT_SAFETY.value,
     workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
     json_: JsonOpt = None,
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,

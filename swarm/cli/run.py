@@ -1,4 +1,4 @@
-"""The commands a user runs a swarm with: up, join, ps, kill."""
+"""The commands a user runs a swarm with: up, join, revoke, ps, kill."""
 
 from __future__ import annotations
 
@@ -84,7 +84,9 @@ def up(
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
     agents: Annotated[str | None, typer.Option(
-        help="UAV ids whose agents run here, e.g. 0-2,7 (default all); other hosts run the rest with swarm join")] = None,
+        help="UAV ids whose agents run here, e.g. 0-2,7 (default: all, or all not in --hosts); other hosts run the rest with swarm join")] = None,
+    hosts: Annotated[str | None, typer.Option(
+        help="join slots, one login each that may fly only its own UAVs, e.g. B=3-5,C=6-8 (default: one slot, 'remote', for every id not in --agents)")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
     safety: SafetyOpt = DEFAULT_SAFETY.value,
     dynamics: DynamicsOpt = DEFAULT_DYNAMICS,
@@ -98,6 +100,7 @@ def up(
     logs)."""
     from swarm.core import scenario as scenarios
     from swarm.runtime import chaos as chaos_rules
+    from swarm.runtime.join import plan_slots
     from swarm.runtime.launch import UpOptions, new_run_id, run_swarm
     from swarm.runtime.supervisor import Restart
 
@@ -108,6 +111,7 @@ def up(
     if restart not in restarts:
         raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
     cfg, sc, fl = config_of(scenario, n, seed, clock, planner, safety, set_, dynamics, vehicle, wind, noise)
+    local, slots = plan_slots(agents, hosts, n)
     endpoints = tuple(listen or [DEFAULT_ENDPOINT])
     if endpoints[0].startswith("tls/"):
         raise ConfigError(f"--listen {endpoints[0]}: the processes on this machine dial the first "
@@ -119,7 +123,7 @@ def up(
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=render_workers_of(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=tls_files(endpoints, tls_cert, tls_key),
-        local_agents=local_agents(agents, n), join_timeout_s=join_timeout,
+        local_agents=local, slots=tuple(slots.items()), join_timeout_s=join_timeout,
     )
     from swarm.core import keys
 
@@ -128,24 +132,14 @@ def up(
     raise typer.Exit(run_swarm(opts, Console())["exit_code"])
 
 
-def local_agents(agents: str | None, n: int) -> tuple[int, ...] | None:
-    if agents is None:
-        return None
-    from swarm.runtime.join import parse_ids
-
-    ids = parse_ids(agents)
-    if ids[-1] >= n:
-        raise ConfigError(f"--agents {agents}: UAV {ids[-1]} does not exist with --n {n}; use ids 0 to {n - 1}")
-    return ids
-
-
 @app.command()
 @user_errors
 def join(
     run: RunOpt,
-    agents: Annotated[str, typer.Option(help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9")],
     connect: Annotated[list[str], typer.Option(help="the world host's router, e.g. tcp/HOST:7447")],
-    auth_file: Annotated[Path | None, typer.Option(help="the agent.cred that `swarm up` wrote there")] = None,
+    agents: Annotated[str | None, typer.Option(
+        help="UAV ids whose agents run on this host, e.g. 3-5 or 3,4,9 (default: every UAV of this host's join slot)")] = None,
+    auth_file: Annotated[Path | None, typer.Option(help="this host's join-NAME.cred, which `swarm up` wrote in its run's auth folder")] = None,
     listen: Annotated[str | None, typer.Option(
         help="this host's router endpoint for its agents (default: a free loopback port)")] = None,
     tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) of a tls/ router")] = None,
@@ -165,10 +159,37 @@ def join(
     setup_logging("WARNING")
     if tls_ca is not None and not tls_ca.is_file():
         raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
-    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents),
+    opts = JoinOptions(run=run, connect=tuple(connect), agents=parse_ids(agents) if agents is not None else None,
                        overrides=overrides_of(planner, safety, set_), auth_file=auth_file, tls_ca=tls_ca,
                        listen=listen or "", run_dir=run_dir, join_timeout_s=join_timeout)
     raise typer.Exit(run_join(opts, Console()))
+
+
+@app.command()
+@user_errors
+def revoke(
+    run: Annotated[str, typer.Argument(help="run id of a running swarm (see `swarm ps`)")],
+    host: Annotated[str, typer.Argument(help="the join slot to revoke, as named in swarm up --hosts (default slot: remote)")],
+    auth_dir: Annotated[Path | None, typer.Option(help="the run's credentials folder (default <run dir>/auth)")] = None,
+) -> None:
+    """Take a joined host's login away from a live run: its UAVs are lost, the others fly on."""
+    import os
+    import signal as signals
+
+    from swarm.core import security
+    from swarm.runtime import runs
+
+    run_dir = runs.find_run_dir(run)
+    folder = auth_dir or run_dir / "auth"
+    if not (folder / security.DICTIONARY_FILE).is_file():
+        raise ConfigError(f"run {run} has no credentials in {folder} (started with --no-auth, or give --auth-dir)")
+    router = next((p for p in runs.read_processes(run_dir)["processes"] if p["name"] == "router"), None)
+    if router is None or runs.proc_state(router["pid"]) in ("gone", "zombie"):
+        raise ConfigError(f"run {run} has no running router; see `swarm ps --run {run}`")
+    ids = security.revoke(folder, host)
+    os.kill(router["pid"], signals.SIGHUP)  # it reloads the dictionary and access control
+    Console().print(f"revoked host {host}: its login is gone and the router (pid {router['pid']}) reloads; "
+                    f"UAVs {', '.join(map(str, ids))} are lost once their link is", highlight=False)
 
 
 @app.command()

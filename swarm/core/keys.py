@@ -66,6 +66,7 @@ OBSERVER_TOPICS: tuple[Topic, ...] = (OBS_TICK, STATUS, OBS_STATE, DEBUG, EVENTS
 ALIVE_TEMPLATE = "alive/{role}/{id}"
 SCENARIO_TEMPLATE = "world/scenario"
 META_TEMPLATE = "run/meta"
+HOSTS_TEMPLATE = "run/hosts"
 
 
 class Role(str, Enum):
@@ -130,6 +131,11 @@ def meta_key(run: str) -> str:
     """The run's configuration as meta.json holds it (swarm/core/run_config.py), served by the
     world: the agents fly with it, observers show it."""
     return f"{ROOT}/{run}/{META_TEMPLATE}"
+
+
+def hosts_key(run: str) -> str:
+    """The run's join slots, {host name: [UAV ids]}, served by `swarm up` for `swarm join`."""
+    return f"{ROOT}/{run}/{HOSTS_TEMPLATE}"
 
 
 def topic_of(key_expr: str) -> Topic | None:

@@ -59,20 +59,74 @@ def format_ids(ids: tuple[int, ...]) -> str:
     return ",".join(parts)
 
 
-def join_instructions(listen: tuple[str, ...], run: str, remote: tuple[int, ...], auth: bool,
+DEFAULT_SLOT = "remote"  # the one join slot of `swarm up --agents ...` without --hosts
+
+
+def parse_hosts(text: str) -> dict[str, tuple[int, ...]]:
+    """`B=3-5,C=6,7` -> {"B": (3, 4, 5), "C": (6, 7)}: join slots, each a host name and its ids."""
+    groups: list[tuple[str, list[str]]] = []
+    for part in text.split(","):
+        name, eq, ids = part.partition("=")
+        if eq:
+            groups.append((security.check_slot_name(name.strip()), [ids]))
+        elif groups:
+            groups[-1][1].append(part)
+        else:
+            raise ConfigError(f"--hosts {text!r}: give NAME=IDS per host, e.g. --hosts B=3-5,C=6-8")
+    out: dict[str, tuple[int, ...]] = {}
+    for name, ids in groups:
+        if name in out:
+            raise ConfigError(f"--hosts {text!r}: host {name} is named twice")
+        out[name] = parse_ids(",".join(ids), f"--hosts {name}=")
+    return out
+
+
+def plan_slots(agents: str | None, hosts: str | None, n: int) -> tuple[tuple[int, ...] | None, dict[str, tuple[int, ...]]]:
+    """(the UAV ids whose agents run here, None for all; the join slots) of `swarm up --agents
+    ... --hosts ...`: every UAV id in exactly one of them."""
+    local = parse_ids(agents) if agents is not None else None
+    if local is not None and local[-1] >= n:
+        raise ConfigError(f"--agents {agents}: UAV {local[-1]} does not exist with --n {n}; use ids 0 to {n - 1}")
+    if hosts is None:
+        remote = tuple(i for i in range(n) if local is not None and i not in local)
+        return local, ({DEFAULT_SLOT: remote} if remote else {})
+    slots = parse_hosts(hosts)
+    taken: dict[int, str] = {}
+    for name, ids in slots.items():
+        for i in ids:
+            if i >= n:
+                raise ConfigError(f"--hosts {name}={format_ids(ids)}: UAV {i} does not exist with --n {n}")
+            if i in taken:
+                raise ConfigError(f"--hosts: UAV {i} is in both {taken[i]} and {name}; give each id to one host")
+            taken[i] = name
+    if local is None:
+        local = tuple(i for i in range(n) if i not in taken)
+    both = [i for i in local if i in taken]
+    if both:
+        raise ConfigError(f"--agents {format_ids(local)} and --hosts share UAV {both[0]}; give each id to one host")
+    missing = [i for i in range(n) if i not in taken and i not in local]
+    if missing:
+        raise ConfigError(f"UAVs {format_ids(tuple(missing))} are neither in --agents nor in --hosts; "
+                          f"give every id 0 to {n - 1} to one host")
+    return local, slots
+
+
+def join_instructions(listen: tuple[str, ...], run: str, slots: dict[str, tuple[int, ...]], auth: bool,
                       host_hint: str) -> list[str]:
-    """What `swarm up --agents` prints for the agents another host must run."""
+    """What `swarm up` prints for the agents other hosts must run: one command per join slot."""
     ep = next((e for e in listen if not security.is_loopback(e)), listen[0])
     proto, _, rest = ep.partition("/")
     host = security.endpoint_host(ep)
     if host in ("0.0.0.0", "::"):
         host = host_hint
     target = f"{proto}/{host}:{rest.rpartition(':')[2]}"
-    lines = [f"waiting for agents {format_ids(remote)} from other hosts:"]
-    if auth:
-        lines.append(f"  copy {security.AGENT_USER}.cred (in the run's auth folder) to each, then:")
-    cred = f" --auth-file {security.AGENT_USER}.cred" if auth else ""
-    lines.append(f"  swarm join --connect {target} --run {run} --agents {format_ids(remote)}{cred}")
+    lines = [f"waiting for agents {format_ids(tuple(sorted(i for ids in slots.values() for i in ids)))} from other hosts:"]
+    for name, ids in slots.items():
+        user = security.slot_user(name)
+        if auth:
+            lines.append(f"  host {name}: copy {user}.cred (in the run's auth folder) there, then:")
+        cred = f" --auth-file {user}.cred" if auth else ""
+        lines.append(f"  swarm join --connect {target} --run {run} --agents {format_ids(ids)}{cred}")
     return lines
 
 
@@ -80,7 +134,7 @@ def join_instructions(listen: tuple[str, ...], run: str, remote: tuple[int, ...]
 class JoinOptions:
     run: str
     connect: tuple[str, ...]
-    agents: tuple[int, ...]
+    agents: tuple[int, ...] | None = None  # None: every UAV of this host's join slot
     overrides: Overrides = field(default_factory=Overrides)  # must agree with the run's configuration
     auth_file: Path | None = None
     tls_ca: Path | None = None
@@ -154,19 +208,21 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
     try:
         sup.bus.subscribe(keys.STATUS, done.on_status, sent_by("world"))
         _wait_world(sup, o, clock)
-        _check_ids(sup, o)
+        if o.agents is not None:  # UAVs of the run first, then of this host's slot
+            _check_ids(sup, o, o.agents)
+        agents = _slot_ids(sup, o)
         _check_config(sup, o)
-        taken = sorted(int(i) for _, i in sup.bus.alive_now(keys.Role.UAV) if i.isdigit() and int(i) in o.agents)
+        taken = sorted(int(i) for _, i in sup.bus.alive_now(keys.Role.UAV) if i.isdigit() and int(i) in agents)
         if taken:
             raise SwarmError(f"UAVs {taken} of run {o.run} are already flown by other agents; "
                              "choose other ids with --agents")
         specs = [ProcSpec(f"uav-{i}", "agent",
                           ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i)),
-                          keys.Role.UAV, str(i)) for i in o.agents]
+                          keys.Role.UAV, str(i)) for i in agents]
         for spec in specs:
             sup.spawn(spec)
         sup.wait_alive(specs, timeout_s=o.join_timeout_s)
-        console.print(f"[bold]joined run {o.run}[/] at {', '.join(o.connect)}: agents {format_ids(o.agents)} "
+        console.print(f"[bold]joined run {o.run}[/] at {', '.join(o.connect)}: agents {format_ids(agents)} "
                       f"alive; logs in {run_dir / 'logs'}")
         return _watch(sup, o, done, console, clock)
     except KeyboardInterrupt:
@@ -187,14 +243,37 @@ def _wait_world(sup: Supervisor, o: JoinOptions, clock: Clock) -> None:
         clock.sleep_s(0.1)
 
 
-def _check_ids(sup: Supervisor, o: JoinOptions) -> None:
+def _slot_ids(sup: Supervisor, o: JoinOptions) -> tuple[int, ...]:
+    """The UAV ids this host flies: --agents, which must lie in its login's join slot (the
+    router refuses the others' keys anyway), or the whole slot."""
+    payload = sup.bus.fetch(keys.hosts_key(o.run), timeout_s=o.join_timeout_s)
+    slots = {str(n): tuple(int(i) for i in ids) for n, ids in json.loads(payload).items()} if payload else {}
+    user = security.read_credentials(o.auth_file).user if o.auth_file is not None else None
+    name = user.removeprefix(security.SLOT_PREFIX) if user and user.startswith(security.SLOT_PREFIX) else None
+    if name is None:  # no login (a run without authentication): the ids given
+        if o.agents is None:
+            raise ConfigError(f"run {o.run}: give --agents (without --auth-file no join slot says which UAVs)")
+        return o.agents
+    if name not in slots:
+        raise ConfigError(f"run {o.run} has no join slot {name!r} (it has {', '.join(sorted(slots)) or 'none'}); "
+                          "copy the join-NAME.cred of this host's slot from the world's host")
+    mine = slots[name]
+    agents = o.agents if o.agents is not None else mine
+    outside = [i for i in agents if i not in mine]
+    if outside:
+        raise ConfigError(f"--agents {format_ids(agents)}: host {name}'s login ({o.auth_file}) may fly only UAVs "
+                          f"{format_ids(mine)}; UAV {outside[0]} belongs to another host")
+    return agents
+
+
+def _check_ids(sup: Supervisor, o: JoinOptions, agents: tuple[int, ...]) -> None:
     """The ids must be UAVs of the run: the world serves its scenario as loaded."""
     payload = sup.bus.fetch(keys.scenario_key(o.run), timeout_s=o.join_timeout_s)
     if payload is None:
         raise SwarmError(f"cannot join run {o.run}: its world did not send its scenario; check the link")
     n = scenario.parse(payload.decode("utf-8"), f"run {o.run}'s scenario").n
-    if o.agents[-1] >= n:
-        raise SwarmError(f"--agents {format_ids(o.agents)}: run {o.run} has {n} UAVs (ids 0 to {n - 1})")
+    if agents[-1] >= n:
+        raise SwarmError(f"--agents {format_ids(agents)}: run {o.run} has {n} UAVs (ids 0 to {n - 1})")
 
 
 def _check_config(sup: Supervisor, o: JoinOptions) -> None:
@@ -208,12 +287,21 @@ def _check_config(sup: Supervisor, o: JoinOptions) -> None:
 
 
 def _watch(sup: Supervisor, o: JoinOptions, done: _Done, console: Console, clock: Clock) -> int:
+    """Until the world says the run is done. A world unseen for the join timeout (the link to
+    its host is gone and not made again: its router restarted or reloaded, or refused this host's
+    login) ends this host's part."""
+    unseen_since: float | None = None
     while not done.event.is_set():
         for line in sup.poll():
             console.print(line, highlight=False)
-        if not sup.is_alive(keys.Role.WORLD, "0") and not done.event.wait(2.0):
+        if sup.is_alive(keys.Role.WORLD, "0"):
+            unseen_since = None
+        elif unseen_since is None:
+            unseen_since = clock.now_s()
+        elif clock.now_s() - unseen_since > o.join_timeout_s and not done.event.is_set():
             raise SwarmError(f"run {o.run}: the world at {', '.join(o.connect)} went away before the run "
-                             "ended (link lost, or the world failed there)")
+                             f"ended and was not back within {o.join_timeout_s:.0f} s (link lost, this host's "
+                             "login revoked, or the world failed there)")
         clock.sleep_s(0.1)
     console.print(f"run {o.run} is done; this host's agents stop (the summary is on the world's host)")
     return 0

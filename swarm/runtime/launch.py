@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
@@ -70,6 +71,7 @@ class UpOptions:
     auth_dir: Path | None = None  # credentials folder (default <run dir>/auth; reused if present)
     tls: security.TlsFiles | None = None  # certificate and key of tls/ listen endpoints
     local_agents: tuple[int, ...] | None = None  # UAVs whose agents run here (None: all); `swarm join` runs the rest
+    slots: tuple[tuple[str, tuple[int, ...]], ...] = ()  # join slots (host name, UAV ids): one login each
     join_timeout_s: float = 60.0  # how long the world waits for every agent before tick 0
 
     @property
@@ -92,9 +94,6 @@ class UpOptions:
     def agent_ids(self) -> tuple[int, ...]:
         return tuple(range(self.n)) if self.local_agents is None else self.local_agents
 
-    @property
-    def remote_agents(self) -> tuple[int, ...]:
-        return tuple(i for i in range(self.n) if i not in self.agent_ids)
 
     @property
     def auth_on(self) -> bool:
@@ -215,7 +214,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     saved_env = os.environ.get(security.AUTH_FILE_ENV)
     try:
         if files is not None:
-            security.ensure_credentials(files.folder)
+            security.ensure_credentials(files.folder, dict(o.slots))
         elif security.reachable_from_elsewhere(o.listen):
             console.print("[bold red]warning:[/] the router listens beyond loopback without authentication: "
                           "anyone who reaches it can send commands (drop --no-auth)")
@@ -237,6 +236,8 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
     end = _End()
     try:
         write_json(run_dir / META_FILE, run_config.meta(o.config, o.run_id, o.scenario, o.flight))
+        # which host may fly which UAVs, for `swarm join` to check its --agents against
+        sup.bus.serve(keys.hosts_key(o.run_id), json.dumps({n: list(ids) for n, ids in o.slots}).encode())
         sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
         sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
         runs.register(o.run_id, run_dir)
@@ -253,10 +254,10 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         if o.observe_serve:
             console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{RERUN_GRPC_PORT}/proxy`",
                           highlight=False, soft_wrap=True)
-        if o.remote_agents:
+        if o.slots:
             from swarm.runtime.join import join_instructions
 
-            for line in join_instructions(o.listen, o.run_id, o.remote_agents, files is not None, socket.gethostname()):
+            for line in join_instructions(o.listen, o.run_id, dict(o.slots), files is not None, socket.gethostname()):
                 console.print(line, highlight=False, soft_wrap=True)
         if security.reachable_from_elsewhere(o.listen):
             for line in security.attach_instructions(o.listen, o.run_id, files, socket.gethostname()):
