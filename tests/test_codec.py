@@ -152,3 +152,12 @@ def test_decoded_arrays_are_read_only_views_not_copies_of_garbage():
     back = codec.decode(codec.encode(CAM), Camera)
     assert not back.depth_mm.flags.writeable
     assert back.depth_mm[5, 7] == CAM.depth_mm[5, 7]
+
+
+def test_a_message_of_another_schema_version_is_refused_naming_both():
+    from swarm.core.messages import SCHEMA_VERSION, Command, Header
+
+    later = codec.encode(Command(Header("r", "uav-0", 1, 2, 0.2, schema=SCHEMA_VERSION + 1), 0, (1.0, 0.0)))
+    with pytest.raises(DecodeError, match=f"Command of schema {SCHEMA_VERSION + 1}; this process speaks schema {SCHEMA_VERSION}") as err:
+        codec.decode(later, Command)
+    assert err.value.reason == "wrong_schema"

@@ -25,6 +25,7 @@ from agents.planners import check_planner
 from swarm.core import codec, scenario
 from swarm.core.config import DEFAULT_SAFETY, WorldParams, planner_params
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
+from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from tools.common import stats
 from world.frames import camera_msg, state_msg
@@ -104,5 +105,5 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
     console.print(f"target: perception + planning p50 < 1 ms, p99 < 3 ms; "
                   f"{len(core.memory)} obstacles in memory at the end")
     if json_path is not None:
-        write_json(json_path, r)
+        write_json(json_path, {**r, "provenance": provenance()})
     return r

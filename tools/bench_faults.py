@@ -31,6 +31,7 @@ from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
+from swarm.core.provenance import provenance
 from swarm.core.record import read_ticks, write_json
 from swarm.runtime.evaluator import EvalOptions, simulate
 from swarm.runtime.runs import proc_state
@@ -202,5 +203,5 @@ def run(json_path: Path | None, trials: int = 3, safety: str = DEFAULT_SAFETY) -
                   str(r[key]["missed"]), str(identical[key]) if key in identical else "-")
     console.print(t)
     if json_path is not None:
-        write_json(json_path, r)
+        write_json(json_path, {**r, "provenance": provenance()})
     return r

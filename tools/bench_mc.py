@@ -39,6 +39,7 @@ from swarm.core import scenario as scenarios
 from swarm.core.config import safety_mode
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.flight import flight
+from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from swarm.runtime.evaluator import evaluate, options
 
@@ -339,7 +340,7 @@ def run(planners: list[str], safety: list[str], ns: list[int], scenario_refs: li
                     "dask": dask_address, "wall_time_s": time.perf_counter() - t0},
            "runs": runs, "cells": cs}
     if json_path is not None:  # first: the runs are kept whatever the report below does
-        write_json(json_path, out)
+        write_json(json_path, {**out, "provenance": provenance()})
     print_cells(console, cs)
     print_targets(console, targets(runs), "oapf/cbf", "orca/off")
     if plots_dir is not None:
@@ -414,7 +415,7 @@ def report(paths: list[Path], json_path: Path | None = None, plots_dir: Path | N
         print_targets(console, rows, method, baseline)
     out = {"files": [str(p) for p in paths], "runs": runs, "cells": cs, "pooled": pool, "targets": tg}
     if json_path is not None:
-        write_json(json_path, out)
+        write_json(json_path, {**out, "provenance": provenance()})
     if markdown_path is not None:
         markdown_path.write_text(markdown(out), encoding="utf-8")
         console.print(f"wrote {markdown_path}")

@@ -33,6 +33,7 @@ from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
+from swarm.core.provenance import provenance
 from swarm.core.record import TickRow, read_ticks, write_json
 from swarm.runtime.evaluator import EvalOptions, max_ticks_for, simulate
 
@@ -307,7 +308,7 @@ def run(json_path: Path | None = None, plots_dir: Path | None = None, distribute
               "paper_table2": paper, "checks": verdicts, "plots": [str(p) for p in plots],
               "wall_time_s": wall_s}
     if json_path is not None:
-        write_json(Path(json_path), result)
+        write_json(Path(json_path), {**result, "provenance": provenance()})
         console.print(f"JSON: {json_path}", highlight=False)
     return result
 

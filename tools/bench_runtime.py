@@ -28,6 +28,7 @@ from swarm.core.errors import SwarmError
 from swarm.core.flight import DEFAULT_DYNAMICS
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
+from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from tools import pingpong
 from tools.common import stats
@@ -117,7 +118,7 @@ def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str
             Console().print(f"loop real-time factor {d} / {base}: {ratio:.2f}")
     out = results[dynamics[0]] if len(dynamics) == 1 else {"by_dynamics": results}
     if json_path is not None:
-        write_json(json_path, out)
+        write_json(json_path, {**out, "provenance": provenance()})
     return out
 
 

@@ -2,7 +2,7 @@
 
 Per n, one real lockstep `swarm up --until-done` with every camera every tick. While it runs,
 every process of the run is sampled from /proc (utime + stime, resident memory): the
-supervisor (which hosts the Zenoh router), the world, its render workers and each agent. CPU per
+supervisor, the Zenoh router (its own process), the world, its render workers and each agent. CPU per
 tick is the CPU used between the first sampled tick past the warm-up and the last sampled one,
 divided by the ticks between them, so process start-up is not counted. Fan-in is what each
 agent logs at its end: neighbour-state samples it received, per step.
@@ -27,6 +27,7 @@ from agents.uav import STATS_PREFIX
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
+from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from swarm.runtime.runs import PROCESSES_FILE
 from tools.common import stats
@@ -109,7 +110,7 @@ class _Sampler:
         for p in table["processes"]:
             if p["name"] != "supervisor" and p["name"] != "observer":
                 self.pids[p["name"]] = p["pid"]
-        self.pids["router"] = self.sup_pid
+        self.pids["supervisor"] = self.sup_pid  # the router is a row of its own
         if "world" in self.pids:  # looked up again until counting starts: workers start one by one
             for name in [k for k in self.pids if k.startswith("render-")]:
                 del self.pids[name]
@@ -190,6 +191,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
         "agent_cpu_ms_per_tick": {"mean": float(np.mean(agent)) if agent else None,
                                   "max": float(np.max(agent)) if agent else None},
         "router_cpu_ms_per_tick": sum(sampler.per_tick_ms("router")),
+        "supervisor_cpu_ms_per_tick": sum(sampler.per_tick_ms("supervisor")),
         "world_cpu_ms_per_tick": sum(sampler.per_tick_ms("world")),
         "render_cpu_ms_per_tick": sum(sampler.per_tick_ms("render-")),
         "nbr_msgs_per_agent_per_tick": {"mean": float(np.mean(nbr)) if nbr else None,
@@ -230,7 +232,7 @@ def run(json_path: Path | None, ns: list[int], scenario: str = "open", planner: 
     console.print(t)
     console.print(f"load average at the end: {result['load_avg_1m_at_end']:.1f} on {result['cpus']} CPUs")
     if json_path is not None:
-        write_json(json_path, result)
+        write_json(json_path, {**result, "provenance": provenance()})
     if plots_dir is not None:
         from tools.plots import plot_scale
 

@@ -28,6 +28,7 @@ from rich.table import Table
 
 from swarm.core.airframe import GRAVITY_MPS2, Airframe, load_vehicle, preset_names
 from swarm.core.config import WorldParams
+from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from world.quadrotor import Quadrotors
 
@@ -174,5 +175,5 @@ def run(vehicles: list[str] | None = None, periods: int = 200, json_path: Path |
                   f"{r['pybullet_cost_ms']['5']:.2f} / {r['pybullet_cost_ms']['50']:.2f}")
     console.print(t)
     if json_path is not None:
-        write_json(json_path, out)
+        write_json(json_path, {**out, "provenance": provenance()})
     return out

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from swarm.analysis import metrics
 from swarm.core.errors import ExitCode
+from swarm.core.provenance import provenance
 from swarm.core.record import read_ticks
 from swarm.core.scenario import Scenario
 from swarm.core.vehicle import VehicleParams
@@ -61,7 +62,7 @@ def build(run_dir: Path, scenario: Scenario, dt_s: float, head: dict, *, d_m: fl
     code, reason = outcome(m, scenario.n, interrupted=interrupted, timed_out_s=timed_out_s, failure=failure)
     world_info = _read_json(run_dir / WORLD_FILE)
     out = {**head, **m, "outcome": OUTCOMES[code], "exit_code": int(code), "reason": reason,
-           "interrupted": interrupted}
+           "interrupted": interrupted, "provenance": provenance()}
     if wall_s is not None:
         out["wall_time_s"] = wall_s
         out["real_time_factor"] = m["sim_time_s"] / wall_s if wall_s > 0 else None

@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import logging
 import sys
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -24,7 +25,19 @@ def help_without_command(ctx: typer.Context) -> None:
         raise typer.Exit(0)
 
 
-app.callback(invoke_without_command=True)(help_without_command)
+def _version(value: bool) -> None:
+    if value:
+        from swarm.core.provenance import provenance
+
+        p = provenance()
+        typer.echo(f"swarm {p['version'] or 'unknown'}" + (f" (commit {p['commit'][:12]})" if p["commit"] else ""))
+        raise typer.Exit(0)
+
+
+@app.callback(invoke_without_command=True)
+def _root(ctx: typer.Context, version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="print the version (and commit) and exit")] = False) -> None:
+    help_without_command(ctx)
 
 
 def user_errors(fn):

@@ -23,6 +23,7 @@ import msgpack
 import numpy as np
 
 from swarm.core.errors import DecodeError
+from swarm.core.messages import SCHEMA_VERSION
 
 T = TypeVar("T")
 
@@ -85,9 +86,13 @@ def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
     except Exception as exc:  # msgpack raises many types (ValueError, TypeError, its own) for bad bytes
         raise DecodeError("not_msgpack", f"{cls.__name__}: {type(exc).__name__}: {str(exc)[:80]}") from None
     try:
-        return _decoder(cls)(wire)
+        msg = _decoder(cls)(wire)
     except _Invalid as bad:
         raise DecodeError(bad.reason, f"{cls.__name__}{''.join(reversed(bad.path))}: {bad.msg}") from None
+    schema = getattr(getattr(msg, "header", None), "schema", SCHEMA_VERSION)
+    if schema != SCHEMA_VERSION:  # another version's fields may mean other things: refused whole
+        raise DecodeError("wrong_schema", f"{cls.__name__} of schema {schema}; this process speaks schema {SCHEMA_VERSION}")
+    return msg
 
 
 class _Invalid(Exception):
