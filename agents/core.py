@@ -14,7 +14,8 @@ import numpy as np
 
 from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
-from agents.planners import PLANNERS, PlannerState, PlanOutput, check_planner
+from agents.planners import PlannerState, PlanOutput
+from agents.plugins import load_planner
 from agents.safety import cbf_filter, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams, Safety, safety_mode
@@ -22,6 +23,7 @@ from swarm.core.messages import (
     FILTER_INFEASIBLE,
     FILTER_INTERVENED,
     MAX_UAVS,
+    PLANNER_FAILED,
     SEG_OBSTACLE_BASE,
     Camera,
     Debug,
@@ -99,12 +101,14 @@ class StepResult:
 class AgentCore:
     def __init__(self, uav_id: int, planner: str, params: PlannerParams, safety: Safety | str = Safety.OFF):
         self.uav_id = uav_id
-        self.planner = check_planner(planner)
+        self.planner = planner
         self.safety = safety_mode(safety)
         self.p = params
         self.filter_interventions = 0  # ticks the filter changed the command by > 1 cm/s
         self.filter_infeasible = 0  # ticks it found no safe command (it sent the least violating one)
-        self._plan = PLANNERS[planner]
+        self._plan = load_planner(planner)
+        self.planner_failures = 0  # periods the planner raised or returned no usable command
+        self.planner_error: str | None = None  # the first such failure, for the agent's log
         self.static_memory: tuple[MemObstacle, ...] = ()
         self._bodies: dict[int, tuple[int, MemObstacle]] = {}  # seg label -> (step seen, body)
         self._next_key = 0
@@ -199,16 +203,33 @@ class AgentCore:
             v_set = None if v_set is None else own.vel_xy
         predicted = tuple(predict(heard, self.p.dt_s, state.header.tick, late))
         memory = self.memory
-        out = self._plan(own, predicted, memory, self.pstate, self.p)
+        out, failed = self._planned(own, predicted, memory)
         self.pstate = out.state
         cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
         if self.safety is Safety.OFF:
-            return StepResult(cmd, out)
+            return StepResult(cmd, out, failed)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
         res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
-        return StepResult(res.vel_cmd_xy, out, res.flags)
+        return StepResult(res.vel_cmd_xy, out, res.flags | failed)
+
+    def _planned(self, own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...]) -> tuple[PlanOutput, int]:
+        """The planner's output, or a hold (a zero command, the state kept) and PLANNER_FAILED
+        where it raised or returned no finite 2-vector: a plugin's bug holds its UAV, it does
+        not stop the agent (agents/plugins.py)."""
+        try:
+            out = self._plan(own, neighbours, memory, self.pstate, self.p)
+            v = np.asarray(out.vel_cmd_xy, dtype=float)
+            if v.shape != (2,) or not np.isfinite(v).all() or not isinstance(out.state, PlannerState):
+                raise ValueError(f"it returned vel_cmd_xy {out.vel_cmd_xy!r} and state {type(out.state).__name__}; "
+                                 "a PlanOutput holds a finite 2-vector and a PlannerState")
+        except Exception as exc:  # whatever a plugin raises: counted, logged once by the agent, the UAV holds
+            self.planner_failures += 1
+            if self.planner_error is None:
+                self.planner_error = f"{type(exc).__name__}: {exc}"
+            return PlanOutput(np.zeros(2), self.pstate), PLANNER_FAILED
+        return out, 0
 
     def _jammed(self, own: Own) -> bool:
         """True while the right-hand bias holds. It starts once the UAV has not come

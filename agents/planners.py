@@ -13,7 +13,6 @@ velocity-like [m/s]: the command is the saturated resultant.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,7 +22,6 @@ from agents.geometry import polygon_distance
 from agents.neighbours import select_neighbours
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams
-from swarm.core.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -44,9 +42,6 @@ class PlanOutput:
     risks: tuple[float, ...] = ()  # per obstacle of the memory, in memory order
     neighbours: tuple[int, ...] = ()
     stalled: bool = False
-
-
-Planner = Callable[[Own, tuple[Neighbour, ...], tuple[MemObstacle, ...], PlannerState, PlannerParams], PlanOutput]
 
 
 def saturate(force: np.ndarray, v_lim: float) -> np.ndarray:
@@ -484,19 +479,3 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     v = sim.get_agent_velocity(0)
     ids = tuple(nb.uav_id for nb in others[:params.orca_max_neighbours])
     return PlanOutput(np.array([float(v.x), float(v.y)]), state, f_att=pref, neighbours=ids)
-
-
-PLANNERS: dict[str, Planner] = {
-    "straight": straight,
-    "tapf": tapf,
-    "iapf": iapf,
-    "oapf": oapf,
-    "orca": orca,
-}
-
-
-def check_planner(name: str) -> str:
-    """`--planner NAME` checked: ConfigError naming the choices."""
-    if name not in PLANNERS:
-        raise ConfigError(f"unknown planner {name!r}; choose one of {', '.join(sorted(PLANNERS))}")
-    return name

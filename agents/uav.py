@@ -46,6 +46,7 @@ from swarm.core.clock import Clock, Stopwatch, WallClock
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import run_until_stopped
 from swarm.core.messages import (
+    PLANNER_FAILED,
     Camera,
     Command,
     Header,
@@ -389,6 +390,9 @@ class Agent:
         self._sent[tick] = (nbr, self._cell, None)
         lead = self._lead(state) if state.realtime else None
         res = self.core.step(state, cam, self._received(tick, state.realtime), lead)
+        if res.filter_flags & PLANNER_FAILED and self.core.planner_failures == 1:
+            log.error("planner %s failed at tick %d (%s); UAV %d holds while it fails (counted in the summary "
+                      "as planner_failures)", self.cfg.planner, tick, self.core.planner_error, self.o.uav_id)
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
                       rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags,
                       horizon_ticks=0 if lead is None else lead.horizon_ticks)

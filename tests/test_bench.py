@@ -49,4 +49,4 @@ def test_bench_scale_writes_one_record_per_n_in_the_issue_schema(procs, tmp_path
 
 def test_bench_scale_refuses_a_bad_size_list(procs):
     out = procs.run("bench", "scale", "--n", "5,x", timeout=60)
-    assert out.returncode == 1 and "error: --n '5,x'" in out.stdout and "Traceback" not in out.stdout
+    assert out.returncode == 1 and "error: --n 'x' is not an integer" in out.stdout and "Traceback" not in out.stdout

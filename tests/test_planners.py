@@ -12,6 +12,7 @@ import pytest
 from agents import planners as pl
 from agents.geometry import box_polygon, convex_hull, enclosing_circle, polygon_distance
 from agents.planners import PlannerState
+from agents.plugins import load_planner, planner_names
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core import scenario
 from swarm.core.config import PlannerParams, WorldParams
@@ -319,7 +320,7 @@ def test_saturation_and_final_approach_limit():
 def test_hold_within_eps_goal(name):
     state = PlannerState(v(1, 1), 0)
     nbs = (Neighbour(1, v(12, 0), v(0, 0)),)
-    out = pl.PLANNERS[name](own(pos=(9.6, 0.2), target=(10, 0)), nbs, (OB5,), state, P)
+    out = load_planner(name)(own(pos=(9.6, 0.2), target=(10, 0)), nbs, (OB5,), state, P)
     assert np.array_equal(out.vel_cmd_xy, np.zeros(2))
     assert out.state == PlannerState() and not out.stalled
     assert len(out.risks) == 1
@@ -350,8 +351,8 @@ def test_deterministic_and_independent_of_neighbour_order(name):
     nbs = (Neighbour(3, v(-2, 3), v(1, 0)), Neighbour(1, v(2, -3), v(1, 0)),
            Neighbour(2, v(-3, 2), v(1, 0)), Neighbour(4, v(3, 2), v(1, 0)))
     me = own(target=(30, 1), vel=(1.5, 0.1))
-    a = pl.PLANNERS[name](me, nbs, memory, PlannerState(), P)
-    b = pl.PLANNERS[name](me, nbs[::-1], memory, PlannerState(), P)
+    a = load_planner(name)(me, nbs, memory, PlannerState(), P)
+    b = load_planner(name)(me, nbs[::-1], memory, PlannerState(), P)
     for field in ("vel_cmd_xy", "f_att", "f_rep", "f_int"):
         assert getattr(a, field).tobytes() == getattr(b, field).tobytes()
     assert a.risks == b.risks and a.neighbours == b.neighbours
@@ -359,7 +360,7 @@ def test_deterministic_and_independent_of_neighbour_order(name):
 
 
 def test_planner_registry():
-    assert {"straight", "tapf", "iapf", "oapf"} <= set(pl.PLANNERS)
+    assert {"straight", "tapf", "iapf", "oapf"} <= set(planner_names())
 
 
 # --- closed loop: 1 UAV through the paper scenario, ideal obstacle knowledge ------------------
@@ -369,7 +370,7 @@ def fly(name: str, n: int = 1):
     arrived, min obstacle clearance of the centre to R + r_uav [m], ticks)."""
     sc = scenario.load("paper", n=n)
     memory = tuple(ob(o.x_m, o.y_m, o.radius_m, key=i) for i, o in enumerate(sc.obstacles))
-    planner = pl.PLANNERS[name]
+    planner = load_planner(name)
     pos = [v(*s) for s in sc.starts_xy]
     vel = [v(0, 0) for _ in range(n)]
     states = [PlannerState() for _ in range(n)]

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents import safety
-from agents.planners import PLANNERS, PlannerState
+from agents.planners import PlannerState
+from agents.plugins import load_planner
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import ConfigError
@@ -42,7 +43,7 @@ def fly(starts, targets, planner: str, use_filter: bool, memory=(), ticks: int =
             own = Own(i, np.array(k.pos_xy), np.array(k.vel_xy), np.array(starts[i]), np.array(targets[i]))
             nbrs = tuple(Neighbour(j, np.array(m.pos_xy) + np.array(m.vel_xy) * P.dt_s, np.array(m.vel_xy))
                          for j, m in enumerate(prev) if j != i)
-            out = PLANNERS[planner](own, nbrs, tuple(memory), states[i], P)
+            out = load_planner(planner)(own, nbrs, tuple(memory), states[i], P)
             states[i] = out.state
             cmd = out.vel_cmd_xy
             if use_filter:

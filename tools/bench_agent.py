@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.core import AgentCore
-from agents.planners import check_planner
+from agents.plugins import check_planner
 from swarm.core import codec, scenario
 from swarm.core.config import DEFAULT_SAFETY, WorldParams, planner_params
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState

@@ -34,7 +34,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from agents.planners import check_planner
+from agents.plugins import check_planner
 from swarm.core import scenario as scenarios
 from swarm.core.config import safety_mode
 from swarm.core.errors import ConfigError, SwarmError

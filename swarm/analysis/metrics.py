@@ -32,6 +32,7 @@ from swarm.core.messages import (
     FILTER_BACKUP,
     FILTER_INFEASIBLE,
     FILTER_INTERVENED,
+    PLANNER_FAILED,
     EventKind,
     UavState,
 )
@@ -328,6 +329,7 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
         "filter_interventions": filter_counts(rows, FILTER_INTERVENED),
         "filter_infeasible": filter_counts(rows, FILTER_INFEASIBLE),
         "filter_backup": filter_counts(rows, FILTER_BACKUP),
+        "planner_failures": filter_counts(rows, PLANNER_FAILED),
         "command_change_mps": command_change_mps(rows),
         "tracking_error_mps": tracking_error_mps(rows, dt_s, a_max_mps2, v_max_mps),
         "tilt_max_deg": tilt_max_deg(rows),

@@ -8,9 +8,18 @@ from typing import Annotated
 import typer
 
 from swarm.cli.app import app, help_without_command, user_errors
-from swarm.cli.options import DynamicsOpt, SafetyOpt, SetOpt, VehicleOpt, render_workers_of
+from swarm.cli.options import (
+    PLANNER_HELP,
+    DynamicsOpt,
+    PlannerOpt,
+    SafetyOpt,
+    SetOpt,
+    VehicleOpt,
+    render_workers_of,
+)
 from swarm.core.config import DEFAULT_SAFETY, split_sets
 from swarm.core.errors import ConfigError
+from swarm.core.run_config import DEFAULT_PLANNER
 
 bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
 bench_app.callback(invoke_without_command=True)(help_without_command)
@@ -24,18 +33,20 @@ JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the fig
 def bench_runtime(
     json_: JsonOpt = None,
     n: Annotated[int, typer.Option(help="number of UAVs")] = 5,
-    planner: Annotated[str, typer.Option(help="planner the run uses")] = "oapf",
+    planner: PlannerOpt = DEFAULT_PLANNER,
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     safety: SafetyOpt = DEFAULT_SAFETY.value,
     dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
+    from agents.plugins import check_planner
     from swarm.core.config import safety_mode
     from swarm.core.flight import DYNAMICS
     from tools.bench_runtime import run
     from tools.common import parse_list
 
+    check_planner(planner)
     kinds = tuple(parse_list(dynamics, "--dynamics"))
     for d in kinds:
         if d not in DYNAMICS:
@@ -50,17 +61,19 @@ def bench_scale(
     json_: JsonOpt = None,
     n: Annotated[str, typer.Option(help="swarm sizes, comma-separated")] = "5,10,20,50",
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "open",
-    planner: Annotated[str, typer.Option(help="planner the runs use")] = "oapf",
+    planner: PlannerOpt = DEFAULT_PLANNER,
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
     dynamics: DynamicsOpt = "kinematic",
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
+    from agents.plugins import check_planner
     from swarm.core.flight import DYNAMICS
     from tools.bench_scale import run
     from tools.common import parse_ns
 
     render_workers_of(render_workers)
+    check_planner(planner)
     if dynamics not in DYNAMICS:
         raise ConfigError(f"--dynamics {dynamics!r}; choose from {', '.join(DYNAMICS)}")
     run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
@@ -71,7 +84,7 @@ def bench_scale(
 @user_errors
 def bench_agent(
     json_: JsonOpt = None,
-    planner: Annotated[str, typer.Option(help="planner to time")] = "oapf",
+    planner: PlannerOpt = DEFAULT_PLANNER,
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
     safety: SafetyOpt = DEFAULT_SAFETY.value,
     neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
@@ -134,7 +147,7 @@ def bench_mc(
     scenarios: Annotated[str, typer.Option(help="comma-separated: random-K and random-boxes-K (K = 4, 6, 10), crossing-G (G = 2, 3, 4), circle-N (N = 2 to 50; --n overrides N), paper, open, .toml paths")] = "random-4,random-6,random-10",
     seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
     n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
-    planners: Annotated[str, typer.Option(help="comma-separated planners")] = "tapf,iapf,oapf,orca",
+    planners: Annotated[str, typer.Option(help=f"comma-separated planners, each one of: {PLANNER_HELP}")] = "tapf,iapf,oapf,orca",
     safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = DEFAULT_SAFETY.value,
     workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
     json_: JsonOpt = None,

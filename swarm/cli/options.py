@@ -60,13 +60,15 @@ NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-gr
 ScenarioOpt = Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")]
 SeedOpt = Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also draws the wind and the noise")]
 ClockOpt = Annotated[str, typer.Option(help="lockstep or realtime")]
-PlannerOpt = Annotated[str, typer.Option(help="straight, tapf, iapf, oapf or orca")]
+PLANNER_HELP = ("straight, tapf, iapf, oapf, orca, a planner a package registers (swarm.planners entry points), "
+                "or package.module:function (docs/plugins.md)")
+PlannerOpt = Annotated[str, typer.Option(help=PLANNER_HELP)]
 
 
 def config_of(scenario: str, n: int | None, seed: int, clock: str, planner: str, safety: str,
               sets: list[str] | None, dynamics: str, vehicle: str, wind: str, noise: str):
     """(RunConfig, Scenario, Flight) of a run's options, checked: one line for a bad one."""
-    from agents.planners import check_planner
+    from agents.plugins import check_planner
     from swarm.core import run_config
 
     check_planner(planner)
@@ -89,7 +91,7 @@ OverrideSetOpt = Annotated[list[str] | None, typer.Option(
 def overrides_of(planner: str | None, safety: str | None, sets: list[str] | None):
     """An agent's own --planner, --safety, --set, each checked for form now; whether they agree
     with the run's configuration is checked once the world serves it."""
-    from agents.planners import check_planner
+    from agents.plugins import check_planner
     from swarm.core.config import safety_mode, split_sets
     from swarm.core.run_config import Overrides
 

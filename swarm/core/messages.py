@@ -121,10 +121,12 @@ class Camera:
 
 SEG_OBSTACLE_BASE = 1000
 
-# Command.filter_flags bits, set by the safety filter (agents/safety.py) and counted from the record
+# Command.filter_flags bits, set by the agent's core (agents/core.py) and the safety filter
+# (agents/safety.py), counted from the record
 FILTER_INTERVENED = 1  # it changed the planner's command by more than 1 cm/s
 FILTER_INFEASIBLE = 2  # no command kept every barrier: neighbour barriers were relaxed
 FILTER_BACKUP = 4  # not even the obstacle barriers alone could be kept: the braking backup was sent
+PLANNER_FAILED = 8  # the planner raised or returned no usable command: the UAV held (agents/plugins.py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,8 +139,9 @@ class Command:
     compute_ms: float = field(default=0.0, metadata=_num(0.0, 1e6))  # agent's own step time
     rejected: int = field(default=0, metadata=_num(0, 2**62))  # messages this agent refused so far
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
-    # the safety filter on this command (agents/safety.py), FILTER_* bits
-    filter_flags: int = field(default=0, metadata=_num(0, FILTER_INTERVENED | FILTER_INFEASIBLE | FILTER_BACKUP))
+    # what the planner and the safety filter did for this command: FILTER_* and PLANNER_FAILED bits
+    filter_flags: int = field(default=0, metadata=_num(0, FILTER_INTERVENED | FILTER_INFEASIBLE | FILTER_BACKUP
+                                                       | PLANNER_FAILED))
     # realtime: the filter planned this command to be flown while the world's tick is at most
     # header.tick + horizon_ticks; the world brakes the UAV past that (world/barrier.py). 0: not
     # stated (lockstep, or an older agent): the world's `stale_ticks` applies
