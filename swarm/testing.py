@@ -12,7 +12,7 @@
 The supervisor is a subprocess (`python -m swarm up ...`), never a fork; every keyword is a
 `swarm up` option (`set={"k_rep": 300}` for `--set`). Everything the test sees comes from the
 run folder the world writes (ticks.jsonl, processes.json, summary.json) and from signals: the
-test process never opens Zenoh (`inject` publishes from a short-lived subprocess). Leaving the
+test process never opens Zenoh (`inject` publishes from one injector subprocess per swarm). Leaving the
 block, however it is left, stops the supervisor and every process of the run by process group.
 
 Times: `timeout` arguments are wall-clock seconds; chaos rules are in simulated seconds.
@@ -116,6 +116,7 @@ class Swarm:
         self._chaos_stop = threading.Event()
         self._chaos_threads: list[threading.Thread] = []
         self._summary: dict | None = None
+        self._injector: subprocess.Popen | None = None  # tools.inject --serve, started by the first inject
 
     # --- lifetime ------------------------------------------------------------------------
     def __enter__(self) -> Swarm:
@@ -148,6 +149,9 @@ class Swarm:
         self._chaos_stop.set()
         for t in self._chaos_threads:
             t.join(5.0)
+        if self._injector is not None:
+            self._injector.stdin.close()  # it ends at the end of its input
+            stop_groups([self._injector], 2.0)
         p = self._proc
         if p is not None:
             stop_groups([p], STOP_GRACE_S)
@@ -284,6 +288,7 @@ class Swarm:
         sig = SIGNALS.get(signal.upper().removeprefix("SIG"))
         if sig is None:
             raise ConfigError(f"signal {signal!r}; choose one of {', '.join(SIGNALS)}")
+        self._check_running(f"signal {name}")
         pid = self.pid(name)
         try:
             os.killpg(pid, sig)
@@ -293,31 +298,67 @@ class Swarm:
 
     def inject(self, key: str, uav: int = 0, payload: bytes | object = b"", *, kind: str | None = None,
                count: int = 1, rate_hz: float = 1000.0, duration_s: float = 10.0) -> int:
-        """Publish on a swarm key (cmd, state, camera, nbr, tick) from a separate process:
-        `payload` raw bytes or a message object (encoded by the codec), `count` times; or, with
-        `kind`, tools.inject's bad samples (garbage, nan, spoofed, ...) at `rate_hz` for
-        `duration_s`. Returns how many samples were sent."""
+        """Publish on a swarm key (cmd, state, camera, nbr, tick): `payload` raw bytes or a
+        message object (encoded by the codec), `count` times; or, with `kind`, tools.inject's
+        bad samples (garbage, nan, spoofed, ...) at `rate_hz` for `duration_s`. Returns how many
+        samples were sent. The samples go out from one injector process per swarm (this one
+        never opens Zenoh), started at the first call: later calls cost a pipe round trip."""
         if key not in INJECT_KEYS:
             raise ConfigError(f"inject key {key!r}; choose one of {', '.join(INJECT_KEYS)}")
-        from tools import inject as injector  # run as its own process: this one never opens Zenoh
-
-        args = [sys.executable, "-m", injector.__name__, "--run", self.run_id, "--connect", self.endpoint,
-                "--key", key, "--id", str(uav), "--rate", str(rate_hz), "--duration", str(duration_s)]
+        self._check_running("inject")
+        request: dict[str, Any] = {"key": key, "id": uav, "rate": rate_hz, "duration": duration_s}
         if kind is not None:
-            args += ["--kind", kind]
+            request["kinds"] = [kind]
         else:
             data = payload if isinstance(payload, bytes) else codec.encode(payload)
-            path = self._tmp / f"payload-{uuid.uuid4().hex[:8]}.bin"
-            path.write_bytes(data)
-            args += ["--payload-file", str(path), "--count", str(count)]
+            request.update(payload_hex=data.hex(), count=count)
+        inj = self._injector_process()
+        try:
+            inj.stdin.write(json.dumps(request) + "\n")
+            inj.stdin.flush()
+            answer = inj.stdout.readline()
+        except (BrokenPipeError, OSError):
+            answer = ""
+        if not answer:
+            self._check_running("inject")
+            raise RunError(f"the injector of run {self.run_id} stopped: {self._injector_tail()}")
+        reply = json.loads(answer)
+        if "error" in reply:
+            raise RunError(f"inject on {key}: {reply['error']}")
+        return int(reply["sent"])
+
+    def _injector_process(self) -> subprocess.Popen:
+        """The run's injector, started on first use, logged in as the swarm's own processes are."""
+        if self._injector is not None and self._injector.poll() is None:
+            return self._injector
+        from tools import inject as injector  # its own process: this one never opens Zenoh
+
         env = dict(self._env)
         cred = self.run_dir / "auth" / "swarm.cred"
         if cred.exists():
             env["SWARM_AUTH_FILE"] = str(cred)
-        out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=duration_s + 120.0)
-        if out.returncode != 0:
-            raise RunError(f"inject on {key} failed: {(out.stdout + out.stderr).strip().splitlines()[-1:]}")
-        return int(out.stdout.split()[1])
+        with open(self._tmp / "injector.log", "ab") as log:
+            self._injector = subprocess.Popen(
+                [sys.executable, "-m", injector.__name__, "--run", self.run_id, "--connect", self.endpoint, "--serve"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, env=env, start_new_session=True)
+        if not self._injector.stdout.readline():  # {"ready": true} once its session is open
+            self._check_running("inject")
+            raise RunError(f"the injector of run {self.run_id} could not start: {self._injector_tail()}")
+        return self._injector
+
+    def _injector_tail(self) -> str:
+        lines = (self._tmp / "injector.log").read_text(errors="replace").strip().splitlines()
+        return lines[-1][:300] if lines else "(no output)"
+
+    def _check_running(self, what: str) -> None:
+        """RunError naming the tick and outcome if the run has ended: nothing can act on it now."""
+        p = self._started()
+        if p.poll() is None:
+            return
+        s = self.summary() or {}
+        raise RunError(f"run {self.run_id} ended at tick {max(0, self._rows() - 1)}: "
+                       f"{s.get('outcome', f'exit code {p.returncode}')} ({s.get('reason', 'no summary')}); "
+                       f"cannot {what} now")
 
     def chaos(self, rules: str, seed: int = 0) -> None:
         """Apply `swarm up --chaos` rules from now on (times counted from the current simulated

@@ -4,9 +4,11 @@ project's tree, against real swarms."""
 from __future__ import annotations
 
 import socket
+import statistics
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 from conftest import pid_alive
@@ -76,6 +78,28 @@ def test_runtime_chaos_kills_by_simulated_time(tmp_path):
         assert lost.tick >= at.tick + 20  # 2 s of simulated time after the rule was given
         s.stop()
     assert len([e for e in s.events() if e.kind == "lost"]) == 1
+
+
+@pytest.mark.slow
+def test_fifty_injections_fit_in_one_lockstep_run_and_an_ended_run_says_so(tmp_path):
+    """One injector per swarm: a user's loop of 50 calls after tick 20 all land inside the run
+    (each refused by the world and counted); once the run has ended, a call says so."""
+    with Swarm(n=5, scenario="paper", run_dir=tmp_path / "run") as s:
+        s.wait_tick(20, timeout=120)
+        took = []
+        for _ in range(50):
+            t0 = time.monotonic()
+            assert s.inject("cmd", uav=0, payload=b"\x00garbage") == 1
+            took.append(time.monotonic() - t0)
+        at = len(s.ticks())
+        print(f"inject: first call {took[0] * 1e3:.0f} ms, then median {statistics.median(took[1:]) * 1e3:.1f} ms, "
+              f"max {max(took[1:]) * 1e3:.1f} ms; the run was at tick {at}")
+        summary = s.wait_done(timeout=300)
+        assert summary["success"] and summary["rejected_by_reason"]["not_msgpack"] == 50
+        with pytest.raises(RunError, match=rf"^run {s.run_id} ended at tick \d+: success \(.*\); cannot inject now"):
+            s.inject("cmd", uav=0, payload=b"x")
+        with pytest.raises(RunError, match="ended at tick"):
+            s.kill("uav-1")
 
 
 USER_TEST = '''

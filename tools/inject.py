@@ -6,6 +6,13 @@ swarm's keys at a given rate, for a given time, then exits.
 
     python -m tools.inject --run RUN --key cmd --id 0 --payload-file sample.bin --count 1
 
+    python -m tools.inject --run RUN --serve     # one session, one JSON request a line on stdin
+
+With --serve (how `swarm.testing.Swarm.inject` uses it: one injector per swarm, not a process
+per call) each request line is {"key", "id", "kinds" or "payload_hex", "rate", "duration",
+"count"}, and each answer line is {"sent": N} or {"error": "one line"}; it exits at the end of
+its input.
+
 Kinds: garbage (random bytes), wrong_shape (valid msgpack, not the message), nan, inf, huge
 (an oversized array), future_tick (a valid message stamped far ahead), other_id (a valid
 command for another UAV's id on this key), wrong_run (a valid message of another run),
@@ -15,6 +22,7 @@ spoofed (a valid message claiming another sender).
 from __future__ import annotations
 
 import argparse
+import json
 import random
 import sys
 import time
@@ -79,31 +87,57 @@ def inject(run: str, connect: tuple[str, ...], key: str, uav_id: int, kinds: lis
            count: int | None = None) -> int:
     """Publish `kinds` of bad samples (or the given `payload`) at `rate_hz` for `duration_s`, or
     until `count` samples are sent; returns how many were."""
-    topic = TOPICS[key]
-    rng = random.Random(seed)
-    values = {"id": uav_id, "cx": 0, "cy": 0}
-    key_expr = keys.key(topic, run, **{f: values[f] for f in topic.fields})
-    sent = 0
     with Bus(SessionConfig("client", connect=connect), run, "inject") as bus:
-        pub = bus.raw_publisher(key_expr)
-        period = 1.0 / rate_hz
-        t_end = time.monotonic() + duration_s
-        t_next = time.monotonic()
-        while time.monotonic() < t_end and (count is None or sent < count):
-            pub.put(payload if payload is not None else payloads(kinds[sent % len(kinds)], topic, run, uav_id, rng))
-            sent += 1
-            t_next += period
-            delay = t_next - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+        return _publish(bus, run, key, uav_id, kinds, rate_hz, duration_s, random.Random(seed), payload, count)
+
+
+def _publish(bus: Bus, run: str, key: str, uav_id: int, kinds: list[str], rate_hz: float, duration_s: float,
+             rng: random.Random, payload: bytes | None, count: int | None) -> int:
+    topic = TOPICS[key]
+    values = {"id": uav_id, "cx": 0, "cy": 0}
+    pub = bus.raw_publisher(keys.key(topic, run, **{f: values[f] for f in topic.fields}))
+    sent = 0
+    period = 1.0 / rate_hz
+    t_end = time.monotonic() + duration_s
+    t_next = time.monotonic()
+    while time.monotonic() < t_end and (count is None or sent < count):
+        pub.put(payload if payload is not None else payloads(kinds[sent % len(kinds)], topic, run, uav_id, rng))
+        sent += 1
+        t_next += period
+        delay = t_next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
     return sent
+
+
+def serve(run: str, connect: tuple[str, ...], seed: int = 0) -> None:
+    """Answer one JSON request a line from stdin on one session (see the module docstring)."""
+    rng = random.Random(seed)
+    with Bus(SessionConfig("client", connect=connect), run, "inject") as bus:
+        print(json.dumps({"ready": True}), flush=True)
+        for line in sys.stdin:
+            try:
+                r = json.loads(line)
+                if r["key"] not in TOPICS:
+                    raise ValueError(f"key {r['key']!r}; choose one of {', '.join(sorted(TOPICS))}")
+                kinds = r.get("kinds") or list(KINDS)
+                unknown = [k for k in kinds if k not in KINDS]
+                if unknown:
+                    raise ValueError(f"kind {unknown[0]!r}; choose one of {', '.join(KINDS)}")
+                payload = bytes.fromhex(r["payload_hex"]) if r.get("payload_hex") is not None else None
+                sent = _publish(bus, run, r["key"], int(r.get("id", 0)), kinds, float(r.get("rate", 1000.0)),
+                                float(r.get("duration", 2.0)), rng, payload, r.get("count"))
+                print(json.dumps({"sent": sent}), flush=True)
+            except (ValueError, KeyError, TypeError) as exc:  # a bad request: answered, the injector goes on
+                print(json.dumps({"error": f"{type(exc).__name__}: {exc}"}), flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", required=True)
     ap.add_argument("--connect", action="append", default=None)
-    ap.add_argument("--key", choices=sorted(TOPICS), required=True)
+    ap.add_argument("--serve", action="store_true", help="answer JSON requests on stdin, one session")
+    ap.add_argument("--key", choices=sorted(TOPICS))
     ap.add_argument("--id", type=int, default=0)
     ap.add_argument("--kind", action="append", choices=KINDS, default=None, help="repeatable; default all")
     ap.add_argument("--rate", type=float, default=1000.0, help="samples per second")
@@ -111,12 +145,21 @@ def main() -> None:
     ap.add_argument("--payload-file", default=None, help="send these bytes instead of --kind samples")
     ap.add_argument("--count", type=int, default=None, help="stop after this many samples")
     a = ap.parse_args()
+    connect = tuple(a.connect or [DEFAULT_ENDPOINT])
+    if a.serve:
+        try:
+            serve(a.run, connect)
+        except SwarmError as exc:
+            sys.exit(f"error: {exc}")
+        return
+    if a.key is None:
+        ap.error("--key is required without --serve")
     payload = None
     if a.payload_file is not None:
         with open(a.payload_file, "rb") as f:
             payload = f.read()
     try:
-        n = inject(a.run, tuple(a.connect or [DEFAULT_ENDPOINT]), a.key, a.id, a.kind or list(KINDS), a.rate,
+        n = inject(a.run, connect, a.key, a.id, a.kind or list(KINDS), a.rate,
                    a.duration, payload=payload, count=a.count)
     except SwarmError as exc:  # e.g. the router refused this session: one line, no traceback
         sys.exit(f"error: {exc}")
