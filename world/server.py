@@ -125,7 +125,7 @@ class WorldServer:
         self._obs_tick = self.bus.publisher(keys.OBS_TICK)
         self._pub_status = self.bus.publisher(keys.STATUS)
         self._pub_event = self.bus.publisher(keys.EVENTS)
-        self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode())  # as loaded, for observers
+        self.bus.serve(keys.scenario_key(opts.run), to_toml(self.sc).encode(), "application/toml")  # as loaded, for observers
         meta = run_config.meta(opts.config, opts.run, self.sc, opts.flight)
         self.bus.serve(keys.meta_key(opts.run), json.dumps(meta).encode())  # the agents fly with it
         self.bus.subscribe(keys.CMD, self._on_cmd)

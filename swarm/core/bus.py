@@ -193,7 +193,8 @@ class Publisher:
         self.topic = topic
         self.key_expr = key_expr
         self._pub = bus.session.declare_publisher(
-            key_expr, priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio]
+            key_expr, encoding=zenoh.Encoding(codec.content_type(topic.msg)), priority=_PRIORITY[topic.prio],
+            congestion_control=_CONGESTION[topic.prio]
         )
 
     def put(self, msg: Any) -> bytes:
@@ -242,6 +243,7 @@ class Bus:
     def put(self, topic: Topic, msg: Any, **fields: object) -> None:
         """One sample on `topic` without a declared publisher (a re-send on a key left behind)."""
         self.session.put(keys.key(topic, self.run, **fields), codec.encode(msg),
+                         encoding=zenoh.Encoding(codec.content_type(topic.msg)),
                          priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio])
 
     def raw_publisher(self, key_expr: str) -> Any:
@@ -335,9 +337,12 @@ class Bus:
         return found
 
     # --- queryables (the scenario as loaded) -------------------------------------------
-    def serve(self, key_expr: str, payload: bytes) -> Any:
+    def serve(self, key_expr: str, payload: bytes, encoding: str = "application/json") -> Any:
+        """Answer every query on `key_expr` with `payload` (the run's meta, hosts, scenario)."""
+        enc = zenoh.Encoding(encoding)
+
         def callback(query: zenoh.Query) -> None:
-            query.reply(key_expr, payload)
+            query.reply(key_expr, payload, encoding=enc)
 
         q = self.session.declare_queryable(key_expr, callback)
         self._closables.append(q)

@@ -75,6 +75,12 @@ def _encoder(cls: type) -> Callable[[Any], dict]:
     return enc
 
 
+def content_type(cls: type) -> str:
+    """The encoding every sample of `cls` carries on the wire (Zenoh's encoding field):
+    msgpack, the message class and the schema version, e.g. application/msgpack;swarm/Command@1."""
+    return f"application/msgpack;swarm/{cls.__name__}@{SCHEMA_VERSION}"
+
+
 def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
     """Bytes -> a validated instance of `cls`; raises DecodeError(reason, detail)."""
     if len(data) > MAX_MESSAGE_BYTES:
