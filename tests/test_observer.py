@@ -325,9 +325,10 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
     ticks_file = tmp_path / "run" / "ticks.jsonl"
     assert wait_until(lambda: ticks_file.exists() and len(ticks_file.read_text().splitlines()) >= 20, 120), \
         (tmp_path / "up.log").read_text()[-2000:]
+    # as the README shows it: no --run and no --auth-file; it finds the run on the router and,
+    # since the run is on this machine, its observer login
     obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--save",
-                       str(tmp_path / "late.rrd"), "--auth-file", str(tmp_path / "run" / "auth" / "observer.cred")],
-                      log=tmp_path / "observer.log")  # finds the run itself
+                       str(tmp_path / "late.rrd")], log=tmp_path / "observer.log")
     assert wait_until(lambda: (tmp_path / "late.rrd").exists() and (tmp_path / "late.rrd").stat().st_size > 20_000,
                       60), (tmp_path / "observer.log").read_text()
     os.killpg(obs.pid, signal.SIGKILL)

@@ -10,8 +10,9 @@ import pytest
 from conftest import FakeClock, free_port
 
 from swarm.core import keys
+from swarm.core.lifecycle import Restart
 from swarm.runtime.runs import PROCESSES_FILE
-from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor, after_exit
+from swarm.runtime.supervisor import ChildState, ProcSpec, Supervisor, after_exit
 
 # children are `python -m swarm COMMAND ARGS`: an unknown command exits with 1 at once (a user
 # error), `ps --help` with 0

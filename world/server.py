@@ -32,7 +32,6 @@ import logging
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from enum import Enum
 from pathlib import Path
 
 from swarm.analysis import summary
@@ -52,7 +51,7 @@ from swarm.core.record import (
     truncate_after,
     write_json,
 )
-from swarm.core.run_config import RunConfig
+from swarm.core.run_config import ClockMode, RunConfig
 from swarm.core.scenario import Scenario, to_toml
 from world.barrier import Barrier, BarrierTimes
 from world.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
@@ -64,11 +63,6 @@ from world.sim import Frame
 log = logging.getLogger("world")
 
 TIMING_FILE = "world_timing.json"
-
-
-class ClockMode(str, Enum):
-    LOCKSTEP = "lockstep"
-    REALTIME = "realtime"
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from swarm.cli.options import (
 )
 from swarm.core.config import DEFAULT_SAFETY, split_sets
 from swarm.core.errors import ConfigError
+from swarm.core.flight import DEFAULT_DYNAMICS
 from swarm.core.run_config import DEFAULT_PLANNER
 
 bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
@@ -36,7 +37,7 @@ def bench_runtime(
     planner: PlannerOpt = DEFAULT_PLANNER,
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
-    safety: SafetyOpt = DEFAULT_SAFETY.value,
+    safety: SafetyOpt = DEFAULT_SAFETY,
     dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
@@ -64,7 +65,7 @@ def bench_scale(
     planner: PlannerOpt = DEFAULT_PLANNER,
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
-    dynamics: DynamicsOpt = "kinematic",
+    dynamics: DynamicsOpt = DEFAULT_DYNAMICS,
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
     from agents.plugins import check_planner
@@ -86,7 +87,7 @@ def bench_agent(
     json_: JsonOpt = None,
     planner: PlannerOpt = DEFAULT_PLANNER,
     frames: Annotated[int, typer.Option(help="frames to time")] = 300,
-    safety: SafetyOpt = DEFAULT_SAFETY.value,
+    safety: SafetyOpt = DEFAULT_SAFETY,
     neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
 ) -> None:
     """Per-step cost of one agent: decode, perception, planning, safety filter."""
@@ -117,7 +118,7 @@ def bench_step(
 def bench_faults(
     json_: JsonOpt = None,
     trials: Annotated[int, typer.Option(help="repetitions of each fault")] = 3,
-    safety: SafetyOpt = DEFAULT_SAFETY.value,
+    safety: SafetyOpt = DEFAULT_SAFETY,
 ) -> None:
     """Detection and recovery time of each fault."""
     from swarm.core.config import safety_mode

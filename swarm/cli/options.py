@@ -9,7 +9,10 @@ from typing import Annotated
 import typer
 
 from swarm.core.bus import DEFAULT_ENDPOINT
+from swarm.core.config import Safety
 from swarm.core.errors import ConfigError
+from swarm.core.flight import Dynamics
+from swarm.core.run_config import ClockMode
 
 MAX_RENDER_WORKERS = 8
 
@@ -51,7 +54,7 @@ def tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]
 RunOpt = Annotated[str, typer.Option("--run", help="run id (the second chunk of every key)")]
 ConnectOpt = Annotated[list[str] | None, typer.Option("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT})")]
-DynamicsOpt = Annotated[str, typer.Option(help="how the UAVs fly: kinematic (ideal points) or quadrotor (rigid bodies under a flight controller)")]
+DynamicsOpt = Annotated[Dynamics, typer.Option(help="how the UAVs fly: kinematic (ideal points) or quadrotor (rigid bodies under a flight controller)")]
 VehicleOpt = Annotated[str, typer.Option(help="vehicle preset (x500, cf2x) or a vehicle .toml: body, rotors, controller and the planner's v_max, a_max, r_uav")]
 WindOpt = Annotated[str, typer.Option(help="calm, light, moderate, severe, or a SPEC such as speed=6,dir=90,turbulence=moderate,gusts=on (quadrotor only)")]
 NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-grade state estimate, noisy depth) or a SPEC such as pos=0.05,bias=0.1")]
@@ -59,7 +62,7 @@ NoiseOpt = Annotated[str, typer.Option(help="sensing noise: off, on (GNSS/VIO-gr
 
 ScenarioOpt = Annotated[str, typer.Option(help="built-in name (paper, open), a seeded family (random-K, random-boxes-K, crossing-G, circle-N; see README), or a .toml path")]
 SeedOpt = Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also draws the wind and the noise")]
-ClockOpt = Annotated[str, typer.Option(help="lockstep or realtime")]
+ClockOpt = Annotated[ClockMode, typer.Option(help="lockstep (the world waits for every agent: reproducible) or realtime (it steps every dt_s)")]
 PLANNER_HELP = ("straight, tapf, iapf, oapf, orca, a planner a package registers (swarm.planners entry points), "
                 "or package.module:function (docs/plugins.md)")
 PlannerOpt = Annotated[str, typer.Option(help=PLANNER_HELP)]
@@ -76,13 +79,13 @@ def config_of(scenario: str, n: int | None, seed: int, clock: str, planner: str,
                             wind, noise)
 
 
-SafetyOpt = Annotated[str, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
+SafetyOpt = Annotated[Safety, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
 
 
 
 OverridePlannerOpt = Annotated[str | None, typer.Option(
     "--planner", help="refuse to start unless the run flies this planner (default: the run's)")]
-OverrideSafetyOpt = Annotated[str | None, typer.Option(
+OverrideSafetyOpt = Annotated[Safety | None, typer.Option(
     "--safety", help="refuse to start unless the run flies this safety mode (default: the run's)")]
 OverrideSetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="name=value: refuse to start unless the run's parameter has this value (repeatable)")]

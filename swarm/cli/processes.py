@@ -22,11 +22,11 @@ from swarm.cli.options import (
 )
 from swarm.core.airframe import DEFAULT_VEHICLE
 from swarm.core.bus import DEFAULT_ENDPOINT
-from swarm.core.config import DEFAULT_SAFETY
+from swarm.core.config import DEFAULT_SAFETY, Safety
 from swarm.core.errors import ConfigError
-from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.flight import DEFAULT_DYNAMICS, Dynamics
 from swarm.core.ports import RERUN_GRPC_PORT
-from swarm.core.run_config import DEFAULT_PLANNER
+from swarm.core.run_config import DEFAULT_PLANNER, ClockMode
 
 
 @app.command()
@@ -39,11 +39,11 @@ def world(
     scenario: Annotated[str | None, typer.Option(help="as swarm up's (default paper)")] = None,
     n: Annotated[int | None, typer.Option(help="number of UAVs (default: the scenario's)")] = None,
     seed: Annotated[int | None, typer.Option(help="as swarm up's (default 0)")] = None,
-    clock: Annotated[str | None, typer.Option(help="lockstep (default) or realtime")] = None,
+    clock: Annotated[ClockMode | None, typer.Option(help="lockstep (default) or realtime")] = None,
     planner: Annotated[str | None, typer.Option(help=f"the planner the agents fly (default {DEFAULT_PLANNER})")] = None,
-    safety: Annotated[str | None, typer.Option(help=f"the agents' safety filter, off or cbf (default {DEFAULT_SAFETY.value})")] = None,
+    safety: Annotated[Safety | None, typer.Option(help=f"the agents' safety filter (default {DEFAULT_SAFETY.value})")] = None,
     set_: SetOpt = None,
-    dynamics: Annotated[str | None, typer.Option(help=f"kinematic or quadrotor (default {DEFAULT_DYNAMICS})")] = None,
+    dynamics: Annotated[Dynamics | None, typer.Option(help=f"how the UAVs fly (default {DEFAULT_DYNAMICS})")] = None,
     vehicle: Annotated[str | None, typer.Option(help=f"vehicle preset or .toml (default {DEFAULT_VEHICLE})")] = None,
     wind: Annotated[str | None, typer.Option(help="as swarm up's (default calm)")] = None,
     noise: Annotated[str | None, typer.Option(help="as swarm up's (default off)")] = None,
@@ -56,7 +56,7 @@ def world(
     restart_wait: Annotated[float, typer.Option(
         help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
     render_workers: Annotated[str, typer.Option(help="processes drawing the cameras: auto (one per core), 0 (in the main thread) to 8")] = "auto",
-    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    exit_with_parent: Annotated[bool, typer.Option(hidden=True, help="stop when the parent process dies (the supervisor starts its children so)")] = False,
 ) -> None:
     """The world server alone (python -m swarm world).
 
@@ -109,7 +109,7 @@ def router(
         help="credentials folder with users.txt: authentication and access control on")] = None,
     tls_cert: Annotated[Path | None, typer.Option(help="PEM certificate of tls/ listen endpoints")] = None,
     tls_key: Annotated[Path | None, typer.Option(help="PEM private key of tls/ listen endpoints")] = None,
-    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    exit_with_parent: Annotated[bool, typer.Option(hidden=True, help="stop when the parent process dies (the supervisor starts its children so)")] = False,
 ) -> None:
     """The swarm's Zenoh router alone (python -m swarm router); `swarm up` starts one."""
     from swarm.runtime.router import RouterOptions, serve
@@ -126,7 +126,7 @@ def agent(
     run: RunOpt,
     id_: Annotated[int, typer.Option("--id", help="UAV id (0-based slot in the scenario)")],
     connect: ConnectOpt = None,
-    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    exit_with_parent: Annotated[bool, typer.Option(hidden=True, help="stop when the parent process dies (the supervisor starts its children so)")] = False,
     checkpoint: Annotated[Path | None, typer.Option(
         help="lockstep: save this agent's state here every tick (swarm up --restart does)")] = None,
     resume: Annotated[bool, typer.Option(help="continue from --checkpoint if it is there")] = False,
@@ -164,12 +164,12 @@ def observe(
     image_hz: Annotated[float, typer.Option(help="camera frames per UAV per simulated second (0: no images)")] = 5.0,
     trail_hz: Annotated[float, typer.Option(help="trail samples per simulated second")] = 1.0,
     auth_file: Annotated[Path | None, typer.Option(
-        help="Zenoh credentials (user:password), e.g. the observer.cred `swarm up` wrote")] = None,
+        help="Zenoh credentials (user:password), e.g. the observer.cred `swarm up` wrote (default: that file, for a run on this machine)")] = None,
     tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) that signed a tls/ router's")] = None,
     until_done: Annotated[bool, typer.Option(help="exit when the run is over")] = False,
     wait: Annotated[float, typer.Option(help="how long to wait for the router and a live run [s]")] = 30.0,
     ident: Annotated[str, typer.Option(hidden=True, help="liveliness id (default: the pid)")] = "",
-    exit_with_parent: Annotated[bool, typer.Option(help="stop when the parent process dies")] = False,
+    exit_with_parent: Annotated[bool, typer.Option(hidden=True, help="stop when the parent process dies (the supervisor starts its children so)")] = False,
 ) -> None:
     """Stream a run to Rerun, read-only.
 
@@ -180,6 +180,11 @@ def observe(
 
     setup_logging("WARNING")
     watch_parent(exit_with_parent)
+    if auth_file is None:  # a run on this machine: its own observer login
+        from swarm.core.security import OBSERVER_USER
+        from swarm.runtime.runs import local_credentials
+
+        auth_file = local_credentials(run, OBSERVER_USER)
     cred = read_credentials(auth_file) if auth_file is not None else None
     if tls_ca is not None and not tls_ca.is_file():
         raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")

@@ -1,8 +1,9 @@
-"""The commands a user runs a swarm with: up, join, revoke, ps, kill."""
+"""The commands a user runs a swarm with: up, join, revoke, ps, kill, ls, logs, stop."""
 
 from __future__ import annotations
 
 import signal
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -34,8 +35,9 @@ from swarm.core.bus import DEFAULT_ENDPOINT
 from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
 from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.lifecycle import Restart
 from swarm.core.ports import RERUN_GRPC_PORT
-from swarm.core.run_config import DEFAULT_PLANNER
+from swarm.core.run_config import DEFAULT_PLANNER, ClockMode
 
 EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
               "2 the run ended without success (lost, collided, not arrived, timed out, failed); "
@@ -56,7 +58,7 @@ def up(
     n: Annotated[int, typer.Option(help="number of UAVs, 1 to 50")] = 5,
     scenario: ScenarioOpt = "paper",
     planner: PlannerOpt = DEFAULT_PLANNER,
-    clock: ClockOpt = "lockstep",
+    clock: ClockOpt = ClockMode.LOCKSTEP,
     seed: Annotated[int, typer.Option(help="layout seed of a seeded family (random-K, random-boxes-K, crossing-G, circle-N); also draws the wind, the noise and the chaos targets")] = 0,
     run_dir: Annotated[Path | None, typer.Option(help="run record folder (default runs/<run-id>)")] = None,
     run_id: Annotated[str | None, typer.Option("--run", help="run id (default: generated)")] = None,
@@ -67,7 +69,7 @@ def up(
     timeout: Annotated[float, typer.Option(help="wall-clock limit of the whole run [s]")] = 600.0,
     listen: Annotated[list[str] | None, typer.Option(help=f"router endpoint (default {DEFAULT_ENDPOINT})")] = None,
     set_: SetOpt = None,
-    restart: Annotated[str, typer.Option(help="restart policy: never, on-failure, always")] = "never",
+    restart: Annotated[Restart, typer.Option(help="restart policy of the world and the agents")] = Restart.NEVER,
     max_restarts: Annotated[int, typer.Option(help="restarts allowed per process (the router: at least 3)")] = 3,
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
@@ -88,7 +90,7 @@ def up(
     hosts: Annotated[str | None, typer.Option(
         help="join slots, one login each that may fly only its own UAVs, e.g. B=3-5,C=6-8 (default: one slot, 'remote', for every id not in --agents)")] = None,
     join_timeout: Annotated[float, typer.Option(help="how long the world waits for every agent to join [s]")] = 60.0,
-    safety: SafetyOpt = DEFAULT_SAFETY.value,
+    safety: SafetyOpt = DEFAULT_SAFETY,
     dynamics: DynamicsOpt = DEFAULT_DYNAMICS,
     vehicle: VehicleOpt = DEFAULT_VEHICLE,
     wind: WindOpt = "calm",
@@ -102,14 +104,10 @@ def up(
     from swarm.runtime import chaos as chaos_rules
     from swarm.runtime.join import plan_slots
     from swarm.runtime.launch import UpOptions, new_run_id, run_swarm
-    from swarm.runtime.supervisor import Restart
 
     setup_logging("WARNING")
     if not 1 <= n <= scenarios.MAX_UAVS:
         raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
-    restarts = {r.value: r for r in Restart}
-    if restart not in restarts:
-        raise ConfigError(f"--restart {restart!r}; choose one of {', '.join(restarts)}")
     cfg, sc, fl = config_of(scenario, n, seed, clock, planner, safety, set_, dynamics, vehicle, wind, noise)
     local, slots = plan_slots(agents, hosts, n)
     endpoints = tuple(listen or [DEFAULT_ENDPOINT])
@@ -119,7 +117,7 @@ def up(
     opts = UpOptions(
         config=cfg, scenario=sc, flight=fl,
         run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
-        timeout_s=timeout, listen=endpoints, restart=restarts[restart], max_restarts=max_restarts,
+        timeout_s=timeout, listen=endpoints, restart=restart, max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=render_workers_of(render_workers),
         observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=tls_files(endpoints, tls_cert, tls_key),
@@ -253,3 +251,89 @@ def kill(
         raise ConfigError(f"{name} (pid {pid}) is not running any more; see `swarm ps`") from None
     Console().print(f"sent SIG{sig_name} to {name} (pid {pid})")
 
+
+
+@app.command("ls")
+@user_errors
+def ls(
+    runs_dir: Annotated[Path, typer.Option(help="the folder of run folders")] = Path("runs"),
+    json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+) -> None:
+    """List the runs under runs/, live or ended, with their outcome."""
+    import json
+
+    from rich.table import Table
+
+    from swarm.runtime import runs
+
+    rows = runs.list_runs(runs_dir)
+    if json_:
+        print(json.dumps(rows))
+        return
+    t = Table(title=f"runs in {runs_dir}")
+    for col in ("run", "scenario", "planner", "n", "clock", "state", "outcome", "ticks"):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(r["run_id"], str(r["scenario"]), str(r["planner"]), str(r["n"]), str(r["clock"]), r["state"],
+                  str(r["outcome"] or "-"), "-" if r["ticks"] is None else str(r["ticks"]))
+    Console().print(t)
+
+
+@app.command()
+@user_errors
+def logs(
+    run: Annotated[str, typer.Argument(help="run id (a folder under --runs-dir, or a running swarm)")],
+    process: Annotated[str | None, typer.Argument(help="world, router, uav-3, observer, ... (default: list them)")] = None,
+    follow: Annotated[bool, typer.Option("--follow", "-f", help="keep printing what the process writes")] = False,
+    runs_dir: Annotated[Path, typer.Option(help="the folder of run folders")] = Path("runs"),
+) -> None:
+    """Print a process's log of a run (or list the run's logs)."""
+    import time
+
+    from swarm.runtime import runs
+
+    folder = runs.run_folder(run, runs_dir) / "logs"
+    names = sorted(p.stem for p in folder.glob("*.log"))
+    if process is None:
+        for name in names:
+            print(f"{name}\t{(folder / f'{name}.log').stat().st_size} bytes")
+        return
+    if process not in names:
+        raise ConfigError(f"run {run} has no log of {process!r}; choose one of {', '.join(names) or '(none)'}")
+    with open(folder / f"{process}.log", encoding="utf-8", errors="replace") as f:
+        sys.stdout.write(f.read())
+        sys.stdout.flush()
+        while follow:  # until Ctrl-C
+            line = f.readline()
+            if line:
+                sys.stdout.write(line)
+                sys.stdout.flush()
+            else:
+                time.sleep(0.2)
+
+
+@app.command()
+@user_errors
+def stop(
+    run: Annotated[str | None, typer.Argument(help="run id (default: the newest running swarm)")] = None,
+    timeout: Annotated[float, typer.Option(help="how long to wait for it to stop [s]")] = 120.0,
+) -> None:
+    """Stop a running swarm as Ctrl-C would: every process stopped, the summary written (exit 130)."""
+    import os
+    import signal as signals
+    import time
+
+    from swarm.runtime import runs
+
+    run_dir = runs.find_run_dir(run)
+    pid = runs.read_processes(run_dir)["supervisor_pid"]
+    try:
+        os.kill(pid, signals.SIGINT)
+    except ProcessLookupError:
+        raise ConfigError(f"the run's supervisor (pid {pid}) is not running any more; see `swarm ls`") from None
+    deadline = time.monotonic() + timeout
+    while runs.proc_state(pid) not in ("gone", "zombie"):
+        if time.monotonic() > deadline:
+            raise ConfigError(f"run in {run_dir} did not stop within {timeout:.0f} s; `swarm kill` its processes")
+        time.sleep(0.2)
+    Console().print(f"stopped the run in {run_dir} (summary: {run_dir / 'summary.json'})", highlight=False)

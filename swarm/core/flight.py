@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
@@ -22,9 +23,15 @@ from swarm.core.errors import ConfigError
 from swarm.core.noise import NoiseSpec, estimate_margins_m, parse_noise
 from swarm.core.wind import GUSTS, WindSpec, dryden_params, dryden_psd, parse_wind
 
-DYNAMICS = ("kinematic", "quadrotor")
+
+class Dynamics(StrEnum):
+    KINEMATIC = "kinematic"  # ideal points that fly their command (world/kinematics.py)
+    QUADROTOR = "quadrotor"  # rigid bodies under a flight controller (world/quadrotor.py)
+
+
+DYNAMICS = tuple(d.value for d in Dynamics)
 MIN_AIRSPEED_MPS = 1.0  # the turbulence's time scale uses V = max(wind speed, this) (world/wind.py)
-DEFAULT_DYNAMICS = "kinematic"  # quadrotor once the targets of docs/safety.md hold (they do not yet)
+DEFAULT_DYNAMICS = Dynamics.KINEMATIC  # quadrotor once the targets of docs/safety.md hold (they do not yet)
 
 
 @dataclass(frozen=True)
@@ -51,7 +58,7 @@ def flight(dynamics: str = DEFAULT_DYNAMICS, vehicle: str = DEFAULT_VEHICLE, win
     """The flight of the command-line options, checked: one-line ConfigError for what cannot fly."""
     if dynamics not in DYNAMICS:
         raise ConfigError(f"--dynamics {dynamics!r}; choose one of {', '.join(DYNAMICS)}")
-    fl = Flight(dynamics, load_vehicle(vehicle), parse_wind(wind), parse_noise(noise), int(seed))
+    fl = Flight(str(dynamics), load_vehicle(vehicle), parse_wind(wind), parse_noise(noise), int(seed))
     if not fl.quadrotor and fl.wind.name != "calm":
         raise ConfigError(f"--wind {wind} needs --dynamics quadrotor: a kinematic point flies its "
                           "command exactly and feels no wind")

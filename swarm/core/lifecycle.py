@@ -9,11 +9,20 @@ import subprocess
 import threading
 import time
 from collections.abc import Sequence
+from enum import Enum
 from typing import Protocol
 
 from swarm.core.clock import Clock, WallClock
 
 log = logging.getLogger(__name__)
+
+
+class Restart(str, Enum):
+    """When the supervisor starts a process again after it exited."""
+
+    NEVER = "never"
+    ON_FAILURE = "on-failure"
+    ALWAYS = "always"
 
 
 def exit_when_orphaned(poll_s: float = 0.5, grace_s: float = 3.0) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from swarm.core import scenario as scenarios
 from swarm.core.airframe import DEFAULT_VEHICLE
@@ -31,7 +32,13 @@ from swarm.core.flight import DEFAULT_DYNAMICS, Flight, apply, flight
 from swarm.core.scenario import Scenario
 from swarm.core.vehicle import with_vehicle
 
-CLOCKS = ("lockstep", "realtime")
+
+class ClockMode(StrEnum):
+    LOCKSTEP = "lockstep"  # the world waits for every agent's command each tick: reproducible
+    REALTIME = "realtime"  # the world steps every dt_s with each UAV's newest command
+
+
+CLOCKS = tuple(m.value for m in ClockMode)
 DEFAULT_PLANNER = "oapf"
 
 
@@ -43,7 +50,7 @@ class RunConfig:
     scenario_ref: str = "paper"
     n: int = 5
     seed: int = 0  # the seeded family's layout, the wind's and the noise's draws
-    clock: str = "lockstep"
+    clock: str = ClockMode.LOCKSTEP.value
     planner: str = DEFAULT_PLANNER
     safety: Safety = DEFAULT_SAFETY
     dynamics: str = DEFAULT_DYNAMICS
@@ -92,8 +99,8 @@ def build(scenario_ref: str = "paper", n: int | None = None, seed: int = 0, cloc
     fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
     psets, wsets = split_sets(list(sets))
     wp, pp = resolve(sc, fl, mode, psets, wsets)
-    cfg = RunConfig(scenario_ref=scenario_ref, n=sc.n, seed=seed, clock=clock, planner=planner, safety=mode,
-                    dynamics=dynamics, vehicle_ref=vehicle, wind_ref=wind, noise_ref=noise, planner_sets=psets,
+    cfg = RunConfig(scenario_ref=scenario_ref, n=sc.n, seed=seed, clock=str(clock), planner=planner, safety=mode,
+                    dynamics=str(dynamics), vehicle_ref=vehicle, wind_ref=wind, noise_ref=noise, planner_sets=psets,
                     world_sets=wsets, world_params=wp, planner_params=pp)
     return cfg, sc, fl
 

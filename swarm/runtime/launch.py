@@ -23,6 +23,7 @@ from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
 from swarm.core.clock import Clock, WallClock
 from swarm.core.errors import RecordError
 from swarm.core.flight import Flight
+from swarm.core.lifecycle import Restart
 from swarm.core.messages import Status, Tick
 from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.record import META_FILE, SUMMARY_FILE, prepare_run_dir, write_json
@@ -30,7 +31,7 @@ from swarm.core.run_config import RunConfig
 from swarm.core.scenario import Scenario
 from swarm.runtime import runs
 from swarm.runtime.chaos import ChaosRule, ChaosSchedule
-from swarm.runtime.supervisor import ChildState, ProcSpec, Restart, Supervisor
+from swarm.runtime.supervisor import ChildState, ProcSpec, Supervisor
 
 log = logging.getLogger("swarm")
 
@@ -240,7 +241,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         sup.bus.serve(keys.hosts_key(o.run_id), json.dumps({n: list(ids) for n, ids in o.slots}).encode())
         sup.bus.subscribe(keys.STATUS, progress.on_status, sent_by("world"))
         sup.bus.subscribe(keys.TICK, progress.on_tick, sent_by("world"))
-        runs.register(o.run_id, run_dir)
+        runs.register(o.run_id, run_dir, files.folder if files is not None else None)
         for spec in first:
             sup.spawn(spec)
         sup.wait_alive(first, timeout_s=60.0)

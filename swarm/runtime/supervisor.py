@@ -16,14 +16,14 @@ import subprocess
 import sys
 import threading
 from dataclasses import dataclass, field
-from enum import Enum, StrEnum
+from enum import StrEnum
 from pathlib import Path
 
 from swarm.core import keys
 from swarm.core.bus import Bus, SessionConfig
 from swarm.core.clock import Clock
 from swarm.core.errors import RecordError, SwarmError
-from swarm.core.lifecycle import stop_groups
+from swarm.core.lifecycle import Restart, stop_groups
 from swarm.core.record import write_json
 from swarm.runtime.runs import PROCESSES_FILE
 
@@ -31,12 +31,6 @@ log = logging.getLogger("supervisor")
 
 ROUTER_START_S = 60.0  # how long the router gets to accept the supervisor's session
 ROUTER_LEASE_MS = 1000  # announced by a router in this process: clients notice its freeze within a second
-
-
-class Restart(str, Enum):
-    NEVER = "never"
-    ON_FAILURE = "on-failure"
-    ALWAYS = "always"
 
 
 @dataclass(frozen=True)
