@@ -112,7 +112,7 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
     (["--n", "51"], "--n 51 is out of range"),
     (["--planner", "warp"], "unknown planner 'warp'"),
     (["--scenario", "/no/such.toml"], "neither a built-in"),
-    (["--clock", "sundial"], "--clock 'sundial'"),
+    (["--clock", "sundial"], "'sundial' is not one of 'lockstep', 'realtime'"),
     (["--set", "k_rep"], "name=value"),
     (["--set", "warp=9"], "no such parameter"),
     (["--listen", "tcp/not an endpoint"], "Zenoh"),

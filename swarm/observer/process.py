@@ -31,9 +31,16 @@ def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -
     clock = clock or WallClock()
     stop = threading.Event()
     main = threading.current_thread() is threading.main_thread()
+    def on_stop(signum, frame) -> None:
+        # one request is enough: later ones are ignored first, so a burst of signals cannot
+        # re-enter this handler inside Event.set (Python runs handlers between bytecodes)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
+        stop.set()
+
     if main:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
+            signal.signal(sig, on_stop)
     try:
         return _observe(opts, on_started, clock, stop)
     finally:
