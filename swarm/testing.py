@@ -312,6 +312,28 @@ class Swarm:
         else:
             data = payload if isinstance(payload, bytes) else codec.encode(payload)
             request.update(payload_hex=data.hex(), count=count)
+        return int(self._ask(request, f"inject on {key}")["sent"])
+
+    def hold(self, tick: int, timeout: float = 120.0) -> TickRow | None:
+        """Hold a lockstep run before it flies `tick` (the record then holds ticks up to
+        tick - 1), so the test acts there with no race against the run's end; `resume()` lets it
+        go on. RunError if the run is past `tick` already, is realtime, or does not hold within
+        `timeout` [s]. Returns the last recorded row."""
+        self._check_running("hold")
+        answer = self._ask({"hold": tick, "timeout": timeout}, "hold")
+        word = answer["held"]
+        if word != f"tick {tick}":
+            raise RunError(f"run {self.run_id} cannot be held before tick {tick}: {word}")
+        rows = self.ticks()
+        return rows[-1] if rows else None
+
+    def resume(self) -> None:
+        """Let a held run go on."""
+        self._check_running("resume")
+        self._ask({"resume": True}, "resume")
+
+    def _ask(self, request: dict, what: str) -> dict:
+        """One request to the injector and its answer."""
         inj = self._injector_process()
         try:
             inj.stdin.write(json.dumps(request) + "\n")
@@ -320,12 +342,13 @@ class Swarm:
         except (BrokenPipeError, OSError):
             answer = ""
         if not answer:
-            self._check_running("inject")
+            self._check_running(what)
             raise RunError(f"the injector of run {self.run_id} stopped: {self._injector_tail()}")
         reply = json.loads(answer)
         if "error" in reply:
-            raise RunError(f"inject on {key}: {reply['error']}")
-        return int(reply["sent"])
+            self._check_running(what)
+            raise RunError(f"{what} in run {self.run_id}: {reply['error']}")
+        return reply
 
     def _injector_process(self) -> subprocess.Popen:
         """The run's injector, started on first use, logged in as the swarm's own processes are."""

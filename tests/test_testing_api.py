@@ -102,6 +102,28 @@ def test_fifty_injections_fit_in_one_lockstep_run_and_an_ended_run_says_so(tmp_p
             s.kill("uav-1")
 
 
+@pytest.mark.slow
+def test_hold_stops_a_lockstep_run_at_an_exact_tick_and_resume_goes_on(tmp_path):
+    with Swarm(n=3, scenario="open", planner="straight", run_dir=tmp_path / "run") as s:
+        s.wait_tick(5, timeout=120)
+        s.resume()  # nothing is held: this only starts the injector
+        at = len(s.ticks()) + 40  # far enough ahead for the request to get there first
+        last = s.hold(at)
+        assert last.tick == at - 1 and len(s.ticks()) == at
+        time.sleep(12.0)  # longer than the supervisor's frozen-world limit: a held world is alive
+        assert len(s.ticks()) == at and s.returncode is None
+        s.kill("uav-2")  # acting at the exact tick
+        time.sleep(3.0)  # 6 x the world's confirm_s: its token's loss is judged before the tick
+        with pytest.raises(RunError, match=rf"cannot be held before tick 3: too late: at tick {at}"):
+            s.hold(3)
+        assert len(s.ticks()) == at  # still held
+        s.resume()
+        lost = s.wait_event("lost", uav=2, timeout=60)
+        assert lost.tick == at  # the world saw it at once on resuming
+        summary = s.wait_done(timeout=300)
+    assert summary["lost"] == [2] and summary["arrived"] == [0, 1]
+
+
 USER_TEST = '''
 from swarm.core.messages import Command, Header
 

@@ -10,8 +10,9 @@ swarm's keys at a given rate, for a given time, then exits.
 
 With --serve (how `swarm.testing.Swarm.inject` uses it: one injector per swarm, not a process
 per call) each request line is {"key", "id", "kinds" or "payload_hex", "rate", "duration",
-"count"}, and each answer line is {"sent": N} or {"error": "one line"}; it exits at the end of
-its input.
+"count"} (answered {"sent": N}), {"hold": K} (hold a lockstep world before tick K: answered
+{"held": the world's word} once it holds, or why not) or {"resume": true}; an answer that
+cannot be given is {"error": "one line"}. It exits at the end of its input.
 
 Kinds: garbage (random bytes), wrong_shape (valid msgpack, not the message), nan, inf, huge
 (an oversized array), future_tick (a valid message stamped far ahead), other_id (a valid
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import queue
 import random
 import sys
 import time
@@ -32,7 +34,16 @@ import numpy as np
 from swarm.core import codec, keys
 from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig
 from swarm.core.errors import SwarmError
-from swarm.core.messages import Camera, Command, Header, NeighbourState, Tick, UavState
+from swarm.core.messages import (
+    Camera,
+    Command,
+    EventKind,
+    Header,
+    Hold,
+    NeighbourState,
+    Tick,
+    UavState,
+)
 
 KINDS = ("garbage", "wrong_shape", "nan", "inf", "huge", "future_tick", "other_id", "wrong_run", "spoofed")
 TOPICS = {"cmd": keys.CMD, "state": keys.STATE, "camera": keys.CAMERA, "nbr": keys.NBR, "tick": keys.TICK}
@@ -110,14 +121,29 @@ def _publish(bus: Bus, run: str, key: str, uav_id: int, kinds: list[str], rate_h
     return sent
 
 
+HOLD_ANSWER_S = 120.0  # how long a hold waits for the world's answer, unless the request says [s]
+
+
 def serve(run: str, connect: tuple[str, ...], seed: int = 0) -> None:
     """Answer one JSON request a line from stdin on one session (see the module docstring)."""
     rng = random.Random(seed)
+    held: queue.Queue[str] = queue.Queue()
     with Bus(SessionConfig("client", connect=connect), run, "inject") as bus:
+        bus.subscribe(keys.EVENTS, lambda e: held.put(e.detail) if e.kind == EventKind.HELD.value else None)
+        hold = bus.publisher(keys.HOLD)
         print(json.dumps({"ready": True}), flush=True)
         for line in sys.stdin:
             try:
                 r = json.loads(line)
+                if "hold" in r or "resume" in r:
+                    at = -1 if "resume" in r else int(r["hold"])
+                    while not held.empty():
+                        held.get_nowait()
+                    hold.put(Hold(Header(run, "inject", bus.next_seq(), 0, 0.0), at))
+                    wait_s = float(r.get("timeout", HOLD_ANSWER_S))
+                    answer = {"resumed": True} if at < 0 else {"held": held.get(timeout=wait_s)}
+                    print(json.dumps(answer), flush=True)
+                    continue
                 if r["key"] not in TOPICS:
                     raise ValueError(f"key {r['key']!r}; choose one of {', '.join(sorted(TOPICS))}")
                 kinds = r.get("kinds") or list(KINDS)
@@ -128,6 +154,8 @@ def serve(run: str, connect: tuple[str, ...], seed: int = 0) -> None:
                 sent = _publish(bus, run, r["key"], int(r.get("id", 0)), kinds, float(r.get("rate", 1000.0)),
                                 float(r.get("duration", 2.0)), rng, payload, r.get("count"))
                 print(json.dumps({"sent": sent}), flush=True)
+            except queue.Empty:
+                print(json.dumps({"error": "the world did not answer the hold in time"}), flush=True)
             except (ValueError, KeyError, TypeError) as exc:  # a bad request: answered, the injector goes on
                 print(json.dumps({"error": f"{type(exc).__name__}: {exc}"}), flush=True)
 

@@ -30,6 +30,7 @@ import dataclasses
 import json
 import logging
 import math
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,7 @@ from swarm.core.config import WorldParams
 from swarm.core.errors import RecordError
 from swarm.core.flight import Flight
 from swarm.core.lifecycle import run_until_stopped
-from swarm.core.messages import Command, Event, EventKind, Header, Status, Tick, UavMode
+from swarm.core.messages import Command, Event, EventKind, Header, Hold, Status, Tick, UavMode
 from swarm.core.record import (
     SUMMARY_FILE,
     CollisionWith,
@@ -123,6 +124,8 @@ class WorldServer:
         meta = run_config.meta(opts.config, opts.run, self.sc, opts.flight)
         self.bus.serve(keys.meta_key(opts.run), json.dumps(meta).encode())  # the agents fly with it
         self.bus.subscribe(keys.CMD, self._on_cmd)
+        self._hold = _Hold()
+        self.bus.subscribe(keys.HOLD, self._hold.on_msg)
         self.bus.watch_alive(self._on_alive)
         self.bus.declare_alive(keys.Role.WORLD, 0)
 
@@ -190,6 +193,7 @@ class WorldServer:
         record_ok = True
         try:
             while True:
+                self._held(tick)
                 t0 = self.clock.now_s()
                 events = self.barrier.open_tick(tick)
                 for ev in events:
@@ -229,6 +233,36 @@ class WorldServer:
             if record_ok:
                 self._write_files(tick, finished, self.clock.now_s() - t_start)
         return 0
+
+    def _held(self, tick: int) -> None:
+        """A hold that asks for this tick (swarm.testing's `hold`): wait before flying it until
+        resumed, telling the supervisor the world lives (a Status a second). A hold asked for a
+        tick already flown, or in realtime, is answered and refused (a held world stays held);
+        one for a later tick moves the hold there."""
+        if self.o.clock is ClockMode.REALTIME:
+            if self._hold.take_request() is not None:
+                self._publish_event(tick, EventRow(EventKind.HELD, -1, "realtime runs are not held"))
+                self._hold.release()
+            return
+        held = False
+        while True:
+            at = self._hold.take_request()
+            if at is not None and at < tick:
+                self._publish_event(tick, EventRow(EventKind.HELD, -1, f"too late: at tick {tick}"))
+                self._hold.hold_at(tick if held else None)
+            elif at is not None and at > tick:
+                return  # a later tick: due there
+            if not self._hold.due(tick):
+                if held:
+                    log.info("resumed at tick %d", tick)
+                return
+            if not held or at == tick:
+                self._publish_event(tick, EventRow(EventKind.HELD, -1, f"tick {tick}"))
+                if not held:
+                    log.info("held before tick %d", tick)
+                held = True
+            if not self._hold.wait_change(1.0):
+                self._pub_status.put(self._status(tick, False))
 
     def _frames(self, snapshot: Snapshot) -> Iterator[tuple[int, Frame, float]]:
         ids = [i for i in self.ids if snapshot[i][1] is not UavMode.LOST]
@@ -351,6 +385,44 @@ class WorldServer:
         if self.pool is not None:
             self.pool.close()
         self.world.close()
+
+
+class _Hold:
+    """The hold asked for (Hold messages, Zenoh threads) and its release (the world's loop)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._at: int | None = None  # the tick to hold before; None: none asked for
+        self._new: int | None = None  # a request the loop has not answered yet
+
+    def on_msg(self, msg: Hold) -> None:
+        with self._cv:
+            if msg.at_tick < 0:
+                self._at = None
+            else:
+                self._new = self._at = msg.at_tick
+            self._cv.notify_all()
+
+    def take_request(self) -> int | None:
+        with self._cv:
+            new, self._new = self._new, None
+            return new
+
+    def due(self, tick: int) -> bool:
+        with self._cv:
+            return self._at is not None and tick >= self._at
+
+    def hold_at(self, tick: int | None) -> None:
+        with self._cv:
+            self._at = tick
+
+    def release(self) -> None:
+        self.hold_at(None)
+
+    def wait_change(self, timeout_s: float) -> bool:
+        """Until resumed or asked again (True), or `timeout_s` passed (False)."""
+        with self._cv:
+            return self._cv.wait_for(lambda: self._at is None or self._new is not None, timeout_s)
 
 
 def serve(opts: WorldOptions, clock: Clock | None = None) -> int:

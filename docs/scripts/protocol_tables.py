@@ -30,6 +30,7 @@ WHO = {  # publisher, rate, and the logins that may put it (swarm/core/security.
     "debug": ("agent of UAV {id}", "once a tick", "swarm, join-NAME for its own ids"),
     "nbr": ("agent of UAV {id}", "once a tick, on the key of the cell it is in", "swarm, join-NAME for its own ids"),
     "events": ("world", "as they happen", "swarm"),
+    "hold": ("a test (swarm.testing's hold and resume)", "on request", "swarm"),
     "obs_tick": ("world", "once a tick, while an observer subscribes", "swarm"),
     "obs_state": ("world", "once a tick per UAV, while an observer subscribes", "swarm"),
     "obs_camera": ("world", "once a tick per UAV, while an observer subscribes", "swarm"),

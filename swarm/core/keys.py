@@ -16,6 +16,7 @@ from swarm.core.messages import (
     Command,
     Debug,
     Event,
+    Hold,
     NeighbourState,
     Status,
     Tick,
@@ -53,6 +54,7 @@ CMD = Topic("cmd", "uav/{id}/cmd", Command, Prio.CONTROL)
 DEBUG = Topic("debug", "uav/{id}/debug", Debug, Prio.INFO)
 NBR = Topic("nbr", "nbr/{cx}/{cy}/{id}", NeighbourState, Prio.CONTROL)
 EVENTS = Topic("events", "events", Event, Prio.INFO)
+HOLD = Topic("hold", "ctl/hold", Hold, Prio.CONTROL)  # swarm.testing's hold and resume (the swarm login only)
 # The world's copies of ticks, states and frames for observers (sent only while one subscribes).
 # Observers read these, status, events and debug: nothing of theirs shares a lane with a message
 # that blocks, so a frozen or slow observer loses samples instead of holding the router back.
@@ -60,7 +62,7 @@ OBS_TICK = Topic("obs_tick", "obs/tick", Tick, Prio.OBSERVER)
 OBS_STATE = Topic("obs_state", "obs/uav/{id}/state", UavState, Prio.OBSERVER)
 OBS_CAMERA = Topic("obs_camera", "obs/uav/{id}/camera", Camera, Prio.OBSERVER)
 
-TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS, OBS_TICK, OBS_STATE, OBS_CAMERA)
+TOPICS: tuple[Topic, ...] = (TICK, STATUS, STATE, CAMERA, CMD, DEBUG, NBR, EVENTS, HOLD, OBS_TICK, OBS_STATE, OBS_CAMERA)
 OBSERVER_TOPICS: tuple[Topic, ...] = (OBS_TICK, STATUS, OBS_STATE, DEBUG, EVENTS, OBS_CAMERA)  # all it reads
 
 ALIVE_TEMPLATE = "alive/{role}/{id}"

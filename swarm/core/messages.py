@@ -184,6 +184,7 @@ class EventKind(str, Enum):
     STARTED = "started"
     FINISHED = "finished"
     SILENT = "silent"
+    HELD = "held"  # the world holds before a tick (Hold); its detail says which, or why not
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,6 +193,15 @@ class Event:
     kind: str = field(metadata={"max_len": 16, "choices": tuple(k.value for k in EventKind)})
     uav_id: int = field(default=-1, metadata=_num(-1, MAX_UAVS))
     detail: str = field(default="", metadata={"max_len": 512})
+
+
+@dataclass(frozen=True, slots=True)
+class Hold:
+    """Test -> world (lockstep): hold before flying tick `at_tick` until told otherwise; -1
+    resumes. The world answers with a `held` Event (swarm.testing.Swarm.hold)."""
+
+    header: Header
+    at_tick: int = field(metadata=_num(-1, 2**40))
 
 
 @dataclass(frozen=True, slots=True)
@@ -221,4 +231,4 @@ class Debug:
     filter_infeasible: int = field(default=0, metadata=_num(0, 2**40))
 
 
-MESSAGE_TYPES: tuple[type, ...] = (Tick, UavState, Camera, Command, NeighbourState, Status, Event, Debug)
+MESSAGE_TYPES: tuple[type, ...] = (Tick, UavState, Camera, Command, NeighbourState, Status, Event, Hold, Debug)

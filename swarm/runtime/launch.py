@@ -37,8 +37,8 @@ log = logging.getLogger("swarm")
 
 OBSERVER_GRACE_S = 60.0  # an observer stopped at the end still writes and compacts its .rrd
 CHILD_EXIT_S = 10.0  # after the world's end, how long agents get to exit by themselves
-# A live world sends a tick message at least every barrier timeout (2 s), waiting or not: one
-# that sent none for this long is frozen and is killed (its restart policy may resume it).
+# A live world sends a tick message at least every barrier timeout (2 s), waiting or not (a
+# held one a status a second): one that sent neither for this long is frozen and is killed (its restart policy may resume it).
 FROZEN_WORLD_S = 10.0
 OWN_STALL_S = 1.0  # a watch loop that overslept this much was frozen itself: no verdict on the world
 # A router process that has run this long, and that the supervisor's session has not reached
@@ -190,11 +190,13 @@ class _Progress:
         self.clock = clock
         self.status: Status | None = None
         self.t_sim_s = 0.0
-        self.t_tick_s: float | None = None  # when the last tick message came [s, wall]
+        self.t_tick_s: float | None = None  # when the last tick or status came: the world lives [s, wall]
 
     def on_status(self, msg: Status) -> None:
         with self.lock:
             self.status = msg
+            if self.t_tick_s is not None:  # a held world sends a status a second, no tick
+                self.t_tick_s = self.clock.now_s()
 
     def on_tick(self, msg: Tick) -> None:
         with self.lock:
