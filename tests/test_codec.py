@@ -15,6 +15,7 @@ from swarm.core.messages import (
     Debug,
     Event,
     Header,
+    Hold,
     NeighbourState,
     Status,
     Tick,
@@ -34,6 +35,7 @@ def samples():
         NeighbourState(H, 3, (1.0, 2.0, 3.0), (0.1, 0.2, 0.0), True),
         Status(H, (0, 1), (2,), (1,), 0, 1, 0.7, 1.2, 5, True),
         Event(H, "collision", 2, "obstacle 3"),
+        Hold(H, 40),
         Debug(H, 3, "oapf", (1.0, 0.0), (0.0, 1.0), (0.1, 0.1), (1.0, 1.0), (3.0, 4.0), 0.5, (1, 2),
               np.array([[14.0, 1.2, 1.5, 0.3]])),
     ]
