@@ -1,16 +1,18 @@
 """`swarm ls`, `swarm logs` and `swarm stop` on a real run: listed live and then ended with its
-outcome, its logs printed, stopped as Ctrl-C would stop it."""
+outcome, its logs printed, stopped as Ctrl-C would stop it; the version and shell completion."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 from conftest import wait_until
 
-pytestmark = pytest.mark.slow
 
-
+@pytest.mark.slow
 def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
     runs = tmp_path / "runs"
     up = procs.swarm("up", "--n", "2", "--scenario", "open", "--planner", "straight", "--no-until-done",
@@ -31,5 +33,30 @@ def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
     assert "run configuration from the world: planner straight" in agent.stdout
     listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json").stdout)
     assert [(r["state"], r["outcome"]) for r in listed] == [("ended", "interrupted")]
+    from swarm.core.provenance import provenance
+
+    assert json.loads((runs / "lsrun" / "summary.json").read_text())["provenance"] == provenance()
     again = procs.run("stop", "lsrun")
     assert again.returncode == 1 and again.stdout.startswith("error: no running swarm with run id 'lsrun'")
+
+
+def _complete(words: str) -> list[str]:
+    env = {**os.environ, "_SWARM_COMPLETE": "complete_bash", "COMP_WORDS": words,
+           "COMP_CWORD": str(len(words.split()) - (0 if words.endswith(" ") else 1))}
+    out = subprocess.run([sys.executable, "-m", "swarm"], env=env, capture_output=True, text=True, timeout=60)
+    return out.stdout.split()
+
+
+def test_shell_completion_offers_commands_flags_and_choices():
+    assert "revoke" in _complete("swarm re") and "up" in _complete("swarm u")
+    assert _complete("swarm up --saf") == ["--safety"]
+    assert _complete("swarm up --safety ") == ["off", "cbf"]
+    assert _complete("swarm up --restart ") == ["never", "on-failure", "always"]
+
+
+def test_the_version_names_the_commit(procs):
+    from swarm.core.provenance import provenance
+
+    out = procs.run("--version").stdout.strip()
+    p = provenance()
+    assert out.startswith(f"swarm {p['version']}") and (p["commit"] is None or p["commit"][:12] in out), out

@@ -13,7 +13,7 @@ from rich.console import Console
 
 from swarm.core.errors import ExitCode, SwarmError
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
+app = typer.Typer(add_completion=True, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="A Zenoh-distributed, multi-process UAV swarm runtime.")
 err = Console(stderr=True)
 
