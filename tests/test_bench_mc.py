@@ -28,8 +28,8 @@ def test_the_grid_is_the_cross_product_and_a_fixed_scenario_runs_once():
 
 
 @pytest.mark.parametrize("call,match", [
-    (lambda: common.parse_seeds("5:2"), "--seeds"),
-    (lambda: common.parse_seeds("a:b"), "--seeds"),
+    (lambda: common.parse_seeds("5:2"), "--seed"),
+    (lambda: common.parse_seeds("a:b"), "--seed"),
     (lambda: common.parse_ns("1,x"), "--n"),
     (lambda: bench_mc.grid(["apf"], ["off"], [1], ["open"], range(1)), "unknown planner"),
     (lambda: bench_mc.grid(["oapf"], ["on"], [1], ["open"], range(1)), "--safety"),
@@ -41,8 +41,8 @@ def test_bad_input_is_one_clear_error(call, match):
 
 
 def test_bench_mc_runs_the_grid_and_writes_runs_cells_and_plots(procs, tmp_path):
-    out = procs.run("bench", "mc", "--scenarios", "open,random-4", "--seeds", "0:2", "--n", "1,2",
-                    "--planners", "straight,orca", "--safety", "off,cbf", "--workers", "2",
+    out = procs.run("bench", "mc", "--scenario", "open,random-4", "--seed", "0:2", "--n", "1,2",
+                    "--planner", "straight,orca", "--safety", "off,cbf", "--workers", "2",
                     "--json", str(tmp_path / "mc.json"), "--plots", str(tmp_path / "plots"),
                     *(a for s in SHORT for a in ("--set", s)), timeout=400)
     assert out.returncode == 0, out.stdout[-3000:]
@@ -78,8 +78,8 @@ def test_bench_mc_runs_the_seeded_families(tmp_path):
 
 
 def test_bad_flags_are_one_line_and_exit_1(procs):
-    out = procs.run("bench", "mc", "--seeds", "9:3", timeout=60)
-    assert out.returncode == 1 and "error: --seeds '9:3'" in out.stdout and "Traceback" not in out.stdout
+    out = procs.run("bench", "mc", "--seed", "9:3", timeout=60)
+    assert out.returncode == 1 and "error: --seed '9:3'" in out.stdout and "Traceback" not in out.stdout
 
 
 def test_bench_mc_sends_the_runs_to_a_dask_scheduler(tmp_path):

@@ -190,7 +190,7 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
         "swarm up --n 5 \\",
         "    --planner tapf   # a comment --not-a-flag",
         "$ swarm ps --json | head && FOO=1 BAR=2 swarm kill uav-1 --signal STOP",
-        "for r in 0:5; do swarm bench mc --seeds $r; done",
+        "for r in 0:5; do swarm bench mc --seed $r; done",
         "python -m swarm observe --save x.rrd",
         "```",
         "```",
@@ -212,7 +212,7 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
         ["up", "--n", "5", "--planner", "tapf"],
         ["ps", "--json"],
         ["kill", "uav-1", "--signal", "STOP"],
-        ["bench", "mc", "--seeds", "$r"],
+        ["bench", "mc", "--seed", "$r"],
         ["observe", "--save", "x.rrd"],
         ["world", "--run", "R"],
         ["ps", "--run", "R"],
@@ -222,7 +222,7 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
 @pytest.mark.parametrize(("argv", "complaint"), [
     (("up", "--n", "5", "--no-such-flag"), "swarm up does not accept --no-such-flag"),
     (("bench", "nope", "--json", "x"), "swarm bench has no subcommand 'nope'"),
-    (("bench", "mc", "--seeds=0:3", "--planner", "oapf"), "swarm bench mc does not accept --planner"),
+    (("bench", "mc", "--seed=0:3", "--planners", "oapf"), "swarm bench mc does not accept --planners"),
 ])
 def test_a_wrong_command_is_reported_with_what_is_wrong(argv, complaint):
     found = problems(Shown("x.md", 1, "", argv), cli())

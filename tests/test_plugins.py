@@ -99,8 +99,8 @@ def test_an_external_planner_package_flies_beside_the_built_ins(boids_site, proc
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["planner"] == "boids" and s["arrived"] == [0, 1, 2] and s["planner_failures"]["total"] == 0
     # bench mc: the plugin and a built-in side by side, each cell named
-    mc = subprocess.run([sys.executable, "-m", "swarm", "bench", "mc", "--planners", "boids,oapf", "--scenarios", "random-4",
-                         "--seeds", "0:2", "--n", "3", "--workers", "1", "--json", str(tmp_path / "mc.json")],
+    mc = subprocess.run([sys.executable, "-m", "swarm", "bench", "mc", "--planner", "boids,oapf", "--scenario", "random-4",
+                         "--seed", "0:2", "--n", "3", "--workers", "1", "--json", str(tmp_path / "mc.json")],
                         capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
     assert mc.returncode == 0, mc.stdout[-3000:] + mc.stderr[-3000:]
     runs = json.loads((tmp_path / "mc.json").read_text())["runs"]

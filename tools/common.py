@@ -1,4 +1,4 @@
-"""What the benchmark tools share: their list options (--n 1,3,5, --seeds A:B, ...) and percentiles."""
+"""What the benchmark tools share: their list options (--n 1,3,5, --seed A:B, ...) and percentiles."""
 
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ def parse_seeds(text: str) -> range:
         lo = int(a)
         hi = int(b) if sep else lo + 1
     except ValueError:
-        raise ConfigError(f"--seeds {text!r}; write A:B (seeds A to B-1) or one integer") from None
+        raise ConfigError(f"--seed {text!r}; write A:B (seeds A to B-1) or one integer") from None
     if not 0 <= lo < hi:
-        raise ConfigError(f"--seeds {text!r} is empty or negative; write A:B with 0 <= A < B")
+        raise ConfigError(f"--seed {text!r} is empty or negative; write A:B with 0 <= A < B")
     return range(lo, hi)
 
 

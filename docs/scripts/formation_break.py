@@ -3,7 +3,7 @@ filter off (m_safe 1.5 m), both methods on the same layouts, through the in-proc
 (the code path of a lockstep `swarm up`). docs/safety.md, "Why the margin is 0.3 m with the
 filter", quotes its table.
 
-    python docs/scripts/formation_break.py [--seeds 0:8]     # from the repository root
+    python docs/scripts/formation_break.py [--seed 0:8]     # from the repository root
 
 Per run, from the record and the metric's own functions (`swarm.analysis.metrics`): the
 formation hold share; the first tick any UAV is within 3 m of a footprint; the first tick the
@@ -48,7 +48,7 @@ def one_run(planner: str, seed: int, n: int) -> dict[str, float | None]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", default="0:8", help="half-open range A:B of random-6 seeds")
+    ap.add_argument("--seed", default="0:8", help="half-open range A:B of random-6 seeds")
     ap.add_argument("--n", type=int, default=5)
     a = ap.parse_args()
     first, last = (int(x) for x in a.seeds.split(":"))

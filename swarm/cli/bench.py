@@ -145,10 +145,10 @@ def bench_paper(
 @bench_app.command("mc")
 @user_errors
 def bench_mc(
-    scenarios: Annotated[str, typer.Option(help="comma-separated: random-K and random-boxes-K (K = 4, 6, 10), crossing-G (G = 2, 3, 4), circle-N (N = 2 to 50; --n overrides N), paper, open, .toml paths")] = "random-4,random-6,random-10",
-    seeds: Annotated[str, typer.Option(help="layout seeds A:B, the half-open range A..B-1")] = "0:100",
+    scenarios: Annotated[str, typer.Option("--scenario", help="one or more, comma-separated (swarm up's --scenario takes one): random-K and random-boxes-K (K = 4, 6, 10), crossing-G (G = 2, 3, 4), circle-N (N = 2 to 50; --n overrides N), paper, open, .toml paths")] = "random-4,random-6,random-10",
+    seeds: Annotated[str, typer.Option("--seed", help="layout seeds A:B, the half-open range A..B-1, or one seed A")] = "0:100",
     n: Annotated[str, typer.Option("--n", help="comma-separated swarm sizes")] = "1,3,5",
-    planners: Annotated[str, typer.Option(help=f"comma-separated planners, each one of: {PLANNER_HELP}")] = "tapf,iapf,oapf,orca",
+    planners: Annotated[str, typer.Option("--planner", help=f"one or more, comma-separated, each: {PLANNER_HELP}")] = "tapf,iapf,oapf,orca",
     safety: Annotated[str, typer.Option(help="comma-separated safety filter modes: off, cbf (with cbf m_safe_m defaults to 0.3 m)")] = DEFAULT_SAFETY.value,
     workers: Annotated[int | None, typer.Option(help="local worker processes (default: the number of cores)")] = None,
     json_: JsonOpt = None,
@@ -165,8 +165,8 @@ def bench_mc(
     from tools.common import parse_list, parse_ns, parse_seeds
 
     psets, wsets = split_sets(set_ or [])
-    run(planners=parse_list(planners, "--planners"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
-        scenario_refs=parse_list(scenarios, "--scenarios"), seeds=parse_seeds(seeds), workers=workers,
+    run(planners=parse_list(planners, "--planner"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+        scenario_refs=parse_list(scenarios, "--scenario"), seeds=parse_seeds(seeds), workers=workers,
         json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
         dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),
         noises=parse_list(noise, "--noise"), vehicle=vehicle)

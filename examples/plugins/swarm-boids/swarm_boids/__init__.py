@@ -3,7 +3,7 @@ neighbours, a pull towards the UAV's own slot, and a push away from remembered o
 
 A plugin of uav-swarm-runtime: it imports only the plugin API (agents.plugins) and registers
 itself in the `swarm.planners` entry-point group (pyproject.toml), so `swarm up --planner boids`,
-`swarm bench mc --planners boids,oapf` and the evaluator find it. Its gains are constants here;
+`swarm bench mc --planner boids,oapf` and the evaluator find it. Its gains are constants here;
 the run's parameters give the speed limit, the communication radius and the arrival radius.
 """
 
