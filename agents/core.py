@@ -15,7 +15,7 @@ import numpy as np
 from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
 from agents.planners import PLANNERS, PlannerState, PlanOutput, check_planner
-from agents.safety import cbf_filter, reachable_velocity
+from agents.safety import cbf_filter, lag_model_velocity, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams, Safety, safety_mode
 from swarm.core.messages import (
@@ -114,11 +114,12 @@ class AgentCore:
         self._best_goal_m = math.inf  # nearest the UAV has come to its target (jam_bias) [m]
         self._stuck_ticks = 0  # steps since it last came jam_progress_m nearer than that
         self._bias_left = 0  # steps the right-hand bias still holds
+        self._last_set: tuple[int, tuple[float, float]] | None = None  # (tick, a quadrotor's set-point then)
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
 
     STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
                     "_steps", "pstate", "_prev_xy",
-                    "_best_goal_m", "_stuck_ticks", "_bias_left")  # what changes from tick to tick
+                    "_best_goal_m", "_stuck_ticks", "_bias_left", "_last_set")  # what changes from tick to tick
 
     def state(self) -> dict[str, object]:
         """What this core carries from one tick to the next (agents/checkpoint.py saves it)."""
@@ -192,6 +193,13 @@ class AgentCore:
         # flown velocity trails (the lag is in the barriers, agents/safety.py): the filter plans
         # from it, and in realtime the commands still in flight are flown on from it
         v_set = None if state.vel_ref_xy is None else np.array(state.vel_ref_xy)
+        # where the vehicle flies faster than the lag model has it (the set-point of lag_s ago:
+        # a turn of its heading while it accelerates overshoots far more than a straight stop),
+        # each barrier leaves room for that lead (agents/safety.py, lead_closing_mps)
+        lead_xy = None
+        if v_set is not None:
+            lead_xy = own.vel_xy - lag_model_velocity(v_set, self._last_set_before(state.header.tick), self.p)
+        self._last_set = None if v_set is None else (state.header.tick, (float(v_set[0]), float(v_set[1])))
         late, hold = 0, 1
         if lead is not None:
             start = own if v_set is None else dataclasses.replace(own, vel_xy=v_set)
@@ -205,10 +213,17 @@ class AgentCore:
         if self.safety is Safety.OFF:
             return StepResult(cmd, out)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
-        res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold)
+        res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold,
+                         lead_xy)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags)
+
+    def _last_set_before(self, tick: int) -> np.ndarray | None:
+        """The set-point of the period before `tick`, where this core saw it (None otherwise)."""
+        if self._last_set is None or self._last_set[0] != tick - 1:
+            return None
+        return np.array(self._last_set[1])
 
     def _jammed(self, own: Own) -> bool:
         """True while the right-hand bias holds. It starts once the UAV has not come

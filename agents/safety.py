@@ -11,8 +11,10 @@ equation, maps it to its function here and proves the priority rule.
 with s_allowed from `approach_limit` (braking distance under a share of a_max; inside the
 margin the discrete barrier gain), split between two UAVs by `neighbour_budget`; and to the
 world's kinematics, |v| <= v_max and |v - v_now| <= a_max dt, as inscribed polygons (so the
-answer is flown exactly). Solved by quadprog (Goldfarb-Idnani, dense; the fastest of quadprog /
-osqp on this 2-variable problem, see docs/safety.md).
+answer is flown exactly); for a quadrotor each s_allowed less the part of its flown
+velocity's lead over the lag model that closes on the barrier (`lead_closing_mps`). Solved by
+quadprog (Goldfarb-Idnani, dense; the fastest of quadprog / osqp on this 2-variable problem,
+see docs/safety.md).
 
 Static obstacles never yield, neighbours also avoid: where no command keeps every barrier, the
 obstacle barriers and the kinematic limits stay hard and only the neighbour barriers are
@@ -161,11 +163,34 @@ def neighbour_budget(pair_mps: float, closing_j_mps: float) -> float:
 
 
 def barriers(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...],
-             params: PlannerParams, hold_ticks: int = 1) -> list[Barrier]:
-    """Every barrier that can bind: those allowing less closing speed than v_max."""
+             params: PlannerParams, hold_ticks: int = 1, lead_xy: np.ndarray | None = None) -> list[Barrier]:
+    """Every barrier that can bind: those allowing less closing speed than v_max, each less the
+    closing part of `lead_xy` (`lead_closing_mps`)."""
     out = [obstacle_barrier(pos_xy, ob, params, hold_ticks) for ob in memory]
     out += [neighbour_barrier(pos_xy, nb, params, hold_ticks) for nb in neighbours]
-    return [b for b in out if b is not None and b.allowed_mps < params.v_max_mps]
+    out = [b for b in out if b is not None]
+    if lead_xy is not None:
+        out = [Barrier(b.normal_xy, b.allowed_mps - lead_closing_mps(b.normal_xy, lead_xy), b.hard) for b in out]
+    return [b for b in out if b.allowed_mps < params.v_max_mps]
+
+
+def lag_model_velocity(v_set: np.ndarray, v_set_prev: np.ndarray | None, params: PlannerParams) -> np.ndarray:
+    """The velocity the braking curve's lag model has the vehicle fly now: the set-point of lag_s
+    ago (`approach_limit`: the flown velocity trails the set-point by lag_s), between this
+    period's set-point `v_set` and the last one `v_set_prev` (lag_s <= dt; at most the last one
+    beyond), or `v_set` itself where the last one is not known [m/s]."""
+    if v_set_prev is None:
+        return v_set
+    w = min(1.0, params.lag_s / params.dt_s)
+    return v_set + w * (v_set_prev - v_set)
+
+
+def lead_closing_mps(normal_xy: tuple[float, float], lead_xy: np.ndarray) -> float:
+    """How much faster than the lag model the vehicle closes on a barrier [m/s]: the part of
+    its lead `lead_xy` (the flown velocity less `lag_model_velocity`) against the normal, none
+    where it trails. The braking curve holds for the closing speed flown, so the command must
+    leave room for it; a trailing vehicle is not given more (the lag term already counts it)."""
+    return max(0.0, -(normal_xy[0] * float(lead_xy[0]) + normal_xy[1] * float(lead_xy[1])))
 
 
 def _satisfies(v: np.ndarray, bs: list[Barrier]) -> bool:
@@ -257,12 +282,15 @@ def backup(v_nom: np.ndarray, v_now: np.ndarray, bs: list[Barrier], params: Plan
 
 
 def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighbours: tuple[Neighbour, ...],
-               memory: tuple[MemObstacle, ...], params: PlannerParams, hold_ticks: int = 1) -> FilterResult:
+               memory: tuple[MemObstacle, ...], params: PlannerParams, hold_ticks: int = 1,
+               lead_xy: np.ndarray | None = None) -> FilterResult:
     """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
     world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
     prioritised answer that keeps every obstacle barrier; else the obstacle `backup`.
-    `hold_ticks`: periods the world may fly this command (`approach_limit`); 1 in lockstep."""
-    bs = barriers(pos_xy, neighbours, memory, params, hold_ticks)
+    `hold_ticks`: periods the world may fly this command (`approach_limit`); 1 in lockstep.
+    `lead_xy`: a quadrotor's flown velocity less `lag_model_velocity` (None for a kinematic
+    point, which flies its command): every barrier allows that much less closing speed."""
+    bs = barriers(pos_xy, neighbours, memory, params, hold_ticks, lead_xy)
     # the world's reference starts from within the speed limit (world/quadrotor.py); a flown or
     # estimated velocity beyond it (an overshoot, a gust, noise) counts as at the limit
     vel_xy = _clip_norm(np.asarray(vel_xy, dtype=float), params.v_max_mps)

@@ -310,3 +310,20 @@ def test_late_states_and_late_commands_keep_uavs_apart_only_when_planned_for(lag
     assert _fly_late(lag, age, aware=True) > 2 * P.r_uav_m
     if age <= 5:
         assert _fly_late(lag, age, aware=False) < 2 * P.r_uav_m  # the filter as if lockstep: contact
+
+
+def test_a_lead_over_the_lag_model_tightens_each_barrier_by_its_closing_part():
+    # a quadrotor flying faster towards a footprint than the lag model has it (the set-point of
+    # lag_s ago) must leave room for that lead; a lead along the footprint or away from it, or
+    # none (a kinematic point), leaves the barrier as it is
+    wall = cylinder(0.0, 1.6, 1.0)  # the UAV 0.6 m from its face, closing along +y
+    plain = safety.barriers(np.zeros(2), (), (wall,), P)
+    assert len(plain) == 1 and plain[0].normal_xy == pytest.approx((0.0, -1.0))
+    towards = safety.barriers(np.zeros(2), (), (wall,), P, lead_xy=np.array([0.3, 0.4]))
+    assert towards[0].allowed_mps == pytest.approx(plain[0].allowed_mps - 0.4)
+    for lead in (np.array([0.5, 0.0]), np.array([0.0, -0.4])):
+        assert safety.barriers(np.zeros(2), (), (wall,), P, lead_xy=lead) == plain
+    v_set, v_prev = np.array([0.0, 1.6]), np.array([0.0, 1.2])
+    assert safety.lag_model_velocity(v_set, None, P) is v_set
+    assert safety.lag_model_velocity(v_set, v_prev, P) == pytest.approx(
+        v_set + min(1.0, P.lag_s / P.dt_s) * (v_prev - v_set))
