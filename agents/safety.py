@@ -170,7 +170,8 @@ def barriers(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...], memory: tupl
     out += [neighbour_barrier(pos_xy, nb, params, hold_ticks) for nb in neighbours]
     out = [b for b in out if b is not None]
     if lead_xy is not None:
-        out = [Barrier(b.normal_xy, b.allowed_mps - lead_closing_mps(b.normal_xy, lead_xy), b.hard) for b in out]
+        out = [Barrier(b.normal_xy, b.allowed_mps - lead_closing_mps(b.normal_xy, lead_xy, params), b.hard)
+               for b in out]
     return [b for b in out if b.allowed_mps < params.v_max_mps]
 
 
@@ -185,12 +186,23 @@ def lag_model_velocity(v_set: np.ndarray, v_set_prev: np.ndarray | None, params:
     return v_set + w * (v_set_prev - v_set)
 
 
-def lead_closing_mps(normal_xy: tuple[float, float], lead_xy: np.ndarray) -> float:
-    """How much faster than the lag model the vehicle closes on a barrier [m/s]: the part of
-    its lead `lead_xy` (the flown velocity less `lag_model_velocity`) against the normal, none
-    where it trails. The braking curve holds for the closing speed flown, so the command must
-    leave room for it; a trailing vehicle is not given more (the lag term already counts it)."""
-    return max(0.0, -(normal_xy[0] * float(lead_xy[0]) + normal_xy[1] * float(lead_xy[1])))
+def covered_lead_mps(params: PlannerParams) -> float:
+    """The lead the tracking margin already covers [m/s]: margin_track_m is the distance the
+    vehicle may drift off the braking plan over its horizon T_h = v_max / (a_b) + dt
+    (swarm.core.flight.tracking_margin_m, horizon_s), so a lead of margin_track_m / T_h held
+    over the whole plan stays within it."""
+    horizon = params.v_max_mps / (params.cbf_brake_share * params.a_max_mps2) + params.dt_s
+    return params.margin_track_m / horizon
+
+
+def lead_closing_mps(normal_xy: tuple[float, float], lead_xy: np.ndarray, params: PlannerParams) -> float:
+    """How much faster than the lag model the vehicle closes on a barrier, beyond what the
+    tracking margin covers (`covered_lead_mps`) [m/s]: the part of its lead `lead_xy` (the
+    flown velocity less `lag_model_velocity`) against the normal, none where it trails. The
+    braking curve holds for the closing speed flown, so the command must leave room for it; a
+    trailing vehicle is not given more (the lag term already counts it)."""
+    closing = -(normal_xy[0] * float(lead_xy[0]) + normal_xy[1] * float(lead_xy[1]))
+    return max(0.0, closing - covered_lead_mps(params))
 
 
 def _satisfies(v: np.ndarray, bs: list[Barrier]) -> bool:

@@ -3,6 +3,7 @@ world's kinematics (world/kinematics.py) with neighbour states one tick old, as 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -316,14 +317,17 @@ def test_a_lead_over_the_lag_model_tightens_each_barrier_by_its_closing_part():
     # a quadrotor flying faster towards a footprint than the lag model has it (the set-point of
     # lag_s ago) must leave room for that lead; a lead along the footprint or away from it, or
     # none (a kinematic point), leaves the barrier as it is
+    # beyond the lead the tracking margin covers over the braking plan's horizon
+    p = dataclasses.replace(P, margin_track_m=0.05, lag_s=0.1)
+    covered = safety.covered_lead_mps(p)
+    assert covered == pytest.approx(0.05 / (p.v_max_mps / (p.cbf_brake_share * p.a_max_mps2) + p.dt_s))
     wall = cylinder(0.0, 1.6, 1.0)  # the UAV 0.6 m from its face, closing along +y
-    plain = safety.barriers(np.zeros(2), (), (wall,), P)
+    plain = safety.barriers(np.zeros(2), (), (wall,), p)
     assert len(plain) == 1 and plain[0].normal_xy == pytest.approx((0.0, -1.0))
-    towards = safety.barriers(np.zeros(2), (), (wall,), P, lead_xy=np.array([0.3, 0.4]))
-    assert towards[0].allowed_mps == pytest.approx(plain[0].allowed_mps - 0.4)
-    for lead in (np.array([0.5, 0.0]), np.array([0.0, -0.4])):
-        assert safety.barriers(np.zeros(2), (), (wall,), P, lead_xy=lead) == plain
+    towards = safety.barriers(np.zeros(2), (), (wall,), p, lead_xy=np.array([0.3, 0.4]))
+    assert towards[0].allowed_mps == pytest.approx(plain[0].allowed_mps - (0.4 - covered))
+    for lead in (np.array([0.5, 0.0]), np.array([0.0, -0.4]), np.array([0.0, covered])):
+        assert safety.barriers(np.zeros(2), (), (wall,), p, lead_xy=lead) == plain
     v_set, v_prev = np.array([0.0, 1.6]), np.array([0.0, 1.2])
-    assert safety.lag_model_velocity(v_set, None, P) is v_set
-    assert safety.lag_model_velocity(v_set, v_prev, P) == pytest.approx(
-        v_set + min(1.0, P.lag_s / P.dt_s) * (v_prev - v_set))
+    assert safety.lag_model_velocity(v_set, None, p) is v_set
+    assert safety.lag_model_velocity(v_set, v_prev, p) == pytest.approx(v_prev)  # lag_s = dt: the last one
