@@ -199,9 +199,10 @@ class AgentCore:
         v_set = None if state.vel_ref_xy is None else np.array(state.vel_ref_xy)
         # where the vehicle flies faster than the lag model has it (the set-point of lag_s ago:
         # a turn of its heading while it accelerates overshoots far more than a straight stop),
-        # each barrier leaves room for that lead (agents/safety.py, lead_closing_mps)
+        # each barrier leaves room for that lead (agents/safety.py, lead_closing_mps); with no
+        # lag model (lag_s 0: the flight allowances set off) there is no lead either
         lead_xy = None
-        if v_set is not None:
+        if v_set is not None and self.p.lag_s > 0:
             lead_xy = own.vel_xy - lag_model_velocity(v_set, self._last_set_before(state.header.tick), self.p)
         self._last_set = None if v_set is None else (state.header.tick, (float(v_set[0]), float(v_set[1])))
         late, hold = 0, 1

@@ -154,14 +154,16 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     home.mkdir()
     env = {"HOME": str(home)}
 
-    # no credentials: refused at the door
+    # no credentials: refused at the door (a machine of its own: no local run whose login it could find)
+    elsewhere = {**env, "SWARM_STATE_DIR": str(tmp_path / "other-host-state")}
     refused = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
-                                "--save", str(tmp_path / "refused.rrd"), "--wait", "0"), log=tmp_path / "refused.log")
+                                "--save", str(tmp_path / "refused.rrd"), "--wait", "0"), log=tmp_path / "refused.log",
+                          env=elsewhere)
 
     obs = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
                             "--auth-file", str(files.credentials("observer")), "--save", str(tmp_path / "remote.rrd"),
                             "--serve", "--bind", addr["o"], "--port", str(RERUN_GRPC_PORT), "--until-done", "--wait", "120",
-                            private_shm=True), log=tmp_path / "observer.log", env=env)
+                            private_shm=True), log=tmp_path / "observer.log", env=elsewhere)
     swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), *RUN_ARGS, "--run", run,
                               "--run-dir", str(tmp_path / "run"), "--listen", router,
                               "--auth-dir", str(tmp_path / "auth")), log=tmp_path / "up.log", env=env)
