@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from conftest import free_port, wait_until
-from test_remote_attach import _certificates, in_ns, two_hosts  # noqa: F401  (a fixture)
+from test_remote_attach import LOGIN, _certificates, in_ns, two_hosts  # noqa: F401  (a fixture)
 
 from swarm.core import keys, security
 from swarm.core.bus import Bus, SessionConfig
@@ -145,26 +145,7 @@ def test_a_tls_listener_without_authentication_refuses_plain_tcp(procs, tmp_path
 # tick: for A's UAV 0 and C's UAV 4 as their agents would, and for its own UAV 3 with a wrong
 # sender, a future tick, another UAV's id in the payload and an out-of-bounds velocity. Runs
 # until SIGINT; writes how many it sent into OUT.
-FORGER = r"""
-import sys, time
-from swarm.core import codec, keys, security
-from swarm.core.bus import Bus, SessionConfig
-from swarm.core.errors import BusError
-from swarm.core.messages import Command, Header
-
-endpoint, run, cred_file, out = sys.argv[1:5]
-cred = security.read_credentials(cred_file)
-cfg = SessionConfig("client", connect=(endpoint,), user=cred.user, password=cred.password)
-deadline = time.monotonic() + 60
-while True:
-    try:
-        bus = Bus(cfg, run, "uav-0")
-        break
-    except BusError:
-        if time.monotonic() > deadline:
-            raise
-        time.sleep(0.1)
-sent = [0]
+FORGER = LOGIN + r"""
 pubs = {i: bus.raw_publisher(keys.key(keys.CMD, run, id=i)) for i in (0, 3, 4)}
 
 

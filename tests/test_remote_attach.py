@@ -30,9 +30,11 @@ COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm
 
 # Publishes, for every state of UAV 0 it sees, a command for that tick heading north, stamped
 # like the agent's own. Counts what it sent into OUT; stops on SIGINT.
-ATTACKER = r"""
+# The start of a forging client: argv ENDPOINT RUN CRED_FILE OUT; logs in with CRED_FILE (the
+# router may still be starting) as "uav-0", with `sent` to count what it puts.
+LOGIN = r"""
 import sys, time
-from swarm.core import keys, security
+from swarm.core import codec, keys, security
 from swarm.core.bus import Bus, SessionConfig
 from swarm.core.errors import BusError
 from swarm.core.messages import Command, Header
@@ -50,6 +52,9 @@ while True:
             raise
         time.sleep(0.1)
 sent = [0]
+"""
+
+ATTACKER = LOGIN + r"""
 try:
     pub = bus.publisher(keys.CMD, id=0)
 
