@@ -15,11 +15,12 @@ import numpy as np
 from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
 from agents.planners import PlannerState, PlanOutput
-from agents.plugins import load_planner
-from agents.safety import cbf_filter, lag_model_velocity, reachable_velocity
+from agents.plugins import load_filter, load_planner
+from agents.safety import FilterResult, cbf_filter, lag_model_velocity, reachable_velocity
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams, Safety, safety_mode
 from swarm.core.messages import (
+    FILTER_FAILED,
     FILTER_INFEASIBLE,
     FILTER_INTERVENED,
     MAX_UAVS,
@@ -107,8 +108,11 @@ class AgentCore:
         self.filter_interventions = 0  # ticks the filter changed the command by > 1 cm/s
         self.filter_infeasible = 0  # ticks it found no safe command (it sent the least violating one)
         self._plan = load_planner(planner)
+        self._filter = load_filter(self.safety)  # None: off
         self.planner_failures = 0  # periods the planner raised or returned no usable command
         self.planner_error: str | None = None  # the first such failure, for the agent's log
+        self.filter_failures = 0  # periods a filter plugin raised or returned no usable command
+        self.filter_error: str | None = None  # the first such failure, for the agent's log
         self.static_memory: tuple[MemObstacle, ...] = ()
         self._bodies: dict[int, tuple[int, MemObstacle]] = {}  # seg label -> (step seen, body)
         self._next_key = 0
@@ -215,14 +219,31 @@ class AgentCore:
         out, failed = self._planned(own, predicted, memory)
         self.pstate = out.state
         cmd = (float(out.vel_cmd_xy[0]), float(out.vel_cmd_xy[1]))
-        if self.safety is Safety.OFF:
+        if self._filter is None:
             return StepResult(cmd, out, failed)
-        v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p)
-        res = cbf_filter(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, self.p, hold,
-                         lead_xy)
+        v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p) if self.safety == Safety.CBF else np.array(cmd)
+        res = self._filtered(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, hold,
+                             lead_xy)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags | failed)
+
+    def _filtered(self, pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighbours: tuple[Neighbour, ...],
+                  memory: tuple[MemObstacle, ...], hold: int, lead_xy: np.ndarray | None) -> FilterResult:
+        """The filter's answer, or, where a filter plugin raised or returned no finite 2-vector,
+        the built-in cbf filter's answer for a zero command (the UAV holds) with FILTER_FAILED."""
+        try:
+            res = self._filter(pos_xy, vel_xy, v_nom, neighbours, memory, self.p, hold, lead_xy)
+            v = np.asarray(res.vel_cmd_xy, dtype=float)
+            if not isinstance(res, FilterResult) or v.shape != (2,) or not np.isfinite(v).all():
+                raise ValueError(f"it returned {res!r}; a filter returns a FilterResult with a finite 2-vector")
+        except Exception as exc:  # whatever a plugin raises: counted, logged once by the agent, the UAV holds
+            self.filter_failures += 1
+            if self.filter_error is None:
+                self.filter_error = f"{type(exc).__name__}: {exc}"
+            res = cbf_filter(pos_xy, vel_xy, np.zeros(2), neighbours, memory, self.p, hold, lead_xy)
+            return dataclasses.replace(res, flags=res.flags | FILTER_FAILED)
+        return res
 
     def _planned(self, own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle, ...]) -> tuple[PlanOutput, int]:
         """The planner's output, or a hold (a zero command, the state kept) and PLANNER_FAILED
@@ -274,7 +295,7 @@ class AgentCore:
         return Debug(hdr, self.uav_id, self.planner, _vec(out.f_att), _vec(out.f_rep), _vec(out.f_int),
                      res.vel_cmd_xy, None if sub is None else _vec(sub),
                      float(min(1.0, max(risks, default=0.0))), tuple(out.neighbours), obstacles,
-                     self.safety.value, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
+                     self.safety, _vec(out.vel_cmd_xy), self.filter_interventions, self.filter_infeasible)
 
 
 def jam_bias(v_nom: np.ndarray, jammed: bool, params: PlannerParams) -> np.ndarray:

@@ -40,12 +40,14 @@ from pathlib import Path
 from agents import checkpoint
 from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
+from agents.plugins import params_type
 from swarm.core import keys, run_config
 from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
 from swarm.core.clock import Clock, Stopwatch, WallClock
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import run_until_stopped
 from swarm.core.messages import (
+    FILTER_FAILED,
     PLANNER_FAILED,
     Camera,
     Command,
@@ -207,14 +209,14 @@ class Agent:
                 log.warning("no run configuration on %s after %.0f s; is the world up? waiting", where, waited_s)
                 logged = True
             self.clock.sleep_s(0.2)
-        self.cfg = run_config.decode(payload, where)
+        self.cfg = run_config.decode(payload, where, params_type)
         run_config.check_agrees(self.cfg, self.o.overrides, self.o.run)
         self.p = self.cfg.planner_params
         self.core = AgentCore(self.o.uav_id, self.cfg.planner, self.p, self.cfg.safety)
         step_m = self.p.v_max_mps * self.p.dt_s
         self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)
         log.info("run configuration from the world: planner %s, safety %s, m_safe_m %r, v_max_mps %r",
-                 self.cfg.planner, self.cfg.safety.value, self.p.m_safe_m, self.p.v_max_mps)
+                 self.cfg.planner, self.cfg.safety, self.p.m_safe_m, self.p.v_max_mps)
         if self.o.resume and self.o.checkpoint is not None:
             self._resume(self.o.checkpoint)
         self.bus.declare_alive(keys.Role.UAV, self.o.uav_id)
@@ -393,6 +395,9 @@ class Agent:
         if res.filter_flags & PLANNER_FAILED and self.core.planner_failures == 1:
             log.error("planner %s failed at tick %d (%s); UAV %d holds while it fails (counted in the summary "
                       "as planner_failures)", self.cfg.planner, tick, self.core.planner_error, self.o.uav_id)
+        if res.filter_flags & FILTER_FAILED and self.core.filter_failures == 1:
+            log.error("filter %s failed at tick %d (%s); UAV %d holds, through cbf, while it fails (counted in "
+                      "the summary as filter_failures)", self.cfg.safety, tick, self.core.filter_error, self.o.uav_id)
         cmd = Command(hdr, self.o.uav_id, res.vel_cmd_xy, compute_ms=sw.ms(),
                       rejected=self.bus.rejections.total, nbr_cell=self._cell, filter_flags=res.filter_flags,
                       horizon_ticks=0 if lead is None else lead.horizon_ticks)

@@ -48,19 +48,22 @@ def swarm_evaluator():
                  safety: str | None = None, seed: int = 0, set: Mapping[str, Any] | None = None,
                  until_done: bool = True, dynamics: str | None = None, vehicle: str | None = None,
                  wind: str = "calm", noise: str = "off"):
+        from agents.plugins import params_type
         from swarm.core import run_config
         from swarm.core.record import META_FILE
         from swarm.runtime import evaluator
 
         if swarm is not None:  # the configuration that run flies, as its world serves it
             path = swarm.run_dir / META_FILE
-            cfg = run_config.decode(path.read_bytes(), str(path))
+            cfg = run_config.decode(path.read_bytes(), str(path), params_type)
             until_done = swarm.options.get("until_done", True)
         else:  # None: swarm up's default
             items = [f"{k}={v}" for k, v in (set or {}).items()] if isinstance(set, Mapping) else list(set or [])
             given = {k: v for k, v in (("planner", planner), ("safety", safety), ("dynamics", dynamics),
                                        ("vehicle", vehicle)) if v is not None}
-            cfg, _, _ = run_config.build(str(scenario), n, seed, sets=items, wind=wind, noise=noise, **given)
+            cfg, _, _ = run_config.build(str(scenario), n, seed, sets=items, wind=wind, noise=noise,
+                                         planner_kind=params_type(given.get("planner", run_config.DEFAULT_PLANNER)),
+                                         **given)
         sc, opts = evaluator.of_config(cfg, until_done=until_done)
         return evaluator.evaluate(sc, opts)
 

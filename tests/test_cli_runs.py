@@ -50,7 +50,7 @@ def _complete(words: str) -> list[str]:
 def test_shell_completion_offers_commands_flags_and_choices():
     assert "revoke" in _complete("swarm re") and "up" in _complete("swarm u")
     assert _complete("swarm up --saf") == ["--safety"]
-    assert _complete("swarm up --safety ") == ["off", "cbf"]
+    assert _complete("swarm up --safety ") == ["cbf", "off"]  # and any filter a package registers
     assert _complete("swarm up --restart ") == ["never", "on-failure", "always"]
 
 

@@ -116,7 +116,7 @@ def test_two_hosts_fly_one_swarm_bit_exact(procs, tmp_path, two_hosts):  # noqa:
     assert summary["rejected_messages"] == 0
     dist = read_ticks(tmp_path / "a")
     cfg = run_config.decode((tmp_path / "a" / "meta.json").read_bytes(), "meta.json")
-    assert (cfg.safety.value, cfg.planner_params.m_safe_m) == ("off", M_SAFE_M)
+    assert (cfg.safety, cfg.planner_params.m_safe_m) == ("off", M_SAFE_M)
     ours = simulate(*of_config(cfg))
     assert len(dist) == len(ours)
     worst = max(math.dist(ud.pos, uo.pos) for rd, ro in zip(dist, ours) for ud, uo in zip(rd.uav, ro.uav))

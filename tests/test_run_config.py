@@ -17,10 +17,11 @@ from swarm.runtime.evaluator import of_config, options
 from swarm.runtime.launch import UpOptions, process_table
 
 
-def test_safety_is_an_enum_with_one_default_and_a_one_line_error():
-    assert safety_mode("off") is Safety.OFF and safety_mode("cbf") is Safety.CBF
-    assert RunConfig().safety is Safety.CBF
-    with pytest.raises(ConfigError, match=r"--safety 'on'; choose one of off, cbf"):
+def test_safety_names_a_built_in_or_a_plugin_with_one_default_and_a_one_line_error():
+    assert safety_mode("off") == Safety.OFF and safety_mode("cbf") == Safety.CBF
+    assert safety_mode("mypkg.filters:mine") == "mypkg.filters:mine"  # loaded by agents.plugins
+    assert RunConfig().safety == Safety.CBF
+    with pytest.raises(ConfigError, match=r"--safety 'on'; choose one of cbf, off, or give package.module:function"):
         safety_mode("on")
 
 
@@ -78,7 +79,7 @@ def test_the_process_table_carries_the_configuration_as_a_file_not_as_flags(tmp_
 def test_the_evaluator_of_a_config_flies_it():
     cfg, sc, _ = run_config.build("open", 2, planner="straight", safety="off", sets=["v_max_mps=1.5"])
     sc2, ev = of_config(cfg, max_ticks=3)
-    assert sc2 == sc and ev.planner == "straight" and ev.safety is Safety.OFF
+    assert sc2 == sc and ev.planner == "straight" and ev.safety == Safety.OFF
     assert ev.planner_params == cfg.planner_params and ev.world_params.v_max_mps == 1.5
 
 

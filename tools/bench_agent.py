@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.table import Table
 
 from agents.core import AgentCore
-from agents.plugins import check_planner
+from agents.plugins import check_planner, params_type
 from swarm.core import codec, scenario
 from swarm.core.config import DEFAULT_SAFETY, WorldParams, planner_params
 from swarm.core.messages import Camera, Header, NeighbourState, UavMode, UavState
@@ -70,7 +70,7 @@ def run(json_path: Path | None, planner: str = "oapf", frames: int = 300, safety
         neighbours: int = 0) -> dict:
     check_planner(planner)
     console = Console()
-    params = planner_params(safety)
+    params = planner_params(safety, (), params_type(planner))
     data = _frames(frames)
     core = AgentCore(0, planner, params, safety)
     dec, per, pla, step, cpu = [], [], [], [], []

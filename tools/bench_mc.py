@@ -34,9 +34,8 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from agents.plugins import check_planner
+from agents.plugins import check_filter, check_planner, params_type
 from swarm.core import scenario as scenarios
-from swarm.core.config import safety_mode
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.flight import flight
 from swarm.core.provenance import provenance
@@ -76,14 +75,16 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
     for p in planners:
         check_planner(p)
     for s in safety:
-        safety_mode(s)
+        check_filter(s)
     for ref in scenario_refs:  # a broken scenario fails here, before any run starts
         scenarios.load(ref, max(ns), seeds[0])
     for d in dynamics:  # and so does a flight that cannot fly
         for w in winds:
             for nz in noises:
                 flight(d, vehicle, w, nz, 0)
-    return [Task(p, s, n, ref, seed, planner_sets, world_sets, d, w, nz, vehicle)
+    mine = {p: tuple(item for item in planner_sets if item.partition("=")[0].strip() in params_type(p).__dataclass_fields__)
+            for p in planners}  # each planner gets the --set of its own parameters
+    return [Task(p, s, n, ref, seed, mine[p], world_sets, d, w, nz, vehicle)
             for d in dynamics for w in winds for nz in noises
             for p in planners for s in safety for n in ns for ref in scenario_refs
             for seed in (seeds if scenarios.seeded(ref) else seeds[:1])]

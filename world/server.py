@@ -375,7 +375,7 @@ class WorldServer:
             "min_clearance_m": self.world.min_clear_m if math.isfinite(self.world.min_clear_m) else None,
         })
         head = {"run_id": self.o.run, "scenario": self.sc.name, "planner": self.o.config.planner,
-                "safety": self.o.config.safety.value, **self.o.flight.to_json(),
+                "safety": self.o.config.safety, **self.o.flight.to_json(),
                 "clock": self.o.clock.value, "n": self.sc.n}
         write_json(self.o.run_dir / SUMMARY_FILE, summary.build(
             self.o.run_dir, self.sc, self.p.dt_s, head, wall_s=wall_s, interrupted=not finished, vehicle=self.p))

@@ -30,6 +30,7 @@ import numpy as np
 from swarm.core.config import PlannerParams
 from swarm.core.messages import (
     FILTER_BACKUP,
+    FILTER_FAILED,
     FILTER_INFEASIBLE,
     FILTER_INTERVENED,
     PLANNER_FAILED,
@@ -330,6 +331,7 @@ def summarise(rows: Sequence[TickRow], scenario: Scenario, dt_s: float, *, d_m: 
         "filter_infeasible": filter_counts(rows, FILTER_INFEASIBLE),
         "filter_backup": filter_counts(rows, FILTER_BACKUP),
         "planner_failures": filter_counts(rows, PLANNER_FAILED),
+        "filter_failures": filter_counts(rows, FILTER_FAILED),
         "command_change_mps": command_change_mps(rows),
         "tracking_error_mps": tracking_error_mps(rows, dt_s, a_max_mps2, v_max_mps),
         "tilt_max_deg": tilt_max_deg(rows),

@@ -41,8 +41,7 @@ def bench_runtime(
     dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
-    from agents.plugins import check_planner
-    from swarm.core.config import safety_mode
+    from agents.plugins import check_filter, check_planner
     from swarm.core.flight import DYNAMICS
     from tools.bench_runtime import run
     from tools.common import parse_list
@@ -53,7 +52,7 @@ def bench_runtime(
         if d not in DYNAMICS:
             raise ConfigError(f"--dynamics {d!r}; choose from {', '.join(DYNAMICS)}")
     run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=render_workers_of(render_workers),
-        safety=safety_mode(safety), dynamics=kinds)
+        safety=check_filter(safety), dynamics=kinds)
 
 
 @bench_app.command("scale")
@@ -91,10 +90,10 @@ def bench_agent(
     neighbours: Annotated[int, typer.Option(min=0, max=49, help="heard neighbours flying around the UAV")] = 0,
 ) -> None:
     """Per-step cost of one agent: decode, perception, planning, safety filter."""
-    from swarm.core.config import safety_mode
+    from agents.plugins import check_filter
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames, safety=safety_mode(safety), neighbours=neighbours)
+    run(json_path=json_, planner=planner, frames=frames, safety=check_filter(safety), neighbours=neighbours)
 
 
 @bench_app.command("step")
@@ -121,10 +120,10 @@ def bench_faults(
     safety: SafetyOpt = DEFAULT_SAFETY,
 ) -> None:
     """Detection and recovery time of each fault."""
-    from swarm.core.config import safety_mode
+    from agents.plugins import check_filter
     from tools.bench_faults import run
 
-    run(json_path=json_, trials=trials, safety=safety_mode(safety))
+    run(json_path=json_, trials=trials, safety=check_filter(safety))
 
 
 @bench_app.command("paper")
@@ -136,10 +135,10 @@ def bench_paper(
     safety: Annotated[str, typer.Option(help="safety filter: off (default: Table 2 is the literal method) or cbf; both with the paper's m_safe_m 1.5 m")] = "off",
 ) -> None:
     """T-APF, I-APF and O-APF for n = 1, 3, 5 beside Table 2."""
-    from swarm.core.config import safety_mode
+    from agents.plugins import check_filter
     from tools.bench_paper import run
 
-    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=safety_mode(safety))
+    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=check_filter(safety))
 
 
 @bench_app.command("mc")
@@ -161,11 +160,13 @@ def bench_mc(
     vehicle: VehicleOpt = "x500",
 ) -> None:
     """Monte Carlo: dynamics x wind x noise x planners x safety x n x scenarios x seeds through the in-process evaluator."""
+    from agents.plugins import params_type
     from tools.bench_mc import run
     from tools.common import parse_list, parse_ns, parse_seeds
 
-    psets, wsets = split_sets(set_ or [])
-    run(planners=parse_list(planners, "--planner"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+    names = parse_list(planners, "--planner")
+    psets, wsets = split_sets(set_ or [], tuple(params_type(p) for p in names))
+    run(planners=names, safety=parse_list(safety, "--safety"), ns=parse_ns(n),
         scenario_refs=parse_list(scenarios, "--scenario"), seeds=parse_seeds(seeds), workers=workers,
         json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
         dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from swarm.core.bus import DEFAULT_ENDPOINT
-from swarm.core.config import Safety
+from swarm.core.config import filter_names
 from swarm.core.errors import ConfigError
 from swarm.core.flight import Dynamics
 from swarm.core.run_config import ClockMode
@@ -71,21 +71,24 @@ PlannerOpt = Annotated[str, typer.Option(help=PLANNER_HELP)]
 def config_of(scenario: str, n: int | None, seed: int, clock: str, planner: str, safety: str,
               sets: list[str] | None, dynamics: str, vehicle: str, wind: str, noise: str):
     """(RunConfig, Scenario, Flight) of a run's options, checked: one line for a bad one."""
-    from agents.plugins import check_planner
+    from agents.plugins import check_filter, params_type
     from swarm.core import run_config
 
-    check_planner(planner)
+    check_filter(safety)
     return run_config.build(scenario, n, seed, clock, planner, safety, tuple(sets or ()), dynamics, vehicle,
-                            wind, noise)
+                            wind, noise, params_type(planner))
 
 
-SafetyOpt = Annotated[Safety, typer.Option(help="safety filter after the planner: off or cbf; with cbf the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")]
+SAFETY_HELP = ("off, cbf, a filter a package registers (swarm.filters entry points), or package.module:function "
+               "(docs/plugins.md); with a filter on the sub-goal margin m_safe_m defaults to 0.3 m, not 1.5 (docs/safety.md)")
+SafetyOpt = Annotated[str, typer.Option(help=f"safety filter after the planner: {SAFETY_HELP}",
+                                        autocompletion=filter_names)]
 
 
 
 OverridePlannerOpt = Annotated[str | None, typer.Option(
     "--planner", help="refuse to start unless the run flies this planner (default: the run's)")]
-OverrideSafetyOpt = Annotated[Safety | None, typer.Option(
+OverrideSafetyOpt = Annotated[str | None, typer.Option(
     "--safety", help="refuse to start unless the run flies this safety mode (default: the run's)")]
 OverrideSetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="name=value: refuse to start unless the run's parameter has this value (repeatable)")]
@@ -94,13 +97,15 @@ OverrideSetOpt = Annotated[list[str] | None, typer.Option(
 def overrides_of(planner: str | None, safety: str | None, sets: list[str] | None):
     """An agent's own --planner, --safety, --set, each checked for form now; whether they agree
     with the run's configuration is checked once the world serves it."""
-    from agents.plugins import check_planner
-    from swarm.core.config import safety_mode, split_sets
+    from agents.plugins import check_filter, params_type
+    from swarm.core.config import split_sets
     from swarm.core.run_config import Overrides
 
-    if planner is not None:
-        check_planner(planner)
     if safety is not None:
-        safety_mode(safety)
-    split_sets(list(sets or ()))
+        check_filter(safety)
+    if planner is not None:
+        split_sets(list(sets or ()), (params_type(planner),))
+    for item in sets or ():  # without --planner the names are checked against the run's planner's
+        if "=" not in item:  # parameters once the world serves them (run_config.differences)
+            raise ConfigError(f"--set {item!r} is not name=value; write e.g. --set k_rep=300")
     return Overrides(planner, safety, tuple(sets or ()))

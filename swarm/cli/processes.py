@@ -22,7 +22,7 @@ from swarm.cli.options import (
 )
 from swarm.core.airframe import DEFAULT_VEHICLE
 from swarm.core.bus import DEFAULT_ENDPOINT
-from swarm.core.config import DEFAULT_SAFETY, Safety
+from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
 from swarm.core.flight import DEFAULT_DYNAMICS, Dynamics
 from swarm.core.ports import RERUN_GRPC_PORT
@@ -41,7 +41,7 @@ def world(
     seed: Annotated[int | None, typer.Option(help="as swarm up's (default 0)")] = None,
     clock: Annotated[ClockMode | None, typer.Option(help="lockstep (default) or realtime")] = None,
     planner: Annotated[str | None, typer.Option(help=f"the planner the agents fly (default {DEFAULT_PLANNER})")] = None,
-    safety: Annotated[Safety | None, typer.Option(help=f"the agents' safety filter (default {DEFAULT_SAFETY.value})")] = None,
+    safety: Annotated[str | None, typer.Option(help=f"the agents' safety filter (default {DEFAULT_SAFETY.value})")] = None,
     set_: SetOpt = None,
     dynamics: Annotated[Dynamics | None, typer.Option(help=f"how the UAVs fly (default {DEFAULT_DYNAMICS})")] = None,
     vehicle: Annotated[str | None, typer.Option(help=f"vehicle preset or .toml (default {DEFAULT_VEHICLE})")] = None,
@@ -62,6 +62,7 @@ def world(
 
     PyBullet world, cameras, clock and run record; serves the run's configuration to the agents;
     writes summary.json at the end."""
+    from agents.plugins import params_type
     from swarm.core import run_config
     from swarm.core.record import SUMMARY_FILE, TICKS_FILE, prepare_run_dir
     from world.barrier import BarrierTimes
@@ -78,7 +79,7 @@ def world(
         if clash:
             raise ConfigError(f"--config {config} holds the run's configuration; drop {', '.join(clash)}")
         try:
-            cfg = run_config.decode(config.read_bytes(), str(config))
+            cfg = run_config.decode(config.read_bytes(), str(config), params_type)
         except OSError as exc:
             raise ConfigError(f"--config {str(config)!r} cannot be read ({exc.strerror})") from None
         sc = cfg.scenario()

@@ -8,6 +8,7 @@ dis_threshold. The rest are added by the algorithm's specification or by this im
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import TypeVar
@@ -43,21 +44,30 @@ WEIGHTINGS = ("continuous", "binary")
 
 
 class Safety(StrEnum):
-    """The safety filter after the planner (agents/safety.py)."""
+    """The built-in safety filters after the planner (agents/safety.py). A run's `safety` is one
+    of these or a filter plugin's name (agents/plugins.py)."""
 
     OFF = "off"  # the planner's command as it is
     CBF = "cbf"  # the discrete barrier-function filter
 
 
 DEFAULT_SAFETY = Safety.CBF  # what a run flies unless told otherwise
+FILTER_GROUP = "swarm.filters"  # the entry-point group filters register in (the built-ins too)
 
 
-def safety_mode(text: str) -> Safety:
-    """`--safety TEXT` checked: ConfigError naming the choices."""
-    try:
-        return Safety(text)
-    except ValueError:
-        raise ConfigError(f"--safety {text!r}; choose one of {', '.join(s.value for s in Safety)}") from None
+def filter_names() -> list[str]:
+    """The built-in filters and every filter registered in `swarm.filters`, sorted."""
+    return sorted({s.value for s in Safety} | {ep.name for ep in importlib.metadata.entry_points(group=FILTER_GROUP)})
+
+
+def safety_mode(text: str) -> str:
+    """`--safety TEXT` checked by name (a built-in, a registered filter, or package.module:attr,
+    which agents.plugins.load_filter loads): ConfigError naming the choices."""
+    text = str(text)
+    if ":" in text or text in filter_names():
+        return text
+    raise ConfigError(f"--safety {text!r}; choose one of {', '.join(filter_names())}, "
+                      "or give package.module:function")
 
 M_SAFE_FILTERED_M = 0.3  # the sub-goal margin's default with the safety filter on [m] (planner_params)
 
@@ -140,15 +150,17 @@ class PlannerParams(VehicleParams):
                               f"choose one of {', '.join(WEIGHTINGS)}")
 
 
-def planner_params(safety: Safety | str, assignments: list[str] | tuple[str, ...] = ()) -> PlannerParams:
-    """The parameters an agent plans with under `--safety safety`, `--set` assignments applied.
+def planner_params(safety: Safety | str, assignments: list[str] | tuple[str, ...] = (),
+                   kind: type[PlannerParams] = PlannerParams) -> PlannerParams:
+    """The parameters an agent plans with under `--safety safety`, `--set` assignments applied;
+    `kind`: the planner's own parameters (PlannerParams extended by a plugin, agents/plugins.py).
 
-    With the filter on ("cbf") the sub-goal margin m_safe defaults to M_SAFE_FILTERED_M instead
-    of ALGORITHM.md's 1.5 m: the filter itself keeps r_uav + cbf_margin_obs_m from every
+    With a filter on (any but "off") the sub-goal margin m_safe defaults to M_SAFE_FILTERED_M
+    instead of ALGORITHM.md's 1.5 m: the filter itself keeps r_uav + cbf_margin_obs_m from every
     footprint, and the wide margin only makes the swarm break formation and fly around gaps
     (docs/safety.md, measured). `--set m_safe_m=...` sets the margin in either mode.
     """
-    base = PlannerParams(m_safe_m=M_SAFE_FILTERED_M) if safety_mode(safety) is Safety.CBF else PlannerParams()
+    base = kind() if safety_mode(safety) == Safety.OFF else kind(m_safe_m=M_SAFE_FILTERED_M)
     return apply_overrides(base, assignments)
 
 
@@ -184,9 +196,12 @@ def apply_overrides(params: P, assignments: list[str] | tuple[str, ...]) -> P:
         raise ConfigError(f"--set: {exc}") from None
 
 
-def split_sets(assignments: list[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """Route `name=value` to the planner, the world, or both (v_max_mps, dt_s, ... are shared)."""
-    planner_names = set(PlannerParams.__dataclass_fields__)
+def split_sets(assignments: list[str], kinds: tuple[type[PlannerParams], ...] = (PlannerParams,)
+               ) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Route `name=value` to the planner, the world, or both (v_max_mps, dt_s, ... are shared);
+    `kinds`: the planners' parameters (a plugin's extend PlannerParams): a name one of them
+    has is the planner's, checked against each that has it."""
+    planner_names = set().union(*(k.__dataclass_fields__ for k in kinds))
     world_names = set(WorldParams.__dataclass_fields__)
     p, w = [], []
     for item in assignments:
@@ -198,7 +213,8 @@ def split_sets(assignments: list[str]) -> tuple[tuple[str, ...], tuple[str, ...]
             p.append(item)
         if name in world_names:
             w.append(item)
-    apply_overrides(PlannerParams(), p)  # validate now, before anything starts
+    for kind in kinds:  # validate now, before anything starts
+        apply_overrides(kind(), [item for item in p if item.partition("=")[0].strip() in kind.__dataclass_fields__])
     apply_overrides(WorldParams(), w)
     return tuple(p), tuple(w)
 

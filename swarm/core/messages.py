@@ -127,6 +127,7 @@ FILTER_INTERVENED = 1  # it changed the planner's command by more than 1 cm/s
 FILTER_INFEASIBLE = 2  # no command kept every barrier: neighbour barriers were relaxed
 FILTER_BACKUP = 4  # not even the obstacle barriers alone could be kept: the braking backup was sent
 PLANNER_FAILED = 8  # the planner raised or returned no usable command: the UAV held (agents/plugins.py)
+FILTER_FAILED = 16  # a filter plugin raised or returned no usable command: the UAV held, through cbf
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,7 +142,7 @@ class Command:
     nbr_cell: tuple[int, int] | None = field(default=None, metadata=_num(-2**31, 2**31))  # where its neighbour state went
     # what the planner and the safety filter did for this command: FILTER_* and PLANNER_FAILED bits
     filter_flags: int = field(default=0, metadata=_num(0, FILTER_INTERVENED | FILTER_INFEASIBLE | FILTER_BACKUP
-                                                       | PLANNER_FAILED))
+                                                       | PLANNER_FAILED | FILTER_FAILED))
     # realtime: the filter planned this command to be flown while the world's tick is at most
     # header.tick + horizon_ticks; the world brakes the UAV past that (world/barrier.py). 0: not
     # stated (lockstep, or an older agent): the world's `stale_ticks` applies
@@ -210,7 +211,7 @@ class Debug:
 
     header: Header
     uav_id: int = field(metadata=_num(0, MAX_UAVS))
-    planner: str = field(metadata={"max_len": 32})
+    planner: str = field(metadata={"max_len": 128})  # a name or package.module:attr
     f_att: tuple[float, float] = field(metadata=_num(-1e30, 1e30))
     f_rep: tuple[float, float] = field(metadata=_num(-1e30, 1e30))
     f_int: tuple[float, float] = field(metadata=_num(-1e30, 1e30))
@@ -225,7 +226,7 @@ class Debug:
     )
     # the safety filter (agents/safety.py): the planner's command before it, and this agent's
     # counts so far of ticks it changed the command (> 1 cm/s) and found no safe command
-    safety: str = field(default="off", metadata={"max_len": 16})
+    safety: str = field(default="off", metadata={"max_len": 128})  # a name or package.module:attr
     vel_plan_xy: tuple[float, float] | None = field(default=None, metadata=_vel())
     filter_interventions: int = field(default=0, metadata=_num(0, 2**40))
     filter_infeasible: int = field(default=0, metadata=_num(0, 2**40))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -52,7 +53,7 @@ class RunConfig:
     seed: int = 0  # the seeded family's layout, the wind's and the noise's draws
     clock: str = ClockMode.LOCKSTEP.value
     planner: str = DEFAULT_PLANNER
-    safety: Safety = DEFAULT_SAFETY
+    safety: str = DEFAULT_SAFETY.value  # a Safety or a filter plugin's name
     dynamics: str = DEFAULT_DYNAMICS
     vehicle_ref: str = DEFAULT_VEHICLE
     wind_ref: str = "calm"
@@ -60,7 +61,8 @@ class RunConfig:
     planner_sets: tuple[str, ...] = ()  # the --set assignments as routed by split_sets
     world_sets: tuple[str, ...] = ()
     world_params: WorldParams = field(default_factory=WorldParams)
-    planner_params: PlannerParams = field(default_factory=PlannerParams)  # its vehicle fields: the world's
+    # its vehicle fields: the world's; its class: the planner's (a plugin's extends PlannerParams)
+    planner_params: PlannerParams = field(default_factory=PlannerParams)
 
     def scenario(self) -> Scenario:
         return scenarios.load(self.scenario_ref, self.n, self.seed)
@@ -70,7 +72,7 @@ class RunConfig:
 
     def to_json(self) -> dict:
         out = dataclasses.asdict(self)
-        out["safety"] = self.safety.value
+        out["safety"] = str(self.safety)
         out["planner_sets"], out["world_sets"] = list(self.planner_sets), list(self.world_sets)
         return out
 
@@ -79,26 +81,30 @@ _FIELDS = tuple(f.name for f in dataclasses.fields(RunConfig))
 
 
 def resolve(sc: Scenario, fl: Flight, safety: Safety | str, planner_sets: tuple[str, ...] = (),
-            world_sets: tuple[str, ...] = ()) -> tuple[WorldParams, PlannerParams]:
+            world_sets: tuple[str, ...] = (), kind: type[PlannerParams] = PlannerParams
+            ) -> tuple[WorldParams, PlannerParams]:
     """The world's parameters (the flight's vehicle, then the world's --set) and the planner's
-    (the safety mode's defaults, its --set, then the world's vehicle fields, as an agent flies)."""
+    (`kind`, with the safety mode's defaults, its --set, then the world's vehicle fields, as an
+    agent flies)."""
     wp = apply(fl, WorldParams(), sc.altitude_m, tuple(world_sets))
-    return wp, with_vehicle(planner_params(safety, tuple(planner_sets)), wp)
+    return wp, with_vehicle(planner_params(safety, tuple(planner_sets), kind), wp)
 
 
 def build(scenario_ref: str = "paper", n: int | None = None, seed: int = 0, clock: str = "lockstep",
           planner: str = DEFAULT_PLANNER, safety: Safety | str = DEFAULT_SAFETY, sets: tuple[str, ...] | list[str] = (),
           dynamics: str = DEFAULT_DYNAMICS, vehicle: str = DEFAULT_VEHICLE, wind: str = "calm",
-          noise: str = "off") -> tuple[RunConfig, Scenario, Flight]:
+          noise: str = "off", planner_kind: type[PlannerParams] = PlannerParams
+          ) -> tuple[RunConfig, Scenario, Flight]:
     """The configuration of these options, checked (one-line ConfigError), with the scenario and
-    the flight it loaded. The planner's name is checked by the caller (agents.planners)."""
+    the flight it loaded. The planner's name is checked by the caller, which also gives the
+    class of its parameters (agents.plugins.params_type)."""
     if clock not in CLOCKS:
         raise ConfigError(f"--clock {clock!r}; choose {' or '.join(CLOCKS)}")
     mode = safety_mode(safety)
     sc = scenarios.load(scenario_ref, n, seed)
     fl = flight(dynamics, vehicle, wind, noise, seed, sc.altitude_m)
-    psets, wsets = split_sets(list(sets))
-    wp, pp = resolve(sc, fl, mode, psets, wsets)
+    psets, wsets = split_sets(list(sets), (planner_kind,))
+    wp, pp = resolve(sc, fl, mode, psets, wsets, planner_kind)
     cfg = RunConfig(scenario_ref=scenario_ref, n=sc.n, seed=seed, clock=str(clock), planner=planner, safety=mode,
                     dynamics=str(dynamics), vehicle_ref=vehicle, wind_ref=wind, noise_ref=noise, planner_sets=psets,
                     world_sets=wsets, world_params=wp, planner_params=pp)
@@ -112,8 +118,11 @@ def meta(cfg: RunConfig, run_id: str, sc: Scenario, fl: Flight) -> dict:
             **cfg.to_json()}
 
 
-def decode(payload: bytes, where: str) -> RunConfig:
-    """The configuration in `meta` JSON (its other fields ignored); SwarmError naming `where` otherwise."""
+def decode(payload: bytes, where: str, kind_of: Callable[[str], type[PlannerParams]] | None = None) -> RunConfig:
+    """The configuration in `meta` JSON (its other fields ignored); SwarmError naming `where`
+    otherwise. `kind_of(planner)`: the class of the planner's parameters (a plugin's,
+    agents.plugins.params_type); without it PlannerParams, and a configuration with parameters
+    of a plugin's own is refused rather than read without them."""
     try:
         values = json.loads(payload)
         if not isinstance(values, dict) or not set(_FIELDS) <= set(values):
@@ -122,7 +131,11 @@ def decode(payload: bytes, where: str) -> RunConfig:
         mine["safety"] = safety_mode(mine["safety"])
         mine["planner_sets"], mine["world_sets"] = tuple(mine["planner_sets"]), tuple(mine["world_sets"])
         mine["world_params"] = _params(WorldParams, mine["world_params"])
-        mine["planner_params"] = _params(PlannerParams, mine["planner_params"])
+        kind = PlannerParams if kind_of is None else kind_of(mine["planner"])
+        extra = set(mine["planner_params"]) - set(kind.__dataclass_fields__)
+        if extra:
+            raise ValueError(f"planner parameters {', '.join(sorted(extra))} are not {kind.__name__}'s")
+        mine["planner_params"] = _params(kind, mine["planner_params"])
         return RunConfig(**mine)
     except (ValueError, TypeError, KeyError, ConfigError) as exc:
         raise SwarmError(f"the run configuration on {where} is unusable ({exc}); is the world of this run "
@@ -151,9 +164,9 @@ def differences(cfg: RunConfig, mine: Overrides) -> list[str]:
     out = []
     if mine.planner is not None and mine.planner != cfg.planner:
         out.append(f"--planner {mine.planner} (the run's: {cfg.planner})")
-    if mine.safety is not None and safety_mode(mine.safety) is not cfg.safety:
-        out.append(f"--safety {mine.safety} (the run's: {cfg.safety.value})")
-    psets, wsets = split_sets(list(mine.sets))
+    if mine.safety is not None and safety_mode(mine.safety) != cfg.safety:
+        out.append(f"--safety {mine.safety} (the run's: {cfg.safety})")
+    psets, wsets = split_sets(list(mine.sets), (type(cfg.planner_params),))
     for params, items in ((cfg.planner_params, psets), (cfg.world_params, wsets)):
         for item in items:
             name = item.partition("=")[0].strip()

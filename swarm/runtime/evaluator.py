@@ -30,6 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from agents.core import AgentCore, neighbour_msg
+from agents.plugins import params_type
 from swarm.analysis import metrics
 from swarm.core import run_config, vehicle
 from swarm.core.config import (
@@ -55,8 +56,8 @@ ProgressFn = Callable[[int, int], None]  # (ticks done, max ticks)
 @dataclass(frozen=True)
 class EvalOptions:
     planner: str = DEFAULT_PLANNER
-    safety: Safety = Safety.OFF  # the filter after the planner; off: the paper's method as it is
-    planner_params: PlannerParams | None = None  # None: swarm.core.config.planner_params(safety), as swarm up
+    safety: str = Safety.OFF.value  # the filter after the planner; off: the paper's method as it is
+    planner_params: PlannerParams | None = None  # None: swarm.core.config.planner_params(safety, kind), as swarm up
     world_params: WorldParams = field(default_factory=WorldParams)
     flight: Flight = field(default_factory=Flight)  # dynamics, vehicle, wind, noise (kinematic: as before)
     until_done: bool = True
@@ -66,7 +67,7 @@ class EvalOptions:
     def __post_init__(self) -> None:
         object.__setattr__(self, "safety", safety_mode(self.safety))
         if self.planner_params is None:
-            object.__setattr__(self, "planner_params", planner_params(self.safety))
+            object.__setattr__(self, "planner_params", planner_params(self.safety, (), params_type(self.planner)))
 
 
 def options(scenario: Scenario, *, planner: str = DEFAULT_PLANNER, safety: Safety | str = DEFAULT_SAFETY,
@@ -76,7 +77,7 @@ def options(scenario: Scenario, *, planner: str = DEFAULT_PLANNER, safety: Safet
     from the flight's vehicle, then the world's --set; the planner's with the world's vehicle
     fields, as an agent flies."""
     fl = fl if fl is not None else Flight()
-    wp, pp = run_config.resolve(scenario, fl, safety, tuple(planner_sets), tuple(world_sets))
+    wp, pp = run_config.resolve(scenario, fl, safety, tuple(planner_sets), tuple(world_sets), params_type(planner))
     return EvalOptions(planner=planner, safety=safety_mode(safety), planner_params=pp, world_params=wp, flight=fl,
                        **kw)
 

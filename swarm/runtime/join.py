@@ -19,6 +19,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from agents.plugins import params_type
 from swarm.core import keys, run_config, scenario, security
 from swarm.core.bus import sent_by
 from swarm.core.clock import Clock, WallClock
@@ -283,7 +284,7 @@ def _check_config(sup: Supervisor, o: JoinOptions) -> None:
     payload = sup.bus.fetch(where, timeout_s=o.join_timeout_s)
     if payload is None:
         raise SwarmError(f"cannot join run {o.run}: its world did not send its configuration; check the link")
-    run_config.check_agrees(run_config.decode(payload, where), o.overrides, o.run)
+    run_config.check_agrees(run_config.decode(payload, where, params_type), o.overrides, o.run)
 
 
 def _watch(sup: Supervisor, o: JoinOptions, done: _Done, console: Console, clock: Clock) -> int:

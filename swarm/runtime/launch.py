@@ -428,7 +428,7 @@ def build_summary(o: UpOptions, run_dir: Path, processes: list[dict], wall_s: fl
     """summary.json of a `swarm up` run: formation figures use the run's own --set values;
     `rejected` (by reason) are the supervisor's own refusals, added to the world's and agents'."""
     pp, wp = o.config.planner_params, o.config.world_params
-    head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.config.safety.value,
+    head = {"run_id": o.run_id, "scenario": o.scenario.name, "planner": o.planner, "safety": o.config.safety,
             "clock": o.clock, "n": o.n, "seed": o.seed, **o.flight.to_json()}
     s = summary.build(run_dir, o.scenario, wp.dt_s, head, d_m=pp.d_m, vehicle=wp,
                       phi_tol_m=pp.phi_tol_m, avoid_range_m=pp.d_o_m, wall_s=wall_s,
