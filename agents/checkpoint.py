@@ -59,6 +59,14 @@ def _enc(v: Any) -> Any:
     raise TypeError(f"cannot checkpoint a {type(v).__name__}")
 
 
+def encodable(v: Any) -> None:
+    """ValueError naming the type where `v` holds a value a checkpoint cannot keep."""
+    try:
+        _enc(v)
+    except TypeError as exc:
+        raise ValueError(f"its state's memo holds what a checkpoint cannot keep ({exc})") from None
+
+
 def _dec(v: Any) -> Any:
     if isinstance(v, list):
         return [_dec(x) for x in v]

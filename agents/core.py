@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents import checkpoint
 from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
 from agents.planners import PlannerState, PlanOutput
@@ -255,6 +256,8 @@ class AgentCore:
             if v.shape != (2,) or not np.isfinite(v).all() or not isinstance(out.state, PlannerState):
                 raise ValueError(f"it returned vel_cmd_xy {out.vel_cmd_xy!r} and state {type(out.state).__name__}; "
                                  "a PlanOutput holds a finite 2-vector and a PlannerState")
+            if out.state.memo:
+                checkpoint.encodable(out.state.memo)
         except Exception as exc:  # whatever a plugin raises: counted, logged once by the agent, the UAV holds
             self.planner_failures += 1
             if self.planner_error is None:

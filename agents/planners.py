@@ -30,6 +30,9 @@ class PlannerState:
 
     sub_goal_xy: np.ndarray | None = None
     sub_goal_owner: int | None = None  # MemObstacle.key of the obstacle that made it
+    # a plugin's own memory: None, bools, numbers, strings, numpy arrays and scalars, and
+    # tuples, lists and dicts of these (what an agent's checkpoint keeps, agents/checkpoint.py)
+    memo: tuple = ()
 
 
 @dataclass(frozen=True)

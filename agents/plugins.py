@@ -12,7 +12,8 @@ and by the in-process evaluator alike:
   command is flown in, nearest first;
 - `memory`: the obstacles perception has seen, as footprints (circle or polygon);
 - `state`: what this planner returned as `PlanOutput.state` one period earlier (PlannerState()
-  at the start); a planner that keeps nothing returns it as it came;
+  at the start); a planner that keeps nothing returns it as it came, one that keeps its own
+  memory puts it in `state.memo` (what a checkpoint keeps: agents/planners.py);
 - `params`: the run's planner parameters (every `--set` applied; the vehicle's v_max_mps,
   a_max_mps2, dt_s come from the world). A planner may declare parameters of its own: its
   attribute `params` is a frozen dataclass that extends PlannerParams, each new field with a

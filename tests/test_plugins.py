@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 from conftest import ROOT
 
-from agents.planners import PlanOutput, straight
+from agents import checkpoint
+from agents.core import AgentCore
+from agents.planners import PlannerState, PlanOutput, straight
 from agents.plugins import (
     FilterResult,
     PlannerParams,
@@ -89,6 +91,20 @@ class WorldNameParams(PlannerParams):
 params_int = with_params(3)
 params_list = with_params(ListParams)
 params_world_name = with_params(WorldNameParams)
+
+
+def counts_its_steps(own, neighbours, memory, state, params):
+    """Keeps its own memory in PlannerState.memo (its steps so far, the last command as an
+    array): it holds for its first 10 steps, then flies straight."""
+    steps = state.memo[0] + 1 if state.memo else 1
+    out = straight(own, neighbours, memory, state, params)
+    v = out.vel_cmd_xy if steps > 10 else np.zeros(2)
+    return PlanOutput(v, dataclasses.replace(state, memo=(steps, v)))
+
+
+def keeps_an_object(own, neighbours, memory, state, params):
+    return dataclasses.replace(straight(own, neighbours, memory, state, params),
+                               state=PlannerState(memo=(object(),)))
 
 
 def filter_raises_for_uav_1(pos_xy, vel_xy, v_nom, neighbours, memory, params, hold_ticks, lead_xy):
@@ -164,6 +180,21 @@ def test_a_planner_declares_its_own_parameters_and_sets_them_like_the_built_ins(
                   for k in (0.5, 1.0))
     assert half["path_length_m"]["total"] == pytest.approx(0.5 * full["path_length_m"]["total"], rel=0.05)
     assert half["planner_failures"]["total"] == 0
+
+
+def test_a_planner_keeps_its_own_memory_across_steps_and_checkpoints():
+    sc = scenario.load("open", 3)
+    ev = evaluate(sc, options(sc, planner="test_plugins:counts_its_steps", max_ticks=40)).summary
+    late = evaluate(sc, options(sc, planner="straight", max_ticks=30)).summary  # 10 steps less
+    assert ev["planner_failures"]["total"] == 0 and ev["path_length_m"]["total"] > 10.0
+    assert ev["path_length_m"]["per_uav"] == pytest.approx(late["path_length_m"]["per_uav"], rel=1e-9)
+    core = AgentCore(0, "test_plugins:counts_its_steps", PlannerParams(), "off")
+    core.pstate = PlannerState(memo=(7, np.array([0.5, -0.25])))
+    back = checkpoint._dec(checkpoint._enc(core.state()))["pstate"]  # what a restarted agent reads back
+    assert back.memo[0] == 7 and back.memo[1].tolist() == [0.5, -0.25] and back.memo[1].dtype == np.float64
+    # a memo a checkpoint cannot keep is the planner's failure: its UAV holds, the agent flies on
+    held = evaluate(sc, options(sc, planner="test_plugins:keeps_an_object", max_ticks=20)).summary
+    assert held["planner_failures"]["total"] == 3 * 20 and held["path_length_m"]["total"] < 1e-9
 
 
 @pytest.mark.parametrize("name, match", [
