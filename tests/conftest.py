@@ -59,9 +59,10 @@ class Procs:
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
 
-    def start(self, args: list[str], log: Path | None = None, **kw) -> subprocess.Popen:
+    def start(self, args: list[str], log: Path | None = None, *, stderr: int = subprocess.STDOUT,
+              **kw) -> subprocess.Popen:
         out = open(log, "wb") if log else subprocess.PIPE
-        p = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+        p = subprocess.Popen(args, stdout=out, stderr=stderr, start_new_session=True,
                              cwd=kw.pop("cwd", ROOT), env={**os.environ, "PYTHONUNBUFFERED": "1", **kw.pop("env", {})}, **kw)
         self.procs.append(p)
         return p
@@ -69,16 +70,19 @@ class Procs:
     def swarm(self, *args: str, log: Path | None = None) -> subprocess.Popen:
         return self.start([sys.executable, "-m", "swarm", *args], log=log)
 
-    def run(self, *args: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
-        """Run `swarm ARGS` to its end; stop its whole group if it outlives `timeout`."""
-        p = self.start([sys.executable, "-m", "swarm", *args])
+    def run(self, *args: str, timeout: float = 240.0, stderr: int = subprocess.STDOUT,
+            **kw) -> subprocess.CompletedProcess:
+        """Run `swarm ARGS` to its end (stderr in stdout unless `stderr=subprocess.PIPE`; `cwd`,
+        `env` as for `start`); stop its whole group if it outlives `timeout`."""
+        p = self.start([sys.executable, "-m", "swarm", *args], stderr=stderr, **kw)
         try:
-            out, _ = p.communicate(timeout=timeout)
+            out, err = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.stop(p)
             out, _ = p.communicate()
             raise AssertionError(f"swarm {' '.join(args)} ran past {timeout} s:\n{out.decode(errors='replace')[-3000:]}") from None
-        return subprocess.CompletedProcess(p.args, p.returncode, out.decode(errors="replace"), "")
+        return subprocess.CompletedProcess(p.args, p.returncode, out.decode(errors="replace"),
+                                           (err or b"").decode(errors="replace"))
 
     @staticmethod
     def stop(p: subprocess.Popen) -> None:

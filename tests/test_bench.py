@@ -1,6 +1,7 @@
 """The benchmarks run for real and write the figures they print (no timing assertions)."""
 
 import json
+import subprocess
 
 import pytest
 
@@ -12,6 +13,13 @@ def test_bench_agent_writes_its_split(procs, tmp_path):
     for key in ("step_ms", "decode_ms", "perception_ms", "planning_ms", "step_cpu_ms"):
         assert r[key]["n"] == 30 and 0 < r[key]["p50"] <= r[key]["p99"]
     assert r["obstacles_in_memory_at_end"] >= 1  # the frames do show the paper's cylinders
+
+
+def test_bench_json_dash_puts_the_json_alone_on_stdout(procs):
+    out = procs.run("bench", "agent", "--frames", "10", "--json", "-", timeout=120, stderr=subprocess.PIPE)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["frames"] == 10
+    assert "swarm bench agent: oapf" in out.stderr  # the table, on stderr
 
 
 @pytest.mark.slow

@@ -19,7 +19,7 @@ def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
                      "--run", "lsrun", "--run-dir", str(runs / "lsrun"), "--listen", endpoint, log=tmp_path / "up.log")
     assert wait_until(lambda: (runs / "lsrun" / "ticks.jsonl").exists() or up.poll() is not None, 120), \
         (tmp_path / "up.log").read_text()
-    listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json").stdout)
+    listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json", "-").stdout)
     assert [(r["run_id"], r["state"], r["planner"], r["n"]) for r in listed] == [("lsrun", "running", "straight", 2)]
     names = procs.run("logs", "lsrun", "--runs-dir", str(runs)).stdout
     assert {"world", "router", "uav-0", "uav-1"} <= {ln.split("\t")[0] for ln in names.splitlines()}, names
@@ -31,7 +31,7 @@ def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
     agent = procs.run("logs", "lsrun", "uav-0", "--runs-dir", str(runs))
     assert agent.returncode == 0 and agent.stdout == (runs / "lsrun" / "logs" / "uav-0.log").read_text()
     assert "run configuration from the world: planner straight" in agent.stdout
-    listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json").stdout)
+    listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json", "-").stdout)
     assert [(r["state"], r["outcome"]) for r in listed] == [("ended", "interrupted")]
     from swarm.core.provenance import provenance
 
@@ -60,3 +60,44 @@ def test_the_version_names_the_commit(procs):
     out = procs.run("--version").stdout.strip()
     p = provenance()
     assert out.startswith(f"swarm {p['version']}") and (p["commit"] is None or p["commit"][:12] in out), out
+
+
+@pytest.mark.parametrize(("argv", "line"), [
+    (["observe", "--save", "x.rrd"], "error: --save is called --record now (see `swarm observe --help`)"),
+    (["up", "--observe-serve"], "error: --observe-serve is called --serve now (see `swarm up --help`)"),
+    (["up", "--observe"], "error: --observe is called --spawn now (see `swarm up --help`)"),
+    (["ps", "--json"], "error: Option '--json' requires an argument. (--json PATH writes to PATH; --json - to "
+                       "standard output)"),
+    (["ls", "--json", "no/such/folder/runs.json"], "error: --json no/such/folder/runs.json: there is no folder "
+                                                   "'no/such/folder'; create it, or give - for standard output"),
+])
+def test_a_renamed_or_incomplete_flag_gets_one_error_line(argv, line, capsys):
+    from swarm.cli import main
+
+    with pytest.raises(SystemExit) as exited:
+        main(argv)
+    assert exited.value.code == 1
+    assert capsys.readouterr().err.strip().splitlines() == [line]
+
+
+def test_json_means_a_path_everywhere_and_dash_is_stdout():
+    """Every --json of every command takes PATH (- for standard output), never a bare flag."""
+    import typer
+
+    from swarm.cli import app
+
+    def leaves(command, path):
+        subs = getattr(command, "commands", None)
+        if isinstance(subs, dict):
+            for name, sub in subs.items():
+                yield from leaves(sub, f"{path} {name}")
+        else:
+            yield path, command
+
+    found = []
+    for path, command in leaves(typer.main.get_command(app), "swarm"):
+        for param in command.params:
+            if "--json" in getattr(param, "opts", ()):
+                found.append(path)
+                assert not param.is_flag and param.metavar == "PATH", path
+    assert {"swarm ps", "swarm ls", "swarm bench mc", "swarm bench agent"} <= set(found)

@@ -189,9 +189,9 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
         "```bash",
         "swarm up --n 5 \\",
         "    --planner tapf   # a comment --not-a-flag",
-        "$ swarm ps --json | head && FOO=1 BAR=2 swarm kill uav-1 --signal STOP",
+        "$ swarm ps --json - | head && FOO=1 BAR=2 swarm kill uav-1 --signal STOP",
         "for r in 0:5; do swarm bench mc --seed $r; done",
-        "python -m swarm observe --save x.rrd",
+        "python -m swarm observe --record x.rrd",
         "```",
         "```",
         "host A: swarm up --ignored",
@@ -210,10 +210,10 @@ def test_the_extractor_reads_continuations_prompts_env_prefixes_pipes_and_bare_b
     argvs = [argv for _, text in lines for argv in commands_in(text)]
     assert argvs == [
         ["up", "--n", "5", "--planner", "tapf"],
-        ["ps", "--json"],
+        ["ps", "--json", "-"],
         ["kill", "uav-1", "--signal", "STOP"],
         ["bench", "mc", "--seed", "$r"],
-        ["observe", "--save", "x.rrd"],
+        ["observe", "--record", "x.rrd"],
         ["world", "--run", "R"],
         ["ps", "--run", "R"],
     ]

@@ -100,7 +100,7 @@ def test_a_frozen_agent_is_detected_after_its_lease_and_rejoins_when_woken(procs
     assert seen, (tmp_path / "up.log").read_text()
     # the lease is 1 s (declared dead after about 0.75 s quiet); 5x that is the loaded-machine bound
     assert detect_s < 5.0, detect_s
-    ps = procs.run("ps", "--run", "frozen", "--json", timeout=60)
+    ps = procs.run("ps", "--run", "frozen", "--json", "-", timeout=60)
     assert {p["name"]: p for p in json.loads(ps.stdout)["processes"]}["uav-2"]["state"] == "stopped"
     # let the world run far ahead of the frozen agent (more than its future-tick limit), then wake it
     lost_tick = next(t for t, u in _events(d, "lost") if u == 2)

@@ -327,7 +327,7 @@ def test_late_observer_killed_mid_run_changes_nothing(procs, endpoint, tmp_path,
         (tmp_path / "up.log").read_text()[-2000:]
     # as the README shows it: no --run and no --auth-file; it finds the run on the router and,
     # since the run is on this machine, its observer login
-    obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--save",
+    obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--record",
                        str(tmp_path / "late.rrd")], log=tmp_path / "observer.log")
     assert wait_until(lambda: (tmp_path / "late.rrd").exists() and (tmp_path / "late.rrd").stat().st_size > 20_000,
                       60), (tmp_path / "observer.log").read_text()
@@ -351,7 +351,7 @@ def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
     run = "stop-anytime"
     early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
     obs = {rrd: procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--run", run,
-                             "--save", str(rrd), "--wait", "120"], log=rrd.with_suffix(".log"))
+                             "--record", str(rrd), "--wait", "120"], log=rrd.with_suffix(".log"))
            for rrd in (early, storm)}
     assert wait_until(early.exists, 60), early.with_suffix(".log").read_text()  # the sinks open first
     obs[early].send_signal(signal.SIGTERM)
@@ -392,7 +392,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
     home = tmp_path / "home"
     home.mkdir()
     obs = procs.start(["strace", "-f", "-qq", "-e", "trace=connect", "-o", str(trace), sys.executable, "-m",
-                       "swarm", "observe", "--connect", endpoint, "--run", "nohost", "--save", str(tmp_path / "x.rrd"),
+                       "swarm", "observe", "--connect", endpoint, "--run", "nohost", "--record", str(tmp_path / "x.rrd"),
                        "--serve", "--port", str(free_port()), "--until-done", "--wait", "60"],
                       log=tmp_path / "observer.log", env={"HOME": str(home)})
     up(procs, tmp_path / "run", endpoint, "--no-auth", n=1, run="nohost")  # the observer came first: no login

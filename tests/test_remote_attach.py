@@ -162,11 +162,11 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     # no credentials: refused at the door (a machine of its own: no local run whose login it could find)
     elsewhere = {**env, "SWARM_STATE_DIR": str(tmp_path / "other-host-state")}
     refused = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
-                                "--save", str(tmp_path / "refused.rrd"), "--wait", "0"), log=tmp_path / "refused.log",
+                                "--record", str(tmp_path / "refused.rrd"), "--wait", "0"), log=tmp_path / "refused.log",
                           env=elsewhere)
 
     obs = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
-                            "--auth-file", str(files.credentials("observer")), "--save", str(tmp_path / "remote.rrd"),
+                            "--auth-file", str(files.credentials("observer")), "--record", str(tmp_path / "remote.rrd"),
                             "--serve", "--bind", addr["o"], "--port", str(RERUN_GRPC_PORT), "--until-done", "--wait", "120",
                             private_shm=True), log=tmp_path / "observer.log", env=elsewhere)
     swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), *RUN_ARGS, "--run", run,
@@ -179,7 +179,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     from swarm.observer.sinks import rerun_executable
 
     viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:{RERUN_GRPC_PORT}/proxy",
-                               "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
+                               "--record", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
                                str(free_port())), log=tmp_path / "viewer.log", env={**env, "CI": "1"})
 
     assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
@@ -227,7 +227,7 @@ def test_observer_attaches_over_tls(procs, tmp_path):
     local, tls = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
     obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", tls, "--run", "tls",
                        "--auth-file", str(files.credentials("observer")), "--tls-ca", str(ca),
-                       "--save", str(tmp_path / "tls.rrd"), "--until-done", "--wait", "120"],
+                       "--record", str(tmp_path / "tls.rrd"), "--until-done", "--wait", "120"],
                       log=tmp_path / "observer.log")
     swarm_up(procs, tmp_path / "run", local, "--listen", tls, "--tls-cert", str(cert), "--tls-key", str(key),
              "--auth", "--auth-dir", str(tmp_path / "auth"), "--run", "tls")

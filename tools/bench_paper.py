@@ -309,7 +309,6 @@ def run(json_path: Path | None = None, plots_dir: Path | None = None, distribute
               "wall_time_s": wall_s}
     if json_path is not None:
         write_json(Path(json_path), {**result, "provenance": provenance()})
-        console.print(f"JSON: {json_path}", highlight=False)
     return result
 
 

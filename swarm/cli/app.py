@@ -66,6 +66,9 @@ def watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
+RENAMED = {"--save": "--record", "--observe-serve": "--serve", "--observe": "--spawn"}  # one name in up and observe
+
+
 def main(argv: list[str] | None = None) -> None:
     """The console script: a usage error (unknown flag, bad value) is one line and exit 1, like
     every other user error (click's own exit 2 would read as "ran without success")."""
@@ -76,6 +79,11 @@ def main(argv: list[str] | None = None) -> None:
     except typer.TyperException as exc:  # typer's click errors: usage, bad parameter
         ctx = getattr(exc, "ctx", None)
         hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
-        err.print(f"[bold red]error:[/] {exc.format_message()}{hint}", highlight=False, soft_wrap=True)
+        message = exc.format_message()
+        if getattr(exc, "option_name", None) in RENAMED:
+            message = f"{exc.option_name} is called {RENAMED[exc.option_name]} now"
+        elif getattr(exc, "option_name", None) == "--json":
+            message += " (--json PATH writes to PATH; --json - to standard output)"
+        err.print(f"[bold red]error:[/] {message}{hint}", highlight=False, soft_wrap=True)
         sys.exit(ExitCode.USER_ERROR)
     sys.exit(code if isinstance(code, int) else 0)

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated
 
@@ -10,11 +15,14 @@ import typer
 from swarm.cli.app import app, help_without_command, user_errors
 from swarm.cli.options import (
     PLANNER_HELP,
+    STDOUT,
     DynamicsOpt,
     PlannerOpt,
     SafetyOpt,
     SetOpt,
     VehicleOpt,
+    check_json_path,
+    json_option,
     render_workers_of,
 )
 from swarm.core.config import DEFAULT_SAFETY, split_sets
@@ -26,7 +34,33 @@ bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios
 bench_app.callback(invoke_without_command=True)(help_without_command)
 app.add_typer(bench_app, name="bench")
 
-JsonOpt = Annotated[Path | None, typer.Option("--json", help="also write the figures to this JSON file")]
+JsonOpt = Annotated[Path | None, json_option(
+    "also write the figures as JSON to PATH (-: to standard output, and what the bench prints to stderr)")]
+
+
+@contextlib.contextmanager
+def json_file(path: Path | None) -> Iterator[Path | None]:
+    """The file a bench writes its --json to: PATH itself; for `-`, a temporary file copied to
+    standard output at the end, while all the bench prints (its child processes too: the file
+    descriptor is moved) goes to stderr, so standard output holds the JSON alone."""
+    check_json_path(path)
+    if path != STDOUT:
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="swarm-json-") as folder:
+        out = Path(folder) / "bench.json"
+        sys.stdout.flush()
+        stdout = os.dup(1)
+        os.dup2(2, 1)
+        try:
+            yield out
+        finally:
+            sys.stdout.flush()
+            os.dup2(stdout, 1)
+            os.close(stdout)
+            if out.exists():  # also after a failure, where the bench wrote it first (bench mc)
+                sys.stdout.write(out.read_text())
+                sys.stdout.flush()
 
 
 @bench_app.command("runtime")
@@ -52,8 +86,9 @@ def bench_runtime(
     for d in kinds:
         if d not in DYNAMICS:
             raise ConfigError(f"--dynamics {d!r}; choose from {', '.join(DYNAMICS)}")
-    run(json_path=json_, n=n, planner=planner, scenario=scenario, render_workers=render_workers_of(render_workers),
-        safety=safety_mode(safety), dynamics=kinds)
+    with json_file(json_) as out:
+        run(json_path=out, n=n, planner=planner, scenario=scenario, render_workers=render_workers_of(render_workers),
+            safety=safety_mode(safety), dynamics=kinds)
 
 
 @bench_app.command("scale")
@@ -77,8 +112,9 @@ def bench_scale(
     check_planner(planner)
     if dynamics not in DYNAMICS:
         raise ConfigError(f"--dynamics {dynamics!r}; choose from {', '.join(DYNAMICS)}")
-    run(json_path=json_, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
-        plots_dir=plots, dynamics=dynamics)
+    with json_file(json_) as out:
+        run(json_path=out, ns=parse_ns(n), scenario=scenario, planner=planner, render_workers=render_workers,
+            plots_dir=plots, dynamics=dynamics)
 
 
 @bench_app.command("agent")
@@ -94,7 +130,8 @@ def bench_agent(
     from swarm.core.config import safety_mode
     from tools.bench_agent import run
 
-    run(json_path=json_, planner=planner, frames=frames, safety=safety_mode(safety), neighbours=neighbours)
+    with json_file(json_) as out:
+        run(json_path=out, planner=planner, frames=frames, safety=safety_mode(safety), neighbours=neighbours)
 
 
 @bench_app.command("step")
@@ -110,7 +147,8 @@ def bench_step(
 
     for v in vehicle or []:
         load_vehicle(v)  # a bad name or file: one line, before anything runs
-    run(vehicles=vehicle, periods=periods, json_path=json_)
+    with json_file(json_) as out:
+        run(vehicles=vehicle, periods=periods, json_path=out)
 
 
 @bench_app.command("faults")
@@ -124,7 +162,8 @@ def bench_faults(
     from swarm.core.config import safety_mode
     from tools.bench_faults import run
 
-    run(json_path=json_, trials=trials, safety=safety_mode(safety))
+    with json_file(json_) as out:
+        run(json_path=out, trials=trials, safety=safety_mode(safety))
 
 
 @bench_app.command("paper")
@@ -139,7 +178,8 @@ def bench_paper(
     from swarm.core.config import safety_mode
     from tools.bench_paper import run
 
-    run(json_path=json_, plots_dir=plots, distributed=distributed, safety=safety_mode(safety))
+    with json_file(json_) as out:
+        run(json_path=out, plots_dir=plots, distributed=distributed, safety=safety_mode(safety))
 
 
 @bench_app.command("mc")
@@ -165,11 +205,12 @@ def bench_mc(
     from tools.common import parse_list, parse_ns, parse_seeds
 
     psets, wsets = split_sets(set_ or [])
-    run(planners=parse_list(planners, "--planner"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
-        scenario_refs=parse_list(scenarios, "--scenario"), seeds=parse_seeds(seeds), workers=workers,
-        json_path=json_, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
-        dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),
-        noises=parse_list(noise, "--noise"), vehicle=vehicle)
+    with json_file(json_) as out:
+        run(planners=parse_list(planners, "--planner"), safety=parse_list(safety, "--safety"), ns=parse_ns(n),
+            scenario_refs=parse_list(scenarios, "--scenario"), seeds=parse_seeds(seeds), workers=workers,
+            json_path=out, plots_dir=plots, dask_address=dask, planner_sets=psets, world_sets=wsets,
+            dynamics=parse_list(dynamics, "--dynamics"), winds=parse_list(wind, "--wind"),
+            noises=parse_list(noise, "--noise"), vehicle=vehicle)
 
 
 @bench_app.command("mc-report")
@@ -183,5 +224,6 @@ def bench_mc_report(
     """The tables, the safety targets and the plots of several bench mc runs merged (a grid run in parts)."""
     from tools.bench_mc import report
 
-    report(list(files), json_path=json_, plots_dir=plots, markdown_path=markdown)
+    with json_file(json_) as out:
+        report(list(files), json_path=out, plots_dir=plots, markdown_path=markdown)
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -49,6 +51,32 @@ def tls_files(listen: tuple[str, ...], cert: Path | None, key: Path | None):
         if not path.is_file():
             raise ConfigError(f"{what} {str(path)!r} is not a readable file")
     return TlsFiles(cert.resolve(), key.resolve())
+
+
+STDOUT = Path("-")  # `--json -`
+
+
+def json_option(help_: str):
+    """`--json PATH` of every command that writes JSON: PATH, or `-` for standard output."""
+    return typer.Option("--json", metavar="PATH", allow_dash=True, help=help_)
+
+
+def check_json_path(path: Path | None) -> None:
+    """Refuse a --json file in a missing folder before the command runs, not after."""
+    if path is not None and path != STDOUT and not path.parent.is_dir():
+        raise ConfigError(f"--json {path}: there is no folder {str(path.parent)!r}; "
+                          "create it, or give - for standard output")
+
+
+def write_json_to(path: Path, data: object) -> None:
+    """`--json PATH`: the JSON to PATH (whole or not at all), or to standard output for `-`."""
+    from swarm.core.record import write_json
+
+    if path == STDOUT:
+        sys.stdout.write(json.dumps(data, indent=2) + "\n")
+        sys.stdout.flush()
+    else:
+        write_json(path, data)
 
 
 SetOpt = Annotated[list[str] | None, typer.Option("--set", help="name=value parameter override (repeatable)")]

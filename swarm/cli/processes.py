@@ -153,7 +153,7 @@ def agent(
 def observe(
     connect: ConnectOpt = None,
     run: Annotated[str | None, typer.Option("--run", help="run id (default: the only run with a live world)")] = None,
-    save: Annotated[Path | None, typer.Option(help="write the recording to this .rrd file")] = None,
+    record: Annotated[Path | None, typer.Option(help="write the recording to this .rrd file")] = None,
     serve: Annotated[bool, typer.Option(
         help="serve Rerun's gRPC endpoint; a viewer connects with rerun rerun+http://HOST:PORT/proxy")] = False,
     bind: Annotated[str, typer.Option(help="address --serve listens on (0.0.0.0: every interface)")] = "127.0.0.1",
@@ -189,7 +189,7 @@ def observe(
     if tls_ca is not None and not tls_ca.is_file():
         raise ConfigError(f"--tls-ca {str(tls_ca)!r} is not a readable file")
     opts = ObserveOptions(
-        run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), save=save, serve=serve, serve_bind=bind,
+        run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), record=record, serve=serve, serve_bind=bind,
         serve_port=port, spawn=spawn, memory_limit=memory_limit,
         image_hz=image_hz, trail_hz=trail_hz, until_done=until_done, wait_s=wait,
         user=cred.user if cred else None, password=cred.password if cred else None,

@@ -12,6 +12,7 @@ from rich.console import Console
 
 from swarm.cli.app import app, setup_logging, user_errors
 from swarm.cli.options import (
+    STDOUT,
     ClockOpt,
     DynamicsOpt,
     NoiseOpt,
@@ -25,10 +26,13 @@ from swarm.cli.options import (
     SetOpt,
     VehicleOpt,
     WindOpt,
+    check_json_path,
     config_of,
+    json_option,
     overrides_of,
     render_workers_of,
     tls_files,
+    write_json_to,
 )
 from swarm.core.airframe import DEFAULT_VEHICLE
 from swarm.core.bus import DEFAULT_ENDPOINT
@@ -74,10 +78,12 @@ def up(
     chaos: Annotated[str | None, typer.Option(
         help="scheduled faults, e.g. 'kill uav-2:at=4s' or 'kill uav-*:every=5s,count=2' (simulated time)")] = None,
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes: auto (one per core), 0 (its main thread) to 8")] = "auto",
-    observe: Annotated[bool, typer.Option(help="start an observer with a local Rerun viewer")] = False,
-    observe_serve: Annotated[bool, typer.Option(
-        help=f"start an observer serving Rerun's gRPC endpoint on 127.0.0.1:{RERUN_GRPC_PORT}")] = False,
-    record: Annotated[Path | None, typer.Option(help="start an observer that saves the run to this .rrd")] = None,
+    record: Annotated[Path | None, typer.Option(
+        help="start an observer that records the run to this .rrd (as swarm observe --record)")] = None,
+    serve: Annotated[bool, typer.Option(
+        help=f"start an observer serving Rerun's gRPC endpoint on 127.0.0.1:{RERUN_GRPC_PORT} (as swarm observe --serve)")] = False,
+    spawn: Annotated[bool, typer.Option(
+        help="start an observer with a local Rerun viewer (as swarm observe --spawn)")] = False,
     auth: Annotated[bool | None, typer.Option(
         "--auth/--no-auth", help="Zenoh user/password and access control, per-run credentials in "
         "<run dir>/auth (default: on, on loopback too; --no-auth warns)")] = None,
@@ -119,7 +125,7 @@ def up(
         run_id=run_id or new_run_id(sc.name), run_dir=run_dir, until_done=until_done, overwrite=overwrite,
         timeout_s=timeout, listen=endpoints, restart=restart, max_restarts=max_restarts,
         chaos=tuple(chaos_rules.parse(chaos or "")), render_workers=render_workers_of(render_workers),
-        observe=observe, observe_serve=observe_serve, record=record, auth=auth, auth_dir=auth_dir,
+        spawn=spawn, serve=serve, record=record, auth=auth, auth_dir=auth_dir,
         tls=tls_files(endpoints, tls_cert, tls_key),
         local_agents=local, slots=tuple(slots.items()), join_timeout_s=join_timeout,
     )
@@ -194,15 +200,14 @@ def revoke(
 @user_errors
 def ps(
     run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
-    json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+    json_: Annotated[Path | None, json_option("write the table as JSON to PATH (-: to standard output, instead of the table)")] = None,
 ) -> None:
     """List a running swarm's processes: name, pid, state, restarts."""
-    import json
-
     from rich.table import Table
 
     from swarm.runtime import runs
 
+    check_json_path(json_)
     run_dir = runs.find_run_dir(run)
     table = runs.read_processes(run_dir)
     rows = []
@@ -211,9 +216,10 @@ def ps(
         if state == "running":
             state = runs.proc_state(p["pid"])
         rows.append({**p, "state": state})
-    if json_:
-        print(json.dumps({"run_id": table["run_id"], "run_dir": str(run_dir), "processes": rows}))
-        return
+    if json_ is not None:
+        write_json_to(json_, {"run_id": table["run_id"], "run_dir": str(run_dir), "processes": rows})
+        if json_ == STDOUT:
+            return
     t = Table(title=f"run {table['run_id']} ({run_dir})")
     for col in ("name", "pid", "state", "restarts", "exit code"):
         t.add_column(col)
@@ -257,19 +263,19 @@ def kill(
 @user_errors
 def ls(
     runs_dir: Annotated[Path, typer.Option(help="the folder of run folders")] = Path("runs"),
-    json_: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+    json_: Annotated[Path | None, json_option("write the table as JSON to PATH (-: to standard output, instead of the table)")] = None,
 ) -> None:
     """List the runs under runs/, live or ended, with their outcome."""
-    import json
-
     from rich.table import Table
 
     from swarm.runtime import runs
 
+    check_json_path(json_)
     rows = runs.list_runs(runs_dir)
-    if json_:
-        print(json.dumps(rows))
-        return
+    if json_ is not None:
+        write_json_to(json_, rows)
+        if json_ == STDOUT:
+            return
     t = Table(title=f"runs in {runs_dir}")
     for col in ("run", "scenario", "planner", "n", "clock", "state", "outcome", "ticks"):
         t.add_column(col)

@@ -14,7 +14,7 @@ from swarm.core.ports import RERUN_GRPC_PORT
 class ObserveOptions:
     run: str | None = None  # None: the one run with a live world on the router
     connect: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    save: Path | None = None  # write an .rrd
+    record: Path | None = None  # write an .rrd
     serve: bool = False  # serve Rerun's gRPC endpoint for viewers elsewhere
     serve_bind: str = "127.0.0.1"
     serve_port: int = RERUN_GRPC_PORT
@@ -33,8 +33,8 @@ class ObserveOptions:
     nice: int = 10  # niceness added to this process once its viewer runs: the swarm has the CPU first
 
     def __post_init__(self) -> None:
-        if not (self.save or self.serve or self.spawn):
-            raise ConfigError("the observer needs a sink: pass --save FILE.rrd, --serve and/or --spawn")
+        if not (self.record or self.serve or self.spawn):
+            raise ConfigError("the observer needs a sink: pass --record FILE.rrd, --serve and/or --spawn")
         if self.image_hz < 0 or self.trail_hz <= 0 or self.trail_points < 2:
             raise ConfigError(f"rates must be positive (image_hz {self.image_hz} >= 0, trail_hz "
                               f"{self.trail_hz} > 0, trail_points {self.trail_points} >= 2)")

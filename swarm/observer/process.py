@@ -61,8 +61,8 @@ def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Eve
     if run is None:
         log.warning("asked to stop before a run was found: nothing recorded")
         sinks.close()
-        if opts.save is not None:
-            compact_rrd(opts.save)
+        if opts.record is not None:
+            compact_rrd(opts.record)
         return 0
     obs = Observer(opts, run, clock, sinks)
     try:
@@ -87,7 +87,7 @@ def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Eve
             log.info("left out %d states of ticks already logged (a tick published again)", obs.duplicates)
     finally:
         obs.close()
-    if opts.save is not None:
-        compact_rrd(opts.save)
-        print(f"saved run {run}: rerun {opts.save}", file=sys.stderr, flush=True)
+    if opts.record is not None:
+        compact_rrd(opts.record)
+        print(f"saved run {run}: rerun {opts.record}", file=sys.stderr, flush=True)
     return 0

@@ -44,9 +44,9 @@ class Sinks:
     def _sinks(self) -> list:
         o = self.o
         sinks: list = []
-        if o.save is not None:
-            o.save.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(o.save), write_footer=False))  # compact_rrd adds it at the end
+        if o.record is not None:
+            o.record.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(o.record), write_footer=False))  # compact_rrd adds it at the end
         if o.serve or o.spawn:
             # A local viewer too is a client of this server: whatever happens to the viewer, what
             # waits for it is bounded by memory_limit (a push sink to a closed viewer would buffer
@@ -106,7 +106,7 @@ def start_viewer(url: str, memory_limit: str, settle_s: float = 3.0) -> subproce
     lines = [ln.split(" at /")[0].strip() for ln in errors.read().decode(errors="replace").splitlines()
              if "Error" in ln or "error" in ln]
     raise ConfigError(f"the Rerun viewer exited with {code} ({lines[-1][:160] if lines else 'no output'}); "
-                      "a viewer needs a display: serve instead (swarm observe --serve, swarm up --observe-serve) "
+                      "a viewer needs a display: serve instead (swarm observe --serve, swarm up --serve) "
                       "and run `rerun URL` where there is one")
 
 

@@ -63,8 +63,8 @@ class UpOptions:
     chaos: tuple[ChaosRule, ...] = ()  # scheduled fault injection (swarm/runtime/chaos.py)
     render_workers: int = 1  # the world's camera-drawing processes (0: its main thread)
     # an observer started with the swarm (swarm/observer/): local viewer, served, recorded
-    observe: bool = False
-    observe_serve: bool = False
+    spawn: bool = False
+    serve: bool = False
     record: Path | None = None
     # router authentication and access control (swarm/core/security.py); None: on (also on loopback:
     # any local process could otherwise publish commands)
@@ -170,12 +170,12 @@ def auth_files(o: UpOptions, run_dir: Path) -> security.AuthFiles | None:
 
 def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     """The observer row when one was asked for; it reads with the observer credentials."""
-    if not (o.observe or o.observe_serve or o.record):
+    if not (o.spawn or o.serve or o.record):
         return []
     args = ["--run", o.run_id, "--connect", connect, "--exit-with-parent", "--ident", "0", "--until-done"]
-    args += ["--spawn"] if o.observe else []
-    args += ["--serve"] if o.observe_serve else []
-    args += ["--save", str(o.record.resolve())] if o.record else []
+    args += ["--spawn"] if o.spawn else []
+    args += ["--serve"] if o.serve else []
+    args += ["--record", str(o.record.resolve())] if o.record else []
     files = auth_files(o, run_dir)
     if files is not None:
         args += ["--auth-file", str(files.credentials(security.OBSERVER_USER))]
@@ -254,7 +254,7 @@ def run_swarm(o: UpOptions, console: Console, clock: Clock | None = None,
         started = True
         console.print(f"[bold]run {o.run_id}[/]: world + {len(o.agent_ids)} agents alive ({o.planner}, {o.clock}); "
                       f"record in {run_dir}")
-        if o.observe_serve:
+        if o.serve:
             console.print(f"observer: view it live with `rerun rerun+http://127.0.0.1:{RERUN_GRPC_PORT}/proxy`",
                           highlight=False, soft_wrap=True)
         if o.slots:
