@@ -66,6 +66,10 @@ def test_the_version_names_the_commit(procs):
     (["observe", "--save", "x.rrd"], "error: --save is called --record now (see `swarm observe --help`)"),
     (["up", "--observe-serve"], "error: --observe-serve is called --serve now (see `swarm up --help`)"),
     (["up", "--observe"], "error: --observe is called --spawn now (see `swarm up --help`)"),
+    (["observe", "--until-done"], "error: --until-done is called --exit-with-run now (see `swarm observe --help`)"),
+    (["world", "--run", "r", "--start-timeout", "5"], "error: --start-timeout is called --join-timeout now (see "
+                                                      "`swarm world --help`)"),
+    (["ps", "--save", "x"], "error: No such option: --save (see `swarm ps --help`)"),
     (["ps", "--json"], "error: Option '--json' requires an argument. (--json PATH writes to PATH; --json - to "
                        "standard output)"),
     (["ls", "--json", "no/such/folder/runs.json"], "error: --json no/such/folder/runs.json: there is no folder "

@@ -346,7 +346,7 @@ def test_a_stopped_observer_finishes_its_file(procs, endpoint, tmp_path):
     """Two observers started before the swarm: one gets SIGTERM while it still waits for the
     router; the other SIGINT once it holds part of the run, then SIGINT and SIGTERM every few
     ms until it exits (through its compaction). Each file passes `rerun rrd verify`, no
-    `.compacting` file stays, and both exit 0. (Without --until-done an observer outlives the
+    `.compacting` file stays, and both exit 0. (Without --exit-with-run an observer outlives the
     run, so the signals never race with the run's end.)"""
     run = "stop-anytime"
     early, storm = tmp_path / "early.rrd", tmp_path / "storm.rrd"
@@ -393,7 +393,7 @@ def test_observer_connects_to_no_other_host(procs, endpoint, tmp_path):
     home.mkdir()
     obs = procs.start(["strace", "-f", "-qq", "-e", "trace=connect", "-o", str(trace), sys.executable, "-m",
                        "swarm", "observe", "--connect", endpoint, "--run", "nohost", "--record", str(tmp_path / "x.rrd"),
-                       "--serve", "--port", str(free_port()), "--until-done", "--wait", "60"],
+                       "--serve", "--port", str(free_port()), "--exit-with-run", "--wait", "60"],
                       log=tmp_path / "observer.log", env={"HOME": str(home)})
     up(procs, tmp_path / "run", endpoint, "--no-auth", n=1, run="nohost")  # the observer came first: no login
     assert obs.wait(60) == 0, (tmp_path / "observer.log").read_text()

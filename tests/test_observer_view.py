@@ -160,7 +160,7 @@ def test_a_viewer_that_connects_before_the_run_waits_for_it(procs, endpoint, tmp
     port = free_port()
     log = tmp_path / "observer.log"
     obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", endpoint, "--run", "early",
-                       "--serve", "--port", str(port), "--until-done", "--wait", "120"], log=log)
+                       "--serve", "--port", str(port), "--exit-with-run", "--wait", "120"], log=log)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     assert wait_until(lambda: f"rerun {url}" in log.read_text() or obs.poll() is not None, 60), log.read_text()
     viewer.open(url)  # no router, no world yet

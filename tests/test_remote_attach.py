@@ -167,7 +167,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
 
     obs = procs.start(in_ns(ns["o"], py, "-m", "swarm", "observe", "--connect", router, "--run", run,
                             "--auth-file", str(files.credentials("observer")), "--record", str(tmp_path / "remote.rrd"),
-                            "--serve", "--bind", addr["o"], "--port", str(RERUN_GRPC_PORT), "--until-done", "--wait", "120",
+                            "--serve", "--bind", addr["o"], "--port", str(RERUN_GRPC_PORT), "--exit-with-run", "--wait", "120",
                             private_shm=True), log=tmp_path / "observer.log", env=elsewhere)
     swarm = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", "--n", str(N), *RUN_ARGS, "--run", run,
                               "--run-dir", str(tmp_path / "run"), "--listen", router,
@@ -227,7 +227,7 @@ def test_observer_attaches_over_tls(procs, tmp_path):
     local, tls = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
     obs = procs.start([sys.executable, "-m", "swarm", "observe", "--connect", tls, "--run", "tls",
                        "--auth-file", str(files.credentials("observer")), "--tls-ca", str(ca),
-                       "--record", str(tmp_path / "tls.rrd"), "--until-done", "--wait", "120"],
+                       "--record", str(tmp_path / "tls.rrd"), "--exit-with-run", "--wait", "120"],
                       log=tmp_path / "observer.log")
     swarm_up(procs, tmp_path / "run", local, "--listen", tls, "--tls-cert", str(cert), "--tls-key", str(key),
              "--auth", "--auth-dir", str(tmp_path / "auth"), "--run", "tls")

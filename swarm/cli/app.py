@@ -66,7 +66,9 @@ def watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
-RENAMED = {"--save": "--record", "--observe-serve": "--serve", "--observe": "--spawn"}  # one name in up and observe
+# (command, old flag): its name now, the one every command uses for that meaning
+RENAMED = {("observe", "--save"): "--record", ("up", "--observe-serve"): "--serve", ("up", "--observe"): "--spawn",
+           ("observe", "--until-done"): "--exit-with-run", ("world", "--start-timeout"): "--join-timeout"}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -80,8 +82,9 @@ def main(argv: list[str] | None = None) -> None:
         ctx = getattr(exc, "ctx", None)
         hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
         message = exc.format_message()
-        if getattr(exc, "option_name", None) in RENAMED:
-            message = f"{exc.option_name} is called {RENAMED[exc.option_name]} now"
+        renamed = RENAMED.get((getattr(ctx, "info_name", None), getattr(exc, "option_name", None)))
+        if renamed is not None:
+            message = f"{exc.option_name} is called {renamed} now"
         elif getattr(exc, "option_name", None) == "--json":
             message += " (--json PATH writes to PATH; --json - to standard output)"
         err.print(f"[bold red]error:[/] {message}{hint}", highlight=False, soft_wrap=True)

@@ -51,7 +51,7 @@ def world(
     connect: ConnectOpt = None,
     until_done: Annotated[bool, typer.Option(help="end when every live UAV has arrived")] = True,
     barrier_timeout: Annotated[float, typer.Option(help="lockstep wait for missing commands [s]")] = 2.0,
-    start_timeout: Annotated[float, typer.Option(help="wait for all agents before tick 0 [s]")] = 60.0,
+    join_timeout: Annotated[float, typer.Option(help="how long to wait for every agent to join before tick 0 [s]")] = 60.0,
     resume: Annotated[bool, typer.Option(help="continue from the run folder's checkpoint")] = False,
     restart_wait: Annotated[float, typer.Option(
         help="lockstep: wait this long for a UAV whose agent died to be restarted before it is lost [s]")] = 0.0,
@@ -95,7 +95,7 @@ def world(
         run=run, config=cfg, scenario=sc, flight=fl, run_dir=folder,
         connect=tuple(connect or [DEFAULT_ENDPOINT]), until_done=until_done,
         barrier=BarrierTimes(barrier_timeout_s=barrier_timeout, restart_wait_s=restart_wait),
-        start_timeout_s=start_timeout, resume=resume, render_workers=workers,
+        start_timeout_s=join_timeout, resume=resume, render_workers=workers,
     )
     raise typer.Exit(serve(opts))
 
@@ -166,7 +166,8 @@ def observe(
     auth_file: Annotated[Path | None, typer.Option(
         help="Zenoh credentials (user:password), e.g. the observer.cred `swarm up` wrote (default: that file, for a run on this machine)")] = None,
     tls_ca: Annotated[Path | None, typer.Option(help="CA certificate (PEM) that signed a tls/ router's")] = None,
-    until_done: Annotated[bool, typer.Option(help="exit when the run is over")] = False,
+    exit_with_run: Annotated[bool, typer.Option(
+        help="exit when the run is over: its final event, or its world gone (swarm up's observer does)")] = False,
     wait: Annotated[float, typer.Option(help="how long to wait for the router and a live run [s]")] = 30.0,
     ident: Annotated[str, typer.Option(hidden=True, help="liveliness id (default: the pid)")] = "",
     exit_with_parent: Annotated[bool, typer.Option(hidden=True, help="stop when the parent process dies (the supervisor starts its children so)")] = False,
@@ -191,7 +192,7 @@ def observe(
     opts = ObserveOptions(
         run=run, connect=tuple(connect or [DEFAULT_ENDPOINT]), record=record, serve=serve, serve_bind=bind,
         serve_port=port, spawn=spawn, memory_limit=memory_limit,
-        image_hz=image_hz, trail_hz=trail_hz, until_done=until_done, wait_s=wait,
+        image_hz=image_hz, trail_hz=trail_hz, exit_with_run=exit_with_run, wait_s=wait,
         user=cred.user if cred else None, password=cred.password if cred else None,
         extra_json5=client_tls_json5(tls_ca) if tls_ca else (), ident=ident,
     )

@@ -23,7 +23,7 @@ class ObserveOptions:
     image_hz: float = 5.0  # camera frames per UAV per simulated second; 0: no images at all
     trail_hz: float = 1.0  # trail samples per simulated second
     trail_points: int = 300  # samples a trail keeps
-    until_done: bool = False  # exit once the run is over (final status, or the world is gone)
+    exit_with_run: bool = False  # exit once the run is over (final status, or the world is gone)
     wait_s: float = 30.0  # how long to wait for the router and for a live run
     user: str | None = None  # Zenoh credentials (a router reachable from elsewhere needs them)
     password: str | None = None

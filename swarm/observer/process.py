@@ -1,4 +1,4 @@
-"""The observer process: find the run, stream it until asked to stop (or, with `until_done`,
+"""The observer process: find the run, stream it until asked to stop (or, with `exit_with_run`,
 until it is over), then compact the file."""
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from swarm.observer.sinks import Sinks, compact_rrd
 
 log = logging.getLogger("observer")
 
-DRAIN_S = 5.0  # asked to stop before the run's end (until_done): how long to wait for it
+DRAIN_S = 5.0  # asked to stop before the run's end (exit_with_run): how long to wait for it
 
 
 def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -> int:
-    """Observe one run until SIGINT/SIGTERM (or its end with `until_done`); returns the exit code.
+    """Observe one run until SIGINT/SIGTERM (or its end with `exit_with_run`); returns the exit code.
 
     A stop request, at any moment from here on, only sets a flag: the observer logs what it
     holds, closes the file and compacts it, then returns 0. On return SIGINT and SIGTERM stay
@@ -73,10 +73,10 @@ def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Eve
         stop_by: float | None = None
         while True:
             obs.step(timeout_s=0.1)
-            if opts.until_done and obs.over():
+            if opts.exit_with_run and obs.over():
                 break
-            if stop.is_set():  # with until_done, what is still on its way may finish the run first
-                stop_by = stop_by if stop_by is not None else clock.now_s() + (DRAIN_S if opts.until_done else 0.0)
+            if stop.is_set():  # with exit_with_run, what is still on its way may finish the run first
+                stop_by = stop_by if stop_by is not None else clock.now_s() + (DRAIN_S if opts.exit_with_run else 0.0)
                 if clock.now_s() >= stop_by:
                     break
         obs.finish()

@@ -141,7 +141,7 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     common = ("--run", o.run_id, "--connect", connect, "--exit-with-parent")
     world_args = (*common, "--config", str(run_dir / META_FILE), "--run-dir", str(run_dir),
                   "--until-done" if o.until_done else "--no-until-done",
-                  "--render-workers", str(o.render_workers), "--start-timeout", str(o.join_timeout_s))
+                  "--render-workers", str(o.render_workers), "--join-timeout", str(o.join_timeout_s))
     # lockstep under a restart policy: the world waits for a dead agent's restart, and the
     # restarted agent takes back its state (its checkpoint), so the run goes on unchanged
     resumable = o.restart is not Restart.NEVER and o.clock == "lockstep"
@@ -172,7 +172,7 @@ def observer_specs(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
     """The observer row when one was asked for; it reads with the observer credentials."""
     if not (o.spawn or o.serve or o.record):
         return []
-    args = ["--run", o.run_id, "--connect", connect, "--exit-with-parent", "--ident", "0", "--until-done"]
+    args = ["--run", o.run_id, "--connect", connect, "--exit-with-parent", "--ident", "0", "--exit-with-run"]
     args += ["--spawn"] if o.spawn else []
     args += ["--serve"] if o.serve else []
     args += ["--record", str(o.record.resolve())] if o.record else []
