@@ -179,7 +179,7 @@ def test_observer_attaches_from_another_namespace(procs, tmp_path, two_hosts):
     from swarm.observer.sinks import rerun_executable
 
     viewer = procs.start(in_ns(ns["r"], rerun_executable(), f"rerun+http://{addr['o']}:{RERUN_GRPC_PORT}/proxy",
-                               "--record", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
+                               "--save", str(tmp_path / "pulled.rrd"), "--bind", "127.0.0.1", "--port",
                                str(free_port())), log=tmp_path / "viewer.log", env={**env, "CI": "1"})
 
     assert swarm.wait(240) == COLLIDED, (tmp_path / "up.log").read_text()[-3000:]
