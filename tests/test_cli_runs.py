@@ -33,6 +33,8 @@ def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
     assert "run configuration from the world: planner straight" in agent.stdout
     listed = json.loads(procs.run("ls", "--runs-dir", str(runs), "--json", "-").stdout)
     assert [(r["state"], r["outcome"]) for r in listed] == [("ended", "interrupted")]
+    table = procs.run("ls", "--runs-dir", str(runs), "--json", str(tmp_path / "ls.json"))  # a file, and the table
+    assert json.loads((tmp_path / "ls.json").read_text()) == listed and "interrupted" in table.stdout
     from swarm.core.provenance import provenance
 
     assert json.loads((runs / "lsrun" / "summary.json").read_text())["provenance"] == provenance()

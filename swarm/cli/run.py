@@ -43,6 +43,8 @@ from swarm.core.lifecycle import Restart
 from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.run_config import DEFAULT_PLANNER, ClockMode
 
+TableJsonOpt = Annotated[Path | None, json_option(
+    "also write the table as JSON to PATH (-: to standard output, instead of the table)")]
 EXIT_CODES = ("Exit codes: 0 every UAV arrived without a collision; 1 a user error (nothing ran); "
               "2 the run ended without success (lost, collided, not arrived, timed out, failed); "
               "130 interrupted (Ctrl-C, SIGTERM). summary.json repeats it as outcome and exit_code.")
@@ -200,7 +202,7 @@ def revoke(
 @user_errors
 def ps(
     run: Annotated[str | None, typer.Option(help="run id (default: the newest running swarm)")] = None,
-    json_: Annotated[Path | None, json_option("write the table as JSON to PATH (-: to standard output, instead of the table)")] = None,
+    json_: TableJsonOpt = None,
 ) -> None:
     """List a running swarm's processes: name, pid, state, restarts."""
     from rich.table import Table
@@ -263,7 +265,7 @@ def kill(
 @user_errors
 def ls(
     runs_dir: Annotated[Path, typer.Option(help="the folder of run folders")] = Path("runs"),
-    json_: Annotated[Path | None, json_option("write the table as JSON to PATH (-: to standard output, instead of the table)")] = None,
+    json_: TableJsonOpt = None,
 ) -> None:
     """List the runs under runs/, live or ended, with their outcome."""
     from rich.table import Table
