@@ -66,6 +66,11 @@ def watch_parent(enabled: bool) -> None:
         exit_when_orphaned()
 
 
+# (command, old flag): its name now, the one every command uses for that meaning
+RENAMED = {("observe", "--save"): "--record", ("up", "--observe-serve"): "--serve", ("up", "--observe"): "--spawn",
+           ("observe", "--until-done"): "--exit-with-run", ("world", "--start-timeout"): "--join-timeout"}
+
+
 def main(argv: list[str] | None = None) -> None:
     """The console script: a usage error (unknown flag, bad value) is one line and exit 1, like
     every other user error (click's own exit 2 would read as "ran without success")."""
@@ -76,6 +81,12 @@ def main(argv: list[str] | None = None) -> None:
     except typer.TyperException as exc:  # typer's click errors: usage, bad parameter
         ctx = getattr(exc, "ctx", None)
         hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
-        err.print(f"[bold red]error:[/] {exc.format_message()}{hint}", highlight=False, soft_wrap=True)
+        message = exc.format_message()
+        renamed = RENAMED.get((getattr(ctx, "info_name", None), getattr(exc, "option_name", None)))
+        if renamed is not None:
+            message = f"{exc.option_name} is called {renamed} now"
+        elif getattr(exc, "option_name", None) == "--json":
+            message += " (--json PATH writes to PATH; --json - to standard output)"
+        err.print(f"[bold red]error:[/] {message}{hint}", highlight=False, soft_wrap=True)
         sys.exit(ExitCode.USER_ERROR)
     sys.exit(code if isinstance(code, int) else 0)
