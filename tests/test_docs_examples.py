@@ -70,7 +70,8 @@ NOT_RUN = {
     "up --serve": FLIGHT + " (tests/test_observer_view.py serves one)",
     "up --n 5 --serve": FLIGHT + " (tests/test_observer_view.py serves one)",
     "up --n 5 --spawn": DISPLAY,
-    "up --n 5 --planner boids --scenario random-4": "needs the boids example package installed (tests/test_plugins.py)",
+    "up --n 5 --planner boids --safety cautious --set k_separation=3 --scenario random-4":
+        "needs the boids example package installed (tests/test_plugins.py flies it with n = 3)",
     "up --n 9 --agents 0-2 --hosts B=3-5,C=6-8 --listen tcp/0.0.0.0:7447 --until-done --run R": OTHER_HOST,
     "up --listen tcp/127.0.0.1:7447 --listen tls/0.0.0.0:7448 --tls-cert router.pem --tls-key router.key": TLS,
     "join --connect tcp/HOST_A:7447 --run R --auth-file join-B.cred": OTHER_HOST,
@@ -118,7 +119,8 @@ NOT_RUN = {
     "--safety cbf --workers 1 --json b_oapf_cbf_${r/:/-}.json": GRID,
     "bench mc --dynamics kinematic --scenario random-4,random-6,random-10 --seed $a:$ (( a+5 )) --n 1,3,5 "
     "--planner tapf,iapf --safety off,cbf --workers 1 --json c_ti_$a-$ (( a+5 )) .json": GRID,
-    "bench mc --planner boids,oapf --scenario random-4 --seed 0:5 --n 3": GRID + "; it needs the boids package",
+    "bench mc --planner boids,oapf --safety cbf,cautious --scenario random-4 --seed 0:5 --n 3":
+        GRID + "; it needs the boids package (tests/test_plugins.py runs it on one seed)",
     "bench mc-report part1.json part2.json --markdown mc.md --plots mc/": REPORT,
     "bench mc-report q5_oapf.json q5_orca.json q10_oapf.json q10_orca.json --markdown mc_flight.md": REPORT,
     "bench mc-report reg_oapf.json reg_orca.json --markdown reg.md": REPORT,
