@@ -137,17 +137,19 @@ def bench_agent(
 @user_errors
 def bench_step(
     json_: JsonOpt = None,
-    vehicle: Annotated[list[str] | None, typer.Option(help="vehicle preset or file (repeatable; default every preset)")] = None,
+    vehicle: Annotated[str | None, typer.Option(help="comma-separated vehicle presets or files (default every preset)")] = None,
     periods: Annotated[int, typer.Option(min=10, help="control periods timed for the cost")] = 200,
 ) -> None:
     """Each vehicle's velocity step, hover, wind hold and the cost of its dynamics."""
     from swarm.core.airframe import load_vehicle
     from tools.bench_step import run
+    from tools.common import parse_list
 
-    for v in vehicle or []:
+    vehicles = None if vehicle is None else parse_list(vehicle, "--vehicle")
+    for v in vehicles or []:
         load_vehicle(v)  # a bad name or file: one line, before anything runs
     with json_file(json_) as out:
-        run(vehicles=vehicle, periods=periods, json_path=out)
+        run(vehicles=vehicles, periods=periods, json_path=out)
 
 
 @bench_app.command("faults")
