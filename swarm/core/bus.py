@@ -47,6 +47,12 @@ _CONGESTION = {
     Prio.OBSERVER: zenoh.CongestionControl.DROP,
 }
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+# Zenoh runs five tokio pools (rx, tx, net, acc, app) of one or two worker threads each. An agent
+# moves a few dozen samples a tick: one worker for all of them is enough (docs/scale.md, "Levers").
+# Zenoh reads the variable once, when the process opens its first session: set it in the
+# environment the process starts with (the supervisor's process table does, for agents).
+ONE_WORKER_ENV = (("ZENOH_RUNTIME", "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+                                    "net: (handover: app), acc: (handover: app))"),)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 from rich.console import Console
 
 from swarm.core import keys, run_config, scenario, security
-from swarm.core.bus import sent_by
+from swarm.core.bus import ONE_WORKER_ENV, sent_by
 from swarm.core.clock import Clock, WallClock
 from swarm.core.errors import BusError, ConfigError, SwarmError
 from swarm.core.messages import Status
@@ -218,7 +218,7 @@ def join(o: JoinOptions, console: Console, clock: Clock | None = None) -> int:
                              "choose other ids with --agents")
         specs = [ProcSpec(f"uav-{i}", "agent",
                           ("--run", o.run, "--connect", listen, "--exit-with-parent", "--id", str(i)),
-                          keys.Role.UAV, str(i)) for i in agents]
+                          keys.Role.UAV, str(i), env=ONE_WORKER_ENV) for i in agents]
         for spec in specs:
             sup.spawn(spec)
         sup.wait_alive(specs, timeout_s=o.join_timeout_s)

@@ -19,7 +19,7 @@ from rich.table import Table
 
 from swarm.analysis import summary
 from swarm.core import keys, run_config, security
-from swarm.core.bus import DEFAULT_ENDPOINT, sent_by
+from swarm.core.bus import DEFAULT_ENDPOINT, ONE_WORKER_ENV, sent_by
 from swarm.core.clock import Clock, WallClock
 from swarm.core.errors import RecordError
 from swarm.core.flight import Flight
@@ -155,7 +155,7 @@ def process_table(o: UpOptions, run_dir: Path, connect: str) -> list[ProcSpec]:
             args += ("--checkpoint", str(run_dir / AGENT_CHECKPOINTS / f"uav-{i}.json"))
         table.append(ProcSpec(f"uav-{i}", "agent", args, keys.Role.UAV, str(i),
                               restart=o.restart, max_restarts=o.max_restarts,
-                              restart_args=("--resume",) if resumable else ()))
+                              restart_args=("--resume",) if resumable else (), env=ONE_WORKER_ENV))
     table.extend(observer_specs(o, run_dir, connect))
     table.extend(o.extra_specs)
     return table

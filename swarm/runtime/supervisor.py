@@ -46,6 +46,7 @@ class ProcSpec:
     max_restarts: int = 3
     backoff_s: float = 0.5  # doubled after each restart
     restart_args: tuple[str, ...] = ()  # appended when restarted (the world's --resume)
+    env: tuple[tuple[str, str], ...] = ()  # (name, value) added to the child's environment
 
 
 class ChildState(StrEnum):
@@ -147,7 +148,7 @@ class Supervisor:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "swarm", spec.command, *args],
                 stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
-                start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1", **dict(spec.env)},
             )
         old = self.children.get(spec.name)
         child = Child(spec, proc, log_path)
