@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import logging
-import threading
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +40,7 @@ from agents import checkpoint
 from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead, neighbour_msg, neighbour_reach_m
 from agents.neighbours import cell_of, cell_side_m, cells_around, heard_radius_m
 from swarm.core import keys, run_config
-from swarm.core.bus import DEFAULT_ENDPOINT, Bus, SessionConfig, sent_by
+from swarm.core.bus import DEFAULT_ENDPOINT, Bus, Inlet, SessionConfig, sent_by
 from swarm.core.clock import Clock, Stopwatch, WallClock
 from swarm.core.errors import SwarmError
 from swarm.core.lifecycle import run_until_stopped
@@ -81,16 +80,27 @@ MAX_LEAD_TICKS = 15  # realtime: the longest lag planned for; later commands are
 HOLD_SPARE_TICKS = 2  # realtime: a command stays safe this many periods later than the lag planned for
 STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the end of a run
 MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
+WAKE_S = 0.2  # the longest an agent's wait for its inputs blocks before it looks at the run's end and its logs [s]
+NBR_POLL_S = 0.001  # a neighbour state not yet here when its tick's state came is looked for this often [s]
+CELL_QUEUE = 64  # neighbour states queued per subscribed cell; beyond, the oldest are dropped
 
 
 class _Inbox:
-    """Latest own state and camera (rings of one), and the last two neighbour states per sender.
-    `version` counts accepted states, so a world resumed at an earlier tick is still heard."""
+    """What this agent has heard: latest own state and camera, the tick, the last two neighbour
+    states per sender. It is read on the agent's own thread (`pump`): Zenoh's thread only queues
+    samples (`Bus.inlet`), so nothing of the agent runs there and nothing needs a lock. `version`
+    counts accepted states, so a world resumed at an earlier tick is still heard."""
 
-    def __init__(self) -> None:
-        lock = threading.Lock()
-        self.cv = threading.Condition(lock)  # own state and camera arrived
-        self.cv_nbr = threading.Condition(lock)  # a tick or a neighbour state arrived
+    def __init__(self, bus: Bus, uav_id: int) -> None:
+        self._bus = bus
+        # state and camera share one queue: the one the agent blocks on; the waker ends each wait
+        # within WAKE_S, so the run's end, a signal and the wait logs are seen
+        self._own = bus.inlet((keys.STATE, keys.CAMERA), self.check_world, capacity=16, wake_every_s=WAKE_S, id=uav_id)
+        self._world = (bus.inlet((keys.TICK,), self.check_world, capacity=16),
+                       bus.inlet((keys.STATUS,), sent_by("world"), capacity=8))
+        self._cells: dict[tuple[int, int], Inlet] = {}
+        self._on = {keys.STATE: self._on_state, keys.CAMERA: self._on_camera, keys.TICK: self._on_tick,
+                    keys.STATUS: self._on_status, keys.NBR: self._on_nbr}
         self.state: UavState | None = None
         self.version = 0
         self.camera: Camera | None = None
@@ -99,6 +109,26 @@ class _Inbox:
         self.over = False  # the world said the run has ended
         self.nbr_samples = 0  # distinct neighbour states received, re-sends not counted (fan-in, `swarm bench scale`)
         self._jumps: dict[type, int] = {}  # last far-ahead tick refused, per message kind
+
+    def pump(self, block: bool) -> None:
+        """Take in what is queued; with `block`, first wait for a sample of this UAV's own
+        (state, camera, or the waker's): at most WAKE_S."""
+        self._take(self._own.wait() if block else self._own.take())
+        for inlet in (*self._world, *self._cells.values()):
+            self._take(inlet.take())
+
+    def _take(self, got: list) -> None:
+        for topic, msg in got:
+            self._on[topic](msg)
+
+    def listen_cell(self, c: tuple[int, int]) -> None:
+        self._cells[c] = self._bus.inlet((keys.NBR,), self.check_neighbour, remote_only=True,
+                                         capacity=CELL_QUEUE, cx=c[0], cy=c[1])
+
+    def drop_cell(self, c: tuple[int, int]) -> None:
+        inlet = self._cells.pop(c)
+        self._take(inlet.take())  # what came before the drop counts, as it did when it came
+        self._bus.drop(inlet)
 
     def _own_tick(self) -> int | None:
         return None if self.state is None else self.state.header.tick
@@ -128,38 +158,27 @@ class _Inbox:
             return "future_tick"
         return None
 
-    def on_state(self, msg: UavState) -> None:
-        with self.cv:
-            self.state = msg
-            self.version += 1
-            self.cv.notify_all()
+    def _on_state(self, msg: UavState) -> None:
+        self.state = msg
+        self.version += 1
 
-    def on_camera(self, msg: Camera) -> None:
-        with self.cv:
-            self.camera = msg
-            self.cv.notify_all()
+    def _on_camera(self, msg: Camera) -> None:
+        self.camera = msg
 
-    def on_status(self, msg: Status) -> None:
-        if msg.done:
-            with self.cv:
-                self.over = True
-                self.cv.notify_all()
+    def _on_status(self, msg: Status) -> None:
+        self.over = self.over or msg.done
 
-    def on_tick(self, msg: Tick) -> None:
-        with self.cv:
-            self.tick = msg
-            self.cv_nbr.notify_all()
+    def _on_tick(self, msg: Tick) -> None:
+        self.tick = msg
 
-    def on_nbr(self, msg: NeighbourState) -> None:
-        with self.cv:
-            per = self.nbr.setdefault(msg.uav_id, {})
-            self.nbr_samples += msg.header.tick not in per
-            per[msg.header.tick] = msg
-            own = self._own_tick()
-            newest = max(per)  # kept however old: realtime uses it while it is young enough
-            for old in [t for t in per if own is not None and t < own - 2 and t != newest]:
-                del per[old]
-            self.cv_nbr.notify_all()
+    def _on_nbr(self, msg: NeighbourState) -> None:
+        per = self.nbr.setdefault(msg.uav_id, {})
+        self.nbr_samples += msg.header.tick not in per
+        per[msg.header.tick] = msg
+        own = self._own_tick()
+        newest = max(per)  # kept however old: realtime uses it while it is young enough
+        for old in [t for t in per if own is not None and t < own - 2 and t != newest]:
+            del per[old]
 
 
 class Agent:
@@ -169,22 +188,19 @@ class Agent:
         self.p = self.cfg.planner_params
         self.core: AgentCore | None = None
         self.clock = clock
-        self.inbox = _Inbox()
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
                        opts.run, f"uav-{opts.uav_id}")
+        self.inbox = _Inbox(self.bus, opts.uav_id)
         i = opts.uav_id
-        self.bus.subscribe(keys.STATE, self.inbox.on_state, self.inbox.check_world, id=i)
-        self.bus.subscribe(keys.CAMERA, self.inbox.on_camera, self.inbox.check_world, id=i)
-        self.bus.subscribe(keys.TICK, self.inbox.on_tick, self.inbox.check_world)
-        self.bus.subscribe(keys.STATUS, self.inbox.on_status, sent_by("world"))
-        self._pub_cmd = self.bus.publisher(keys.CMD, id=i)
-        self._pub_debug = self.bus.publisher(keys.DEBUG, id=i)
+        # not heard by this agent's own inlet of state and camera, which shares their keys
+        self._pub_cmd = self.bus.publisher(keys.CMD, remote_only=True, id=i)
+        self._pub_debug = self.bus.publisher(keys.DEBUG, remote_only=True, id=i)
         self._cell_side = 0.0  # set with the run's configuration
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
-        self._cell_subs: dict[tuple[int, int], object] = {}
         self._cell_since: dict[tuple[int, int], int] = {}  # step in which each cell was subscribed
         self._steps = 0
+        self._nbr_polls = 0  # lockstep: polls for neighbour states not yet here when the state came (stats line)
         self._pub_nbr = None
         # what was sent for the last two ticks: (neighbour state, its cell, command)
         self._sent: dict[int, tuple[NeighbourState, tuple[int, int], Command | None]] = {}
@@ -200,6 +216,7 @@ class Agent:
         t0 = self.clock.now_s()
         logged = False
         while (payload := self.bus.fetch(where, timeout_s=1.0)) is None:
+            self.inbox.pump(block=False)
             waited_s = self.clock.now_s() - t0
             if self.inbox.over or (self.o.idle_exit_s is not None and waited_s > self.o.idle_exit_s):
                 return False
@@ -251,8 +268,7 @@ class Agent:
 
     def _subscribe_cell(self, c: tuple[int, int], since: int) -> None:
         """Subscribe to neighbour cell `c`, noting the step it was subscribed in."""
-        self._cell_subs[c] = self.bus.subscribe(keys.NBR, self.inbox.on_nbr, self.inbox.check_neighbour,
-                                                remote_only=True, cx=c[0], cy=c[1])
+        self.inbox.listen_cell(c)
         self._cell_since[c] = since
 
     def _update_cells(self, x: float, y: float) -> None:
@@ -263,10 +279,10 @@ class Agent:
         if cell == self._cell and prev == cell:
             return
         wanted = set(cells_around(cell)) | set(cells_around(prev or cell))
-        for c in sorted(wanted - set(self._cell_subs)):  # declare the new ones before dropping the old
+        for c in sorted(wanted - set(self._cell_since)):  # declare the new ones before dropping the old
             self._subscribe_cell(c, self._steps)
-        for c in sorted(set(self._cell_subs) - wanted):
-            self.bus.drop(self._cell_subs.pop(c))
+        for c in sorted(set(self._cell_since) - wanted):
+            self.inbox.drop_cell(c)
             del self._cell_since[c]
         if cell != self._cell:
             if self._pub_nbr is not None:
@@ -279,66 +295,65 @@ class Agent:
         lost UAV or a tick already answered); a newer state arriving meanwhile replaces it."""
         ib = self.inbox
         t0 = self.clock.now_s()
-        with ib.cv:
-            while ib.version <= seen_version:
-                if ib.over:
-                    return None
-                if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
-                    return None
-                ib.cv.wait(0.2)
-            logged = False
-            t0 = self.clock.now_s()
-            while True:
-                state, version = ib.state, ib.version
-                tick = state.header.tick
-                if state.mode == UavMode.LOST.value or tick in self._sent:
-                    return state, None, version
-                if ib.camera is not None and ib.camera.header.tick == tick:
-                    return state, ib.camera, version
-                if ib.over:
-                    return None
-                if not logged and self.clock.now_s() - t0 > self.o.frame_wait_s:
-                    log.warning("tick %d: no camera frame after %.1f s; waiting for it", tick, self.o.frame_wait_s)
-                    logged = True
-                ib.cv.wait(0.2)
+        ib.pump(block=False)
+        while ib.version <= seen_version:
+            if ib.over:
+                return None
+            if self.o.idle_exit_s is not None and self.clock.now_s() - t0 > self.o.idle_exit_s:
+                return None
+            ib.pump(block=True)
+        logged = False
+        t0 = self.clock.now_s()
+        while True:
+            state, version = ib.state, ib.version
+            tick = state.header.tick
+            if state.mode == UavMode.LOST.value or tick in self._sent:
+                return state, None, version
+            if ib.camera is not None and ib.camera.header.tick == tick:
+                return state, ib.camera, version
+            if ib.over:
+                return None
+            if not logged and self.clock.now_s() - t0 > self.o.frame_wait_s:
+                log.warning("tick %d: no camera frame after %.1f s; waiting for it", tick, self.o.frame_wait_s)
+                logged = True
+            ib.pump(block=True)
 
     def _wait_neighbours(self, tick: int, version: int) -> None:
         """Wait for the neighbour states of tick-1 that must come: those of live UAVs (the tick's
         `live`) whose cell (the tick's directory) this agent has subscribed since before tick-1.
-        With direct callbacks they are already here on one router; the wait keeps the guarantee
-        where order is not kept (several routers, other transports) or a sample was lost (the
-        world then publishes the tick again, and each agent re-sends its neighbour state). A
-        newer state ends the wait (realtime: this tick is late already)."""
+        On one router they are queued before the state of `tick` (one lane: the world sent that
+        state after their senders' commands), so they are taken in with it; the wait keeps the
+        guarantee where order is not kept (several routers, other transports) or a sample was
+        lost (the world then publishes the tick again, and each agent re-sends its neighbour
+        state), polling every NBR_POLL_S. A newer state ends the wait (realtime: this tick is
+        late already)."""
         if self._steps < 2:
             return
         settled = {c for c, since in self._cell_since.items() if since <= self._steps - 1}
         ib = self.inbox
         t0 = self.clock.now_s()
         logged = False
-        with ib.cv:
-            while not ib.over and ib.state.header.tick == tick:
-                if ib.version != version:  # the tick again: others may miss our last neighbour state
-                    version = ib.version
-                    ib.cv.release()
-                    try:
-                        self._resend(tick - 1, command=False)
-                    finally:
-                        ib.cv.acquire()
-                    continue
-                missing = None
-                if ib.tick is not None and ib.tick.header.tick == tick:
-                    live = set(ib.tick.live)
-                    missing = sorted(j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and j in live
-                                     and (cx, cy) in settled and tick - 1 not in ib.nbr.get(j, {}))
-                    if not missing:
-                        return
-                elif ib.tick is not None and ib.tick.header.tick > tick:
+        while not ib.over and ib.state.header.tick == tick:
+            if ib.version != version:  # the tick again: others may miss our last neighbour state
+                version = ib.version
+                self._resend(tick - 1, command=False)
+                continue
+            missing = None
+            if ib.tick is not None and ib.tick.header.tick == tick:
+                live = set(ib.tick.live)
+                missing = sorted(j for j, cx, cy in ib.tick.nbr_cells if j != self.o.uav_id and j in live
+                                 and (cx, cy) in settled and tick - 1 not in ib.nbr.get(j, {}))
+                if not missing:
                     return
-                if not logged and self.clock.now_s() - t0 > self.o.nbr_wait_s:
-                    log.warning("tick %d: %s after %.1f s; waiting", tick,
-                                f"no neighbour state from {missing}" if missing else "no tick message", self.o.nbr_wait_s)
-                    logged = True
-                ib.cv_nbr.wait(0.2)
+            elif ib.tick is not None and ib.tick.header.tick > tick:
+                return
+            if not logged and self.clock.now_s() - t0 > self.o.nbr_wait_s:
+                log.warning("tick %d: %s after %.1f s; waiting", tick,
+                            f"no neighbour state from {missing}" if missing else "no tick message", self.o.nbr_wait_s)
+                logged = True
+            self._nbr_polls += 1
+            self.clock.sleep_s(NBR_POLL_S)
+            ib.pump(block=False)
 
     def _resend(self, tick: int, command: bool = True) -> None:
         """Publish again what was sent for `tick` (and the neighbour state of the tick before),
@@ -354,17 +369,17 @@ class Agent:
     def _received(self, tick: int, realtime: bool = False) -> dict[int, NeighbourState]:
         """Neighbour states by sender: stamped tick-1 (lockstep), or (realtime) the newest one
         stamped at most `tick` and at most MAX_NEIGHBOUR_AGE_S old; an older one is not used."""
-        with self.inbox.cv:
-            if not realtime:
-                return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
-                        if j != self.o.uav_id and (tick - 1) in per}
-            oldest = tick - MAX_NEIGHBOUR_AGE_S / self.p.dt_s
-            out = {}
-            for j, per in self.inbox.nbr.items():
-                stamps = [t for t in per if oldest <= t <= tick]
-                if j != self.o.uav_id and stamps:
-                    out[j] = per[max(stamps)]
-            return out
+        if not realtime:
+            return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
+                    if j != self.o.uav_id and (tick - 1) in per}
+        self.inbox.pump(block=False)  # the newest there is
+        oldest = tick - MAX_NEIGHBOUR_AGE_S / self.p.dt_s
+        out = {}
+        for j, per in self.inbox.nbr.items():
+            stamps = [t for t in per if oldest <= t <= tick]
+            if j != self.o.uav_id and stamps:
+                out[j] = per[max(stamps)]
+        return out
 
     def _lead(self, state: UavState) -> Lead:
         """Realtime: when the world will fly the command for `state`. Its `cmd_tick` is the stamp
@@ -434,7 +449,8 @@ class Agent:
             self.step(state, cam)
 
     def close(self) -> None:
-        log.info("%s %s", STATS_PREFIX, json.dumps({"steps": self._steps, "nbr_samples": self.inbox.nbr_samples}))
+        log.info("%s %s", STATS_PREFIX, json.dumps({"steps": self._steps, "nbr_samples": self.inbox.nbr_samples,
+                                                  "nbr_polls": self._nbr_polls}))
         if self.bus.rejections.total:
             log.info("refused %d messages: %s", self.bus.rejections.total, self.bus.rejections.snapshot())
         self.bus.close()

@@ -195,12 +195,13 @@ class Rejections:
 
 
 class Publisher:
-    def __init__(self, bus: Bus, topic: Topic, key_expr: str):
+    def __init__(self, bus: Bus, topic: Topic, key_expr: str, remote_only: bool = False):
         self.topic = topic
         self.key_expr = key_expr
         self._pub = bus.session.declare_publisher(
             key_expr, encoding=zenoh.Encoding(codec.content_type(topic.msg)), priority=_PRIORITY[topic.prio],
-            congestion_control=_CONGESTION[topic.prio]
+            congestion_control=_CONGESTION[topic.prio],
+            allowed_destination=zenoh.Locality.REMOTE if remote_only else None,
         )
 
     def put(self, msg: Any) -> bytes:
@@ -221,6 +222,52 @@ class Publisher:
         self._pub.undeclare()
 
 
+WAKE_CHUNK = "wake"  # last key chunk of the empty samples a bus's waker queues (they never leave the process)
+
+
+class Inlet:
+    """A subscription its owner reads (`Bus.inlet`). Zenoh's receiving thread only queues each
+    sample in a ring (no Python, no GIL; with `capacity` samples waiting, the oldest is dropped);
+    `take` and `wait` decode and check them on the caller's thread, as `Bus.subscribe` does, and
+    return (topic, message) pairs in arrival order."""
+
+    def __init__(self, sub: Any, single: tuple[Topic | None, Callable[[str, bytes], Any]] | None = None,
+                 by_chunk: dict[str, tuple[Topic, Callable[[str, bytes], Any]]] | None = None):
+        self._sub = sub
+        self._single = single
+        self._by_chunk = by_chunk or {}
+        self._put = zenoh.SampleKind.PUT
+
+    def take(self) -> list[tuple[Topic | None, Any]]:
+        """Every message queued now, less the refused ones; never blocks."""
+        out: list[tuple[Topic | None, Any]] = []
+        while (sample := self._sub.try_recv()) is not None:
+            self._add(sample, out)
+        return out
+
+    def wait(self) -> list[tuple[Topic | None, Any]]:
+        """Block until a sample is queued (a waker's empty one too), then `take`. Without a
+        waker it may block for ever: Python's signals are handled only once it returns."""
+        out: list[tuple[Topic | None, Any]] = []
+        self._add(self._sub.recv(), out)
+        out += self.take()
+        return out
+
+    def _add(self, sample: zenoh.Sample, out: list[tuple[Topic | None, Any]]) -> None:
+        if sample.kind != self._put:
+            return
+        key = str(sample.key_expr)
+        # a waker's sample, or another topic under the shared keys (this UAV's command): not asked for
+        entry = self._single or self._by_chunk.get(key.rsplit("/", 1)[1])
+        if entry is not None:
+            msg = entry[1](key, sample.payload.to_bytes())
+            if msg is not None:
+                out.append((entry[0], msg))
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
+
+
 class Bus:
     """One Zenoh session bound to run `run`, speaking as `sender`."""
 
@@ -233,6 +280,8 @@ class Bus:
         self._seq = 0
         self._seq_lock = threading.Lock()
         self._closed = False
+        self._stop_wakers = threading.Event()
+        self._wakers: list[threading.Thread] = []
 
     # --- headers -------------------------------------------------------------------------
     def next_seq(self) -> int:
@@ -241,8 +290,10 @@ class Bus:
             return self._seq
 
     # --- publish -------------------------------------------------------------------------
-    def publisher(self, topic: Topic, **fields: object) -> Publisher:
-        pub = Publisher(self, topic, keys.key(topic, self.run, **fields))
+    def publisher(self, topic: Topic, remote_only: bool = False, **fields: object) -> Publisher:
+        """`remote_only`: not heard by this session's own subscribers (an agent's command is not
+        queued in its own woken inlet)."""
+        pub = Publisher(self, topic, keys.key(topic, self.run, **fields), remote_only)
         self._closables.append(pub)
         return pub
 
@@ -272,43 +323,93 @@ class Bus:
         to `on_msg`. `check(key, msg)` may return a rejection reason. Malformed samples and
         samples of another run are counted in `rejections` and dropped. `remote_only`: not the
         samples this session publishes itself (an agent does not hear its own neighbour state)."""
-        key_expr = keys.pattern(topic, self.run, **fields)
-        run, cls, put = self.run, topic.msg, zenoh.SampleKind.PUT
-        id_at = _id_position(topic)
-        decode, reject = codec.decode, self.rejections.add
+        accept = self._acceptor(topic, check)
+        put = zenoh.SampleKind.PUT
 
         def callback(sample: zenoh.Sample) -> None:
-            if sample.kind != put:
-                return
-            try:
-                msg = decode(sample.payload.to_bytes(), cls)
-            except DecodeError as exc:
-                reject(str(sample.key_expr), exc.reason, exc.detail)
-                return
-            if msg.header.run != run:
-                reject(str(sample.key_expr), "wrong_run", f"header run {msg.header.run!r}")
-                return
-            if id_at is not None or check is not None:
-                k = str(sample.key_expr)
-                reason = _key_mismatch(id_at, k, msg) or (check(k, msg) if check else None)
-                if reason:
-                    reject(k, reason, f"from {msg.header.sender!r}")
-                    return
-            on_msg(msg)
+            if sample.kind == put:
+                msg = accept(str(sample.key_expr), sample.payload.to_bytes())
+                if msg is not None:
+                    on_msg(msg)
 
-        sub = self.session.declare_subscriber(key_expr, _direct(callback),
+        sub = self.session.declare_subscriber(keys.pattern(topic, self.run, **fields), _direct(callback),
                                               allowed_origin=zenoh.Locality.REMOTE if remote_only else None)
         self._closables.append(sub)
         return sub
 
-    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None]) -> Any:
-        """Every sample under `key_expr` as (key, bytes), undecoded (observers, recorders)."""
+    def inlet(self, topics: tuple[Topic, ...], check: Callable[[str, Any], str | None] | None = None,
+              remote_only: bool = False, capacity: int = 64, wake_every_s: float | None = None,
+              **fields: object) -> Inlet:
+        """Like `subscribe`, but read by the caller (`Inlet.take`, `Inlet.wait`) instead of a
+        callback; `topics` share one subscription when their keys differ only in the last chunk
+        (an agent's state and camera). `wake_every_s`: a thread of this bus queues an empty
+        sample that often, so a `wait` ends at least that often (then the inlet hears this
+        session too: its other publishers on these keys must be `remote_only`)."""
+        key_expr, by_chunk = keys.shared_pattern(topics, self.run, **fields)
+        if wake_every_s is not None and (remote_only or by_chunk is None):
+            raise ValueError("a woken inlet hears this session (not remote_only) and shares its keys among topics")
+        sub = self.session.declare_subscriber(
+            key_expr, zenoh.handlers.RingChannel(capacity),
+            allowed_origin=zenoh.Locality.REMOTE if remote_only else None)
+        if by_chunk is None:
+            inlet = Inlet(sub, single=(topics[0], self._acceptor(topics[0], check)))
+        else:
+            inlet = Inlet(sub, by_chunk={c: (t, self._acceptor(t, check)) for c, t in by_chunk.items()})
+        self._closables.append(inlet)
+        if wake_every_s is not None:
+            self._start_waker(key_expr.rsplit("/", 1)[0] + "/" + WAKE_CHUNK, wake_every_s)
+        return inlet
+
+    def raw_inlet(self, key_expr: str, capacity: int = 64) -> Inlet:
+        """Every sample under `key_expr` as (None, (key, bytes)), undecoded, read by the caller."""
+        inlet = Inlet(self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity)),
+                      single=(None, lambda k, data: (k, data)))
+        self._closables.append(inlet)
+        return inlet
+
+    def _start_waker(self, wake_key: str, every_s: float) -> None:
+        def wake() -> None:
+            while not self._stop_wakers.wait(every_s):
+                self.session.put(wake_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+        t = threading.Thread(target=wake, name="inlet-wake", daemon=True)
+        t.start()
+        self._wakers.append(t)
+
+    def _acceptor(self, topic: Topic, check: Callable[[str, Any], str | None] | None) -> Callable[[str, bytes], Any | None]:
+        """The message a sample of `topic` holds, or None (counted in `rejections`): undecodable,
+        another run's, keyed by another UAV id than it names, or refused by `check(key, msg)`."""
+        run, cls = self.run, topic.msg
+        id_at = _id_position(topic)
+        decode, reject = codec.decode, self.rejections.add
+
+        def accept(key_expr: str, data: bytes) -> Any | None:
+            try:
+                msg = decode(data, cls)
+            except DecodeError as exc:
+                reject(key_expr, exc.reason, exc.detail)
+                return None
+            if msg.header.run != run:
+                reject(key_expr, "wrong_run", f"header run {msg.header.run!r}")
+                return None
+            if id_at is not None or check is not None:
+                reason = _key_mismatch(id_at, key_expr, msg) or (check(key_expr, msg) if check else None)
+                if reason:
+                    reject(key_expr, reason, f"from {msg.header.sender!r}")
+                    return None
+            return msg
+
+        return accept
+
+    def subscribe_raw(self, key_expr: str, on_sample: Callable[[str, bytes], None], direct: bool = False) -> Any:
+        """Every sample under `key_expr` as (key, bytes), undecoded (observers, recorders), on a
+        Python thread of its own or (`direct`) on Zenoh's receiving thread, as `subscribe`."""
 
         def callback(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
                 on_sample(str(sample.key_expr), sample.payload.to_bytes())
 
-        sub = self.session.declare_subscriber(key_expr, callback)
+        sub = self.session.declare_subscriber(key_expr, _direct(callback) if direct else callback)
         self._closables.append(sub)
         return sub
 
@@ -368,6 +469,9 @@ class Bus:
         if self._closed:
             return
         self._closed = True
+        self._stop_wakers.set()
+        for t in self._wakers:
+            t.join()
         for handle in reversed(self._closables):
             try:
                 handle.close() if isinstance(handle, Publisher) else handle.undeclare()

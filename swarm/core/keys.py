@@ -102,6 +102,18 @@ def pattern(topic: Topic, run: str, **values: object) -> str:
     return f"{ROOT}/{run}/" + topic.template.format(**filled)
 
 
+def shared_pattern(topics: tuple[Topic, ...], run: str, **values: object) -> tuple[str, dict[str, Topic] | None]:
+    """One key expression for `topics`: a lone topic's `pattern`, or, for topics whose keys differ
+    only in the last chunk (a UAV's state and camera), that chunk as `*`, with each topic by it."""
+    if len(topics) == 1:
+        return pattern(topics[0], run, **values), None
+    heads = {pattern(t, run, **values).rsplit("/", 1)[0] for t in topics}
+    by_chunk = {t.template.rsplit("/", 1)[1]: t for t in topics}
+    if len(heads) != 1 or len(by_chunk) != len(topics) or any("{" in c for c in by_chunk):
+        raise ValueError(f"topics {[t.name for t in topics]} do not differ in their last key chunk only")
+    return heads.pop() + "/*", by_chunk
+
+
 def alive_key(run: str, role: Role, ident: object) -> str:
     return f"{ROOT}/{run}/" + ALIVE_TEMPLATE.format(role=role.value, id=ident)
 

@@ -1,0 +1,204 @@
+"""The transport's floor: what receiving an agent's samples costs with nothing else around.
+
+`python -m tools.zenoh_floor --nbr 8 --ticks 400` starts a Zenoh router, a publisher and a
+subscriber, three processes on loopback. Each tick the publisher sends what the world and the
+neighbours send an agent (a tick, a state, a camera frame and `--nbr` neighbour states, of the
+sizes the codec writes for them) and waits for the subscriber's reply (a command-sized sample);
+the subscriber only copies each payload out (no decoding, no planning). Per way of receiving
+(`callback`: a direct callback per sample that stores it and wakes the main thread, as
+`Bus.subscribe`; `pull`: rings that the main thread drains, as `Bus.inlet`), with Zenoh's
+default runtime and with the agents' one worker (`ONE_WORKER_ENV`), it prints the subscriber's
+CPU per tick and per sample, and the round trip. The variants run interleaved, `--rounds` times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from swarm.core import keys
+from swarm.core.bus import ONE_WORKER_ENV, Bus, SessionConfig
+from swarm.core.lifecycle import stop_groups
+from swarm.core.ports import free_port
+from tools.common import stats
+
+RUN = "floor"
+SIZES_BYTES = {"tick": 250, "state": 316, "camera": 65836, "nbr": 158, "cmd": 172}  # codec sizes at n = 10
+WARMUP_TICKS = 20
+MODES = ("callback", "pull")
+
+
+def _key(leg: str) -> str:
+    return keys.bench_key(RUN, f"floor/{leg}")
+
+
+def _client(endpoint: str) -> Bus:
+    return Bus(SessionConfig("client", connect=(endpoint,)), RUN, "floor")
+
+
+def router(endpoint: str) -> None:
+    with Bus(SessionConfig("router", listen=(endpoint,)), RUN, "router"):
+        threading.Event().wait()
+
+
+def publish(endpoint: str, n_nbr: int, ticks: int) -> None:
+    """Send `ticks` ticks, each answered before the next; print the round trips [ms] as JSON."""
+    with _client(endpoint) as bus:
+        pubs = {leg: bus.raw_publisher(_key(leg)) for leg in ("tick", "state", "camera")}
+        nbr = [bus.raw_publisher(_key(f"nbr/{j}")) for j in range(n_nbr)]
+        answered = threading.Event()
+        bus.subscribe_raw(_key("cmd"), lambda _k, _d: answered.set())
+        while (keys.Role.OBSERVER, "floor-sub") not in bus.alive_now(keys.Role.OBSERVER, timeout_s=0.5):
+            time.sleep(0.05)
+        time.sleep(0.5)  # its subscriptions are declared before its token
+        rtt_ms = []
+        for k in range(ticks):
+            stamp = k.to_bytes(4, "little")
+            answered.clear()
+            t0 = time.perf_counter()
+            for p in nbr:  # the neighbours answer tick k-1 before the world starts tick k
+                p.put(stamp + bytes(SIZES_BYTES["nbr"] - 4))
+            for leg, p in pubs.items():
+                p.put(stamp + bytes(SIZES_BYTES[leg] - 4))
+            if not answered.wait(5.0):
+                raise SystemExit(f"no reply to tick {k}")
+            rtt_ms.append((time.perf_counter() - t0) * 1e3)
+        print(json.dumps(rtt_ms[WARMUP_TICKS:]))
+
+
+def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int) -> None:
+    """Receive `ticks` ticks and answer each; print the CPU of this process per tick [ms] after the
+    warm-up, with the number of samples a tick, as JSON."""
+    want = 3 + n_nbr
+    with _client(endpoint) as bus:
+        reply = bus.raw_publisher(_key("cmd"))
+        if mode == "callback":
+            cv = threading.Condition()
+            got: dict[int, int] = {}
+
+            def on_sample(_key_expr: str, data: bytes) -> None:
+                with cv:
+                    k = int.from_bytes(data[:4], "little")
+                    got[k] = got.get(k, 0) + 1
+                    cv.notify_all()
+
+            for leg in ("tick", "state", "camera", "nbr/*"):
+                bus.subscribe_raw(_key(leg), on_sample, direct=True)
+
+            def wait_tick(k: int) -> None:
+                with cv:
+                    while got.get(k, 0) < want:
+                        cv.wait(0.2)
+                    del got[k]
+        else:
+            legs = ("tick", "state", "camera", "nbr/*")  # as sent: one lane, so in this order
+            inlets = {leg: bus.raw_inlet(_key(leg)) for leg in legs}
+            need = {"tick": 1, "state": 1, "camera": 1, "nbr/*": n_nbr}
+            have: dict[tuple[str, int], int] = {}
+
+            def count(leg: str, got: list) -> None:
+                for _, (_key_expr, data) in got:
+                    at = (leg, int.from_bytes(data[:4], "little"))
+                    have[at] = have.get(at, 0) + 1
+
+            def wait_tick(k: int) -> None:
+                for leg in legs:
+                    count(leg, inlets[leg].take())
+                for leg in legs:  # block on the first that still misses a sample of tick k
+                    while have.get((leg, k), 0) < need[leg]:
+                        count(leg, inlets[leg].wait())
+                for leg in legs:
+                    have.pop((leg, k), None)
+
+        bus.declare_alive(keys.Role.OBSERVER, "floor-sub")
+        cpu_s = []
+        for k in range(ticks):
+            wait_tick(k)
+            reply.put(bytes(SIZES_BYTES["cmd"]))
+            cpu_s.append(time.process_time())
+        per_tick_ms = (cpu_s[-1] - cpu_s[WARMUP_TICKS]) * 1e3 / (ticks - 1 - WARMUP_TICKS)
+        print(json.dumps({"cpu_ms_per_tick": per_tick_ms, "samples_per_tick": want}))
+
+
+def _start(role: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "tools.zenoh_floor", "--role", role, *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, **(env or {})})
+
+
+def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
+    """One variant: a fresh router, subscriber and publisher (this process opens no session)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    common = ("--connect", endpoint, "--nbr", str(n_nbr), "--ticks", str(ticks))
+    procs = [_start("router", "--connect", endpoint)]
+    try:
+        time.sleep(1.0)
+        sub = _start("sub", *common, "--mode", mode, env=dict(ONE_WORKER_ENV) if one_worker else None)
+        procs.append(sub)
+        pub = _start("pub", *common)
+        procs.append(pub)
+        pub_out, _ = pub.communicate(timeout=600)
+        sub_out, _ = sub.communicate(timeout=30)
+        if pub.returncode or sub.returncode:
+            raise SystemExit(f"{mode}: publisher exit {pub.returncode}, subscriber exit {sub.returncode}: "
+                             f"{pub_out.decode()[-400:]} {sub_out.decode()[-400:]}")
+    finally:
+        stop_groups(procs)
+    got = json.loads(sub_out.decode().strip().splitlines()[-1])
+    rtt = stats(json.loads(pub_out.decode().strip().splitlines()[-1]))
+    return {"mode": mode, "one_worker": one_worker, **got,
+            "us_per_sample": got["cpu_ms_per_tick"] * 1e3 / got["samples_per_tick"],
+            "rtt_ms_p50": rtt["p50"], "rtt_ms_p99": rtt["p99"]}
+
+
+def run(n_nbr: int, ticks: int, rounds: int) -> list[dict]:
+    rows = []
+    for r in range(rounds):
+        for mode in MODES:
+            for one_worker in (False, True):
+                row = measure(mode, one_worker, n_nbr, ticks)
+                row["round"] = r
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    print(f"load average: {os.getloadavg()[0]:.1f}")
+    for mode in MODES:
+        for one_worker in (False, True):
+            mine = [x for x in rows if x["mode"] == mode and x["one_worker"] == one_worker]
+            print(f"{mode:8s} {'one worker' if one_worker else 'default   '}: "
+                  f"CPU/tick median {np.median([x['cpu_ms_per_tick'] for x in mine]):.3f} ms "
+                  f"({np.median([x['us_per_sample'] for x in mine]):.0f} us a sample), "
+                  f"round trip p50 median {np.median([x['rtt_ms_p50'] for x in mine]):.3f} ms")
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--role", choices=("router", "pub", "sub"), help=argparse.SUPPRESS)
+    ap.add_argument("--connect", help=argparse.SUPPRESS)
+    ap.add_argument("--mode", choices=MODES, help=argparse.SUPPRESS)
+    ap.add_argument("--nbr", type=int, default=8, help="neighbour states a tick (fan-in)")
+    ap.add_argument("--ticks", type=int, default=400)
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every variant")
+    a = ap.parse_args()
+    try:
+        if a.role == "router":
+            router(a.connect)
+        elif a.role == "pub":
+            publish(a.connect, a.nbr, a.ticks)
+        elif a.role == "sub":
+            subscribe(a.connect, a.mode, a.nbr, a.ticks)
+        else:
+            run(a.nbr, a.ticks, a.rounds)
+    except KeyboardInterrupt:
+        pass
+
+
+if __name__ == "__main__":
+    main()
