@@ -82,7 +82,10 @@ STATS_PREFIX = "agent stats"  # the log line `swarm bench scale` reads at the en
 MAX_TICK_JUMP = 50  # a state further ahead of the last one than this is refused as from the future
 WAKE_S = 0.2  # the longest an agent's wait for its inputs blocks before it looks at the run's end and its logs [s]
 NBR_POLL_S = 0.001  # a neighbour state not yet here when its tick's state came is looked for this often [s]
-CELL_QUEUE = 64  # neighbour states queued per subscribed cell; beyond, the oldest are dropped
+# Samples queued per inlet between two reads; beyond, the oldest are dropped. While the agent
+# blocks on its own inlet the others fill for up to WAKE_S: room for a flood of a few hundred
+# samples a second (a good sample lost to a bigger one costs a re-published tick, not a divergence).
+OWN_QUEUE, TICK_QUEUE, STATUS_QUEUE, CELL_QUEUE = 64, 256, 64, 256
 
 
 class _Inbox:
@@ -95,9 +98,10 @@ class _Inbox:
         self._bus = bus
         # state and camera share one queue: the one the agent blocks on; the waker ends each wait
         # within WAKE_S, so the run's end, a signal and the wait logs are seen
-        self._own = bus.inlet((keys.STATE, keys.CAMERA), self.check_world, capacity=16, wake_every_s=WAKE_S, id=uav_id)
-        self._world = (bus.inlet((keys.TICK,), self.check_world, capacity=16),
-                       bus.inlet((keys.STATUS,), sent_by("world"), capacity=8))
+        self._own = bus.inlet((keys.STATE, keys.CAMERA), self.check_world, capacity=OWN_QUEUE,
+                              wake_every_s=WAKE_S, id=uav_id)
+        self._world = (bus.inlet((keys.TICK,), self.check_world, capacity=TICK_QUEUE),
+                       bus.inlet((keys.STATUS,), sent_by("world"), capacity=STATUS_QUEUE))
         self._cells: dict[tuple[int, int], Inlet] = {}
         self._on = {keys.STATE: self._on_state, keys.CAMERA: self._on_camera, keys.TICK: self._on_tick,
                     keys.STATUS: self._on_status, keys.NBR: self._on_nbr}

@@ -3,7 +3,9 @@
 A `Bus` is one Zenoh session bound to one run. It publishes registry topics as encoded
 messages, decodes and validates what it receives (a malformed sample is counted by reason,
 logged once per key and reason with a rate limit, and never reaches the application), and
-holds liveliness tokens. Callbacks run on Zenoh's threads: keep them short (decode and store), never block.
+holds liveliness tokens. A subscription delivers either to a callback, which runs on Zenoh's
+thread (keep it short: decode and store, never block), or to an inlet its owner reads on its
+own thread (`Bus.inlet`: what agents use, so Zenoh's thread runs no Python per sample).
 """
 
 from __future__ import annotations
