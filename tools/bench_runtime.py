@@ -10,12 +10,10 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,17 +29,7 @@ from swarm.core.ports import free_port
 from swarm.core.provenance import provenance
 from swarm.core.record import write_json
 from tools import pingpong
-from tools.common import stats
-
-
-def _wait_port(port: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
+from tools.common import stats, wait_port
 
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
@@ -58,7 +46,7 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
     pong = None
     saved_auth = os.environ.get(security.AUTH_FILE_ENV)
     try:
-        if not _wait_port(port, 30.0):
+        if not wait_port(port, 30.0):
             raise SwarmError(f"the swarm's router never listened on {endpoint}: {up.communicate()[0].decode()[-500:]}")
         # the router wants the run's credentials, written before it listens
         os.environ[security.AUTH_FILE_ENV] = str(run_dir / "auth" / f"{security.SWARM_USER}.cred")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import socket
+import time
+
 import numpy as np
 
 from swarm.core import scenario as scenarios
@@ -47,3 +50,14 @@ def parse_ns(text: str) -> list[int]:
             raise ConfigError(f"--n {n} is out of range; choose 1 to {scenarios.MAX_UAVS}")
         out.append(n)
     return out
+
+
+def wait_port(port: int, timeout_s: float) -> bool:
+    """Whether something listens on 127.0.0.1:`port` within `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False

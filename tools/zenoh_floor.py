@@ -27,11 +27,12 @@ from swarm.core import keys
 from swarm.core.bus import ONE_WORKER_ENV, Bus, SessionConfig
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
-from tools.common import stats
+from tools.common import stats, wait_port
 
 RUN = "floor"
 SIZES_BYTES = {"tick": 250, "state": 316, "camera": 65836, "nbr": 158, "cmd": 172}  # codec sizes at n = 10
 WARMUP_TICKS = 20
+START_S = 60.0  # how long a process of it may take to start on a busy machine
 MODES = ("callback", "pull")
 
 
@@ -55,7 +56,10 @@ def publish(endpoint: str, n_nbr: int, ticks: int) -> None:
         nbr = [bus.raw_publisher(_key(f"nbr/{j}")) for j in range(n_nbr)]
         answered = threading.Event()
         bus.subscribe_raw(_key("cmd"), lambda _k, _d: answered.set())
+        deadline = time.monotonic() + START_S
         while (keys.Role.OBSERVER, "floor-sub") not in bus.alive_now(keys.Role.OBSERVER, timeout_s=0.5):
+            if time.monotonic() > deadline:
+                raise SystemExit(f"no subscriber within {START_S:.0f} s")
             time.sleep(0.05)
         time.sleep(0.5)  # its subscriptions are declared before its token
         rtt_ms = []
@@ -139,7 +143,8 @@ def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
     common = ("--connect", endpoint, "--nbr", str(n_nbr), "--ticks", str(ticks))
     procs = [_start("router", "--connect", endpoint)]
     try:
-        time.sleep(1.0)
+        if not wait_port(int(endpoint.rsplit(":", 1)[1]), START_S):
+            raise SystemExit(f"the router never listened on {endpoint}")
         sub = _start("sub", *common, "--mode", mode, env=dict(ONE_WORKER_ENV) if one_worker else None)
         procs.append(sub)
         pub = _start("pub", *common)
