@@ -14,6 +14,16 @@ def test_bench_agent_writes_its_split(procs, tmp_path):
     assert r["obstacles_in_memory_at_end"] >= 1  # the frames do show the paper's cylinders
 
 
+def test_bench_frames_times_every_way_and_compares_the_ray_camera(procs, tmp_path):
+    out = procs.run("bench", "frames", "--scenario", "paper", "--n", "3", "--rounds", "2",
+                    "--json", str(tmp_path / "f.json"), timeout=120)
+    assert out.returncode == 0, out.stdout
+    r = json.loads((tmp_path / "f.json").read_text())
+    assert len(r["ways"]) >= 5 and all(w["cpu_ms_per_frame"]["median"] > 0 for w in r["ways"].values())
+    agree = r["rays_vs_render"]
+    assert agree["pixels"] == 3 * 128 * 128 and 0 <= agree["seg_differs_px"] < agree["pixels"] / 10
+
+
 @pytest.mark.slow
 def test_bench_runtime_measures_a_real_run(procs, tmp_path):
     out = procs.run("bench", "runtime", "--n", "2", "--planner", "straight", "--scenario", "open",

@@ -315,3 +315,20 @@ def test_close_is_idempotent():
     w = world()
     w.close()
     w.close()
+
+
+def test_hiding_bodies_out_of_view_keeps_every_frame():
+    # UAVs scattered and turned every way among the paper's obstacles: the bodies each camera
+    # hides are exactly those that would cover none of its pixels
+    sc = scenarios.load("paper", 30)
+    rng = np.random.default_rng(11)
+    with WorldSim(sc, P) as culled, WorldSim(sc, P, cull=False) as full:
+        for t in range(24):
+            c = {i: (float(rng.uniform(-2.5, 2.5)), float(rng.uniform(-2.5, 2.5))) for i in range(sc.n)}
+            assert culled.step(c) == full.step(c)
+            if t % 6 == 5:
+                for i in culled.uav_ids:
+                    fa, fb = culled.render(i, with_rgb=i % 5 == 0), full.render(i, with_rgb=i % 5 == 0)
+                    assert np.array_equal(fa.depth_mm, fb.depth_mm)
+                    assert np.array_equal(fa.seg, fb.seg)
+                    assert (fa.rgb is None) or np.array_equal(fa.rgb, fb.rgb)

@@ -26,6 +26,12 @@ the ground box is therefore invisible to the camera (alpha 0, which the renderer
 depth is filled in analytically where nothing else was hit: the camera is level, so row v sees the
 plane z = 0 at z-depth altitude * fy / (v - cy). Nothing stands below the ground, so this is the
 same picture (tests compare it with the rasterised ground) for about 1.4 ms less per 128 x 128 frame.
+
+The TinyRenderer also transforms every vertex of every visible body for every frame, in view or
+not: with 50 UAVs that costs more than the pixels. Before each frame, `render` therefore makes
+invisible (alpha 0, one cheap call per body that changes) every UAV and obstacle whose bounding
+sphere lies wholly outside the camera's view volume, widened by a pixel and `CULL_MARGIN_M`: such
+a body covers no pixel, so the frame is the same (tests compare it with one drawn with every body).
 """
 
 from __future__ import annotations
@@ -71,6 +77,7 @@ CLEARANCE_QUERY_M = 10.0  # clearance beyond this is reported as inf [m]
 CYLINDER_SEGMENTS = 48  # rendered cylinders: at r = 1.5 m the facets lie within 3.2 mm of the surface
 GROUND_HALF_EXTENT_MIN_M = 1000.0
 GROUND_HALF_THICKNESS_M = 0.05
+CULL_MARGIN_M = 0.05  # a culled body's bounding sphere is this far outside the widened view volume [m]
 
 _GROUND_RGBA = (0.45, 0.55, 0.40, 1.0)
 _OBSTACLE_RGBA = (0.60, 0.60, 0.65, 1.0)
@@ -117,15 +124,18 @@ class WorldSim:
 
     def __init__(self, scenario: Scenario, params: WorldParams,
                  clearance_query_m: float = CLEARANCE_QUERY_M, raster_ground: bool = False,
-                 airframe: Airframe | None = None, trim_wind_xy: tuple[float, float] = (0.0, 0.0)):
+                 airframe: Airframe | None = None, trim_wind_xy: tuple[float, float] = (0.0, 0.0),
+                 cull: bool = True):
         """`raster_ground`: draw the ground box with the renderer instead of filling its depth in
         analytically (slower; the same frames to within depth rounding). `airframe`: fly the UAVs
-        as these quadrotors (trimmed for the steady wind `trim_wind_xy` [m/s]) instead of as points."""
+        as these quadrotors (trimmed for the steady wind `trim_wind_xy` [m/s]) instead of as points.
+        `cull`: hide the bodies out of a camera's view while it draws (faster; the same frames)."""
         if not clearance_query_m > 0:
             raise ValueError(f"clearance_query_m={clearance_query_m!r} must be > 0 m")
         self._params = params
         self._query_m = float(clearance_query_m)
         self._raster_ground = bool(raster_ground)
+        self._cull = bool(cull)
         self._altitude_m = float(scenario.altitude_m)
         self._targets = np.asarray(scenario.targets_xy, dtype=np.float64).reshape(-1, 2)
         self._cid = p.connect(p.DIRECT)
@@ -146,6 +156,9 @@ class WorldSim:
         self._fx = self._fy  # = W / (2 tan(fov_x / 2)) with tan(fov_x / 2) = (W / H) tan(fov / 2)
         self._cx = w / 2.0
         self._cy = h / 2.0 - 1.0
+        # tangents of the half-angles of the view volume, one pixel wider than the pixels sampled
+        self._tan_x = (w / 2.0 + 1.0) / self._fx
+        self._tan_y = (h / 2.0 + 1.0) / self._fy
         rows = np.arange(h, dtype=np.float64) - self._cy
         with np.errstate(divide="ignore"):
             ground_z_m = np.where(rows > 0, self._altitude_m * self._fy / rows, np.inf)
@@ -188,6 +201,7 @@ class WorldSim:
         self._seg_of_uid[ground] = SEG_GROUND
 
         self._obstacle_uids: list[int] = []
+        cull_bodies: list[tuple[int, tuple[float, ...], tuple[float, float, float], float]] = []
         for k, ob in enumerate(scenario.obstacles):
             if ob.shape == "cylinder":
                 col = p.createCollisionShape(p.GEOM_CYLINDER, radius=ob.radius_m, height=ob.height_m,
@@ -209,6 +223,8 @@ class WorldSim:
                                     baseOrientation=orn, physicsClientId=cid)
             self._obstacle_uids.append(uid)
             self._seg_of_uid[uid] = SEG_OBSTACLE_BASE + k
+            half_diag_m = math.hypot(ob.footprint_radius_m, ob.height_m / 2.0)
+            cull_bodies.append((uid, _OBSTACLE_RGBA, (ob.x_m, ob.y_m, ob.height_m / 2.0), half_diag_m))
         self._obstacle_xy = np.array([(o.x_m, o.y_m) for o in scenario.obstacles],
                                      dtype=np.float64).reshape(-1, 2)
         self._obstacle_footprint = np.array([o.footprint_radius_m for o in scenario.obstacles],
@@ -225,6 +241,14 @@ class WorldSim:
                                     physicsClientId=cid)
             self._uav_uids.append(uid)
             self._seg_of_uid[uid] = 1 + i
+            cull_bodies.append((uid, _UAV_RGBA, (start[0], start[1], scenario.altitude_m), r))
+
+        # Culling (`render`): obstacles first, then UAVs; their centres (UAVs' moved by `_place`) [m]
+        self._cull_uids = [uid for uid, _, _, _ in cull_bodies]
+        self._cull_rgba = [rgba for _, rgba, _, _ in cull_bodies]
+        self._cull_centre = np.array([c for _, _, c, _ in cull_bodies], dtype=np.float64).reshape(-1, 3)
+        self._cull_radius = np.array([rad for _, _, _, rad in cull_bodies], dtype=np.float64) + CULL_MARGIN_M
+        self._shown = np.ones(len(cull_bodies), dtype=bool)
 
         # Mask value -> seg label; the mask's -1 (nothing hit) indexes the last entry, which is 0.
         lut = np.zeros(max(self._seg_of_uid) + 2, dtype=np.uint16)
@@ -360,6 +384,7 @@ class WorldSim:
 
     def _place(self, i: int) -> None:
         x, y = self._kin[i].pos_xy
+        self._cull_centre[len(self._obstacle_uids) + i, :2] = (x, y)
         p.resetBasePositionAndOrientation(self._uav_uids[i], [x, y, self._altitude_m],
                                           [0.0, 0.0, 0.0, 1.0], physicsClientId=self._cid)
 
@@ -374,6 +399,8 @@ class WorldSim:
         eye = (k.pos_xy[0] + ahead * c, k.pos_xy[1] + ahead * s, self._altitude_m)
         view = p.computeViewMatrix(eye, (eye[0] + c, eye[1] + s, eye[2]), (0.0, 0.0, 1.0),
                                    physicsClientId=self._cid)
+        if self._cull:
+            self._show_only(self._in_view(eye, c, s))
         # flags=0: the mask holds the body unique id (no link index bits), -1 where nothing was hit.
         _, _, rgba, zbuf, mask = p.getCameraImage(
             self._w, self._h, viewMatrix=view, projectionMatrix=self._proj, shadow=0,
@@ -382,15 +409,21 @@ class WorldSim:
         mask = np.asarray(mask, dtype=np.int32).reshape(self._h, self._w)
 
         near, far = self._near, self._far
-        z_m = (far * near) / (far - (far - near) * zbuf.astype(np.float64))
-        depth = np.rint(z_m * 1000.0)
+        # z-depth [mm] = 1000 far near / (far - (far - near) zbuf), in place (a frame is 16k pixels:
+        # each temporary array costs as much as the arithmetic)
+        depth = zbuf.astype(np.float64)
+        depth *= far - near
+        np.subtract(far, depth, out=depth)
+        np.divide(far * near, depth, out=depth)
+        depth *= 1000.0
+        np.rint(depth, out=depth)
         np.clip(depth, 0.0, 65535.0, out=depth)
         # Nothing hit: the mask says so exactly (a z-buffer threshold such as 0.9999 would also
         # blank real surfaces beyond ~29 m at near 0.1 m, far 30 m).
         missed = (mask < 0) | (zbuf >= 1.0)
-        depth[missed] = 0.0 if self._raster_ground else self._ground_mm[missed]
+        np.copyto(depth, 0.0 if self._raster_ground else self._ground_mm, where=missed)
         depth_mm = depth.astype(np.uint16)
-        seg = self._seg_lut[mask]
+        seg = self._seg_lut.take(mask)  # take: a third of the time of lut[mask]
         depth_mm.flags.writeable = False
         seg.flags.writeable = False
         rgb = None
@@ -402,6 +435,25 @@ class WorldSim:
         return Frame(depth_mm=depth_mm, seg=seg, fx_px=self._fx, fy_px=self._fy, cx_px=self._cx,
                      cy_px=self._cy, near_m=near, far_m=far, cam_pos_world=eye,
                      cam_yaw_rad=k.yaw_rad, rgb=rgb)
+
+    def _in_view(self, eye: tuple[float, float, float], cos_yaw: float, sin_yaw: float) -> np.ndarray:
+        """Which culled bodies' bounding spheres reach into the widened view volume of a level
+        camera at `eye` looking along yaw (forward z, right x, up y in the camera's frame)."""
+        d = self._cull_centre - np.asarray(eye)
+        fwd = d[:, 0] * cos_yaw + d[:, 1] * sin_yaw
+        right = d[:, 0] * sin_yaw - d[:, 1] * cos_yaw
+        rad = self._cull_radius
+        tx, ty = self._tan_x, self._tan_y
+        return ((fwd >= self._near - rad) & (fwd <= self._far + rad)
+                & (np.abs(right) - tx * fwd <= rad * math.sqrt(1.0 + tx * tx))
+                & (np.abs(d[:, 2]) - ty * fwd <= rad * math.sqrt(1.0 + ty * ty)))
+
+    def _show_only(self, shown: np.ndarray) -> None:
+        for j in np.flatnonzero(shown != self._shown):
+            rgba = self._cull_rgba[j]
+            p.changeVisualShape(self._cull_uids[j], -1, rgbaColor=rgba if shown[j] else (*rgba[:3], 0.0),
+                                physicsClientId=self._cid)
+        self._shown = shown
 
     # -- lifetime ------------------------------------------------------------------------------
 

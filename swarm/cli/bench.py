@@ -81,6 +81,21 @@ def bench_scale(
         plots_dir=plots, dynamics=dynamics)
 
 
+@bench_app.command("frames")
+@user_errors
+def bench_frames(
+    json_: JsonOpt = None,
+    scenario: Annotated[str, typer.Option(help="scenario name or path")] = "open",
+    n: Annotated[int, typer.Option(min=1, max=50, help="number of UAVs")] = 50,
+    rounds: Annotated[int, typer.Option(min=1, help="rounds of every UAV's frame by every way")] = 5,
+    advance_s: Annotated[float, typer.Option(min=0.0, help="fly every UAV this long straight to its goal first [s]")] = 0.0,
+) -> None:
+    """CPU per camera frame of each way to draw it: render with and without culling, renderer options, ray casts."""
+    from tools.bench_frames import run
+
+    run(json_path=json_, scenario=scenario, n=n, rounds=rounds, advance_s=advance_s)
+
+
 @bench_app.command("agent")
 @user_errors
 def bench_agent(
