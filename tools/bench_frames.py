@@ -24,7 +24,7 @@ from swarm.core import scenario as scenarios
 from swarm.core.config import WorldParams
 from swarm.core.provenance import provenance
 from swarm.core.record import write_json
-from world.frame_variants import camera_image, p, ray_frame
+from world.frame_variants import MASK_OBJECT_AND_LINK, NO_MASK, camera_image, ray_frame
 from world.kinematics import Kin
 from world.sim import WorldSim
 
@@ -49,9 +49,9 @@ def _ways(culled: WorldSim, full: WorldSim) -> dict[str, Callable[[int], object]
         "getCameraImage, lighting off (ambient 1, diffuse 0, specular 0)": lambda i: camera_image(
             full, i, lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0),
         "getCameraImage, flags ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX": lambda i: camera_image(
-            full, i, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX),
+            full, i, flags=MASK_OBJECT_AND_LINK),
         "getCameraImage, flags ER_NO_SEGMENTATION_MASK (no mask: unusable)": lambda i: camera_image(
-            full, i, flags=p.ER_NO_SEGMENTATION_MASK),
+            full, i, flags=NO_MASK),
         "getCameraImage, shadow 1": lambda i: camera_image(full, i, shadow=1),
         "rayTestBatch, numThreads 1": lambda i: ray_frame(full, i, threads=1),
         "rayTestBatch, numThreads 0 (Bullet decides)": lambda i: ray_frame(full, i, threads=0),

@@ -21,6 +21,8 @@ import numpy as np
 from world.sim import CAM_FORWARD_OFFSET_M, WorldSim, p
 
 RAY_BATCH_MAX = 16383  # rayTestBatch refuses more rays in one call
+MASK_OBJECT_AND_LINK = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX  # `camera_image` flags, named for tools/
+NO_MASK = p.ER_NO_SEGMENTATION_MASK
 
 
 def _eye(sim: WorldSim, uav_id: int) -> tuple[tuple[float, float, float], float, float]:
