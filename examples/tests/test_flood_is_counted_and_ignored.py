@@ -15,6 +15,7 @@ def test_a_flood_of_bad_commands_is_refused_counted_and_never_applied(swarm, swa
     sent = s.inject("cmd", uav=0, kind="garbage", rate_hz=2000, duration_s=1.0)
     forged = Command(Header(s.run_id, "uav-0", 1, 10**6, 0.0), 0, (2.0, 2.0))   # stamped far ahead
     s.inject("cmd", uav=0, payload=forged, count=50)
+    s.wait_tick(s.ticks()[-1].tick + 10, timeout=120)  # what was sent is counted, not still queued
     summary = s.stop()                                 # as Ctrl-C: exit code 130
 
     assert summary["outcome"] == "interrupted" and summary["collisions"] == {"obstacle": 0, "uav": 0}
