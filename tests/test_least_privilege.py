@@ -146,8 +146,6 @@ def test_a_tls_listener_without_authentication_refuses_plain_tcp(procs, tmp_path
 # sender, a future tick, another UAV's id in the payload and an out-of-bounds velocity. Runs
 # until SIGINT; keeps how many it sent in OUT, rewritten every 0.2 s.
 FORGER = LOGIN + r"""
-import os
-
 pubs = {i: bus.raw_publisher(keys.key(keys.CMD, run, id=i)) for i in (0, 3, 4)}
 
 
@@ -174,16 +172,10 @@ def on_state(s):
     bad_velocity(3, k, t)  # out of bounds: refused by the codec
 
 
-def record():  # whole or not at all, as it goes: the count is there however the forger is stopped
-    with open(out + ".tmp", "w") as f:
-        f.write(str(sent[0]))
-    os.replace(out + ".tmp", out)
-
-
 bus.subscribe(keys.OBS_STATE, on_state, id=0)
 try:
     while True:
-        record()
+        record()  # as it goes: the count is there however the forger is stopped
         time.sleep(0.2)
 except KeyboardInterrupt:
     pass

@@ -33,7 +33,7 @@ COLLIDED = ExitCode.NO_SUCCESS  # straight through the paper's obstacles: `swarm
 # The start of a forging client: argv ENDPOINT RUN CRED_FILE OUT; logs in with CRED_FILE (the
 # router may still be starting) as "uav-0", with `sent` to count what it puts.
 LOGIN = r"""
-import sys, time
+import os, sys, time
 from swarm.core import codec, keys, security
 from swarm.core.bus import Bus, SessionConfig
 from swarm.core.errors import BusError
@@ -52,6 +52,12 @@ while True:
             raise
         time.sleep(0.1)
 sent = [0]
+
+
+def record():  # whole or not at all: a reader never finds the file truncated and empty
+    with open(out + ".tmp", "w") as f:
+        f.write(str(sent[0]))
+    os.replace(out + ".tmp", out)
 """
 
 ATTACKER = LOGIN + r"""
@@ -65,11 +71,11 @@ try:
     bus.subscribe(keys.OBS_STATE, on_state, id=0)  # the observer account receives only the observer lanes
     while True:
         time.sleep(0.1)
-        open(out, "w").write(str(sent[0]))
+        record()
 except KeyboardInterrupt:
     pass
 finally:
-    open(out, "w").write(str(sent[0]))
+    record()
     bus.close()
 """
 
