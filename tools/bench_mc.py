@@ -36,6 +36,7 @@ from rich.table import Table
 
 from agents.plugins import check_filter, check_planner, params_type
 from swarm.core import scenario as scenarios
+from swarm.core.config import set_name
 from swarm.core.errors import ConfigError, SwarmError
 from swarm.core.flight import flight
 from swarm.core.provenance import provenance
@@ -82,7 +83,7 @@ def grid(planners: list[str], safety: list[str], ns: list[int], scenario_refs: l
         for w in winds:
             for nz in noises:
                 flight(d, vehicle, w, nz, 0)
-    mine = {p: tuple(item for item in planner_sets if item.partition("=")[0].strip() in params_type(p).__dataclass_fields__)
+    mine = {p: tuple(item for item in planner_sets if set_name(item) in params_type(p).__dataclass_fields__)
             for p in planners}  # each planner gets the --set of its own parameters
     return [Task(p, s, n, ref, seed, mine[p], world_sets, d, w, nz, vehicle)
             for d in dynamics for w in winds for nz in noises

@@ -126,7 +126,7 @@ def overrides_of(planner: str | None, safety: str | None, sets: list[str] | None
     """An agent's own --planner, --safety, --set, each checked for form now; whether they agree
     with the run's configuration is checked once the world serves it."""
     from agents.plugins import check_filter, params_type
-    from swarm.core.config import split_sets
+    from swarm.core.config import set_name, split_sets
     from swarm.core.run_config import Overrides
 
     if safety is not None:
@@ -134,6 +134,5 @@ def overrides_of(planner: str | None, safety: str | None, sets: list[str] | None
     if planner is not None:
         split_sets(list(sets or ()), (params_type(planner),))
     for item in sets or ():  # without --planner the names are checked against the run's planner's
-        if "=" not in item:  # parameters once the world serves them (run_config.differences)
-            raise ConfigError(f"--set {item!r} is not name=value; write e.g. --set k_rep=300")
+        set_name(item)  # parameters once the world serves them (run_config.differences)
     return Overrides(planner, safety, tuple(sets or ()))

@@ -8,6 +8,7 @@ dis_threshold. The rest are added by the algorithm's specification or by this im
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.metadata
 from dataclasses import dataclass
 from enum import StrEnum
@@ -55,16 +56,21 @@ DEFAULT_SAFETY = Safety.CBF  # what a run flies unless told otherwise
 FILTER_GROUP = "swarm.filters"  # the entry-point group filters register in (the built-ins too)
 
 
+@functools.cache
+def _registered_filters() -> frozenset[str]:
+    return frozenset(ep.name for ep in importlib.metadata.entry_points(group=FILTER_GROUP))
+
+
 def filter_names() -> list[str]:
     """The built-in filters and every filter registered in `swarm.filters`, sorted."""
-    return sorted({s.value for s in Safety} | {ep.name for ep in importlib.metadata.entry_points(group=FILTER_GROUP)})
+    return sorted({s.value for s in Safety} | _registered_filters())
 
 
 def safety_mode(text: str) -> str:
     """`--safety TEXT` checked by name (a built-in, a registered filter, or package.module:attr,
     which agents.plugins.load_filter loads): ConfigError naming the choices."""
     text = str(text)
-    if ":" in text or text in filter_names():
+    if text in Safety.__members__.values() or ":" in text or text in _registered_filters():
         return text
     raise ConfigError(f"--safety {text!r}; choose one of {', '.join(filter_names())}, "
                       "or give package.module:function")
@@ -164,15 +170,20 @@ def planner_params(safety: Safety | str, assignments: list[str] | tuple[str, ...
     return apply_overrides(base, assignments)
 
 
+def set_name(item: str) -> str:
+    """The name of a `--set name=value` assignment; ConfigError for one that is not name=value."""
+    name, sep, _ = item.partition("=")
+    if not sep:
+        raise ConfigError(f"--set {item!r} is not name=value; write e.g. --set k_rep=300")
+    return name.strip()
+
+
 def apply_overrides(params: P, assignments: list[str] | tuple[str, ...]) -> P:
     """Return `params` with `name=value` assignments applied, converted to each field's type."""
     types = {f.name: type(getattr(params, f.name)) for f in dataclasses.fields(params)}
     changes: dict[str, object] = {}
     for item in assignments:
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep:
-            raise ConfigError(f"--set {item!r} is not name=value; write e.g. --set k_rep=300")
+        name, text = set_name(item), item.partition("=")[2]
         if name not in types:
             raise ConfigError(
                 f"--set {name}: no such parameter of {type(params).__name__}; "
@@ -205,7 +216,7 @@ def split_sets(assignments: list[str], kinds: tuple[type[PlannerParams], ...] = 
     world_names = set(WorldParams.__dataclass_fields__)
     p, w = [], []
     for item in assignments:
-        name = item.partition("=")[0].strip()
+        name = set_name(item)
         if name not in planner_names | world_names:
             raise ConfigError(f"--set {name}: no such parameter; choose one of "
                               f"{', '.join(sorted(planner_names | world_names))}")
@@ -214,7 +225,7 @@ def split_sets(assignments: list[str], kinds: tuple[type[PlannerParams], ...] = 
         if name in world_names:
             w.append(item)
     for kind in kinds:  # validate now, before anything starts
-        apply_overrides(kind(), [item for item in p if item.partition("=")[0].strip() in kind.__dataclass_fields__])
+        apply_overrides(kind(), [item for item in p if set_name(item) in kind.__dataclass_fields__])
     apply_overrides(WorldParams(), w)
     return tuple(p), tuple(w)
 

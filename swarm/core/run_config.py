@@ -26,6 +26,7 @@ from swarm.core.config import (
     apply_overrides,
     planner_params,
     safety_mode,
+    set_name,
     split_sets,
 )
 from swarm.core.errors import ConfigError, SwarmError
@@ -169,7 +170,7 @@ def differences(cfg: RunConfig, mine: Overrides) -> list[str]:
     psets, wsets = split_sets(list(mine.sets), (type(cfg.planner_params),))
     for params, items in ((cfg.planner_params, psets), (cfg.world_params, wsets)):
         for item in items:
-            name = item.partition("=")[0].strip()
+            name = set_name(item)
             theirs = getattr(params, name)
             line = f"--set {item} (the run's: {name}={theirs!r})"
             if getattr(apply_overrides(params, [item]), name) != theirs and line not in out:
