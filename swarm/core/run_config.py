@@ -128,19 +128,27 @@ def decode(payload: bytes, where: str, kind_of: Callable[[str], type[PlannerPara
         values = json.loads(payload)
         if not isinstance(values, dict) or not set(_FIELDS) <= set(values):
             raise ValueError(f"expected the fields {', '.join(_FIELDS)}")
+    except ValueError as exc:
+        raise _unusable(where, exc) from None
+    # a plugin this process cannot load is its own one line (which package to install)
+    kind = PlannerParams if kind_of is None else kind_of(str(values["planner"]))
+    try:
         mine = {name: values[name] for name in _FIELDS}
         mine["safety"] = safety_mode(mine["safety"])
         mine["planner_sets"], mine["world_sets"] = tuple(mine["planner_sets"]), tuple(mine["world_sets"])
         mine["world_params"] = _params(WorldParams, mine["world_params"])
-        kind = PlannerParams if kind_of is None else kind_of(mine["planner"])
         extra = set(mine["planner_params"]) - set(kind.__dataclass_fields__)
         if extra:
             raise ValueError(f"planner parameters {', '.join(sorted(extra))} are not {kind.__name__}'s")
         mine["planner_params"] = _params(kind, mine["planner_params"])
         return RunConfig(**mine)
     except (ValueError, TypeError, KeyError, ConfigError) as exc:
-        raise SwarmError(f"the run configuration on {where} is unusable ({exc}); is the world of this run "
-                         "the same version as this process?") from None
+        raise _unusable(where, exc) from None
+
+
+def _unusable(where: str, exc: Exception) -> SwarmError:
+    return SwarmError(f"the run configuration on {where} is unusable ({exc}); is the world of this run "
+                      "the same version as this process?")
 
 
 def _params(kind: type, values: dict):
