@@ -30,10 +30,13 @@ def test_hover_thrust_balances_the_weight(name):
     assert hover_thrust_ratio(load_vehicle(name)) == pytest.approx(1.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("across_deg", [0.0, 90.0, 180.0])
 @pytest.mark.parametrize("name", PRESETS)
-def test_a_velocity_step_meets_the_documented_rise_time_and_overshoot(name):
+def test_a_velocity_step_meets_the_documented_rise_time_and_overshoot(name, across_deg):
+    """Along the heading, sideways and backwards: a step the heading must turn onto is flown as
+    closely as a straight one (the heading's rate loop must not starve the tilt of the rotors)."""
     af = load_vehicle(name)
-    r = step_response(af)
+    r = step_response(af, across_deg)
     assert r["rise_s"] <= STEP_BOUNDS[name]["rise_s"]
     assert r["overshoot"] <= STEP_BOUNDS[name]["overshoot"]
     # the lag and the calm-air residual of the vehicle file bound the trail behind the kinematic model

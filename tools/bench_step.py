@@ -49,21 +49,24 @@ def hover_thrust_ratio(af: Airframe, seconds: float = 3.0) -> float:
     return thrust / (af.mass_kg * GRAVITY_MPS2)
 
 
-def step_response(af: Airframe) -> dict:
-    """The 0 -> v_max step along x, sampled once a control period; the position error is against
-    the kinematic model the filter plans with (the change of velocity clipped to a_max dt a
-    period, the position integrating the new velocity), flown from the same start."""
+def step_response(af: Airframe, across_deg: float = 0.0) -> dict:
+    """The 0 -> v_max step from hover facing x, commanded `across_deg` off the heading (90: a
+    sideways step, which the vehicle flies while its heading turns onto it), sampled once a control
+    period; the speed is along the command, and the position error is against the kinematic model
+    the filter plans with (the change of velocity clipped to a_max dt a period, the position
+    integrating the new velocity), flown from the same start."""
     wp = params_of(af)
     q = Quadrotors(af, wp, [(0.0, 0.0)], [0.0], 1.5)
     calm = np.zeros((1, 3))
+    u = np.array([math.cos(math.radians(across_deg)), math.sin(math.radians(across_deg))])
     v, err, tilt = [], [], []
-    x_kin = v_kin = 0.0
+    s_kin = v_kin = 0.0
     for _ in range(round(STEP_S / wp.dt_s)):
-        q.step(np.array([[af.v_max_mps, 0.0]]), np.zeros(1, bool), calm, calm)
+        q.step((af.v_max_mps * u)[None, :], np.zeros(1, bool), calm, calm)
         v_kin = min(af.v_max_mps, v_kin + af.a_max_mps2 * wp.dt_s)
-        x_kin += v_kin * wp.dt_s
-        v.append(float(q.vel[0, 0]))
-        err.append(math.hypot(x_kin - float(q.pos[0, 0]), float(q.pos[0, 1])))
+        s_kin += v_kin * wp.dt_s
+        v.append(float(q.vel[0, :2] @ u))
+        err.append(float(np.hypot(*(s_kin * u - q.pos[0, :2]))))
         tilt.append(math.degrees(float(q.tilt_rad()[0])))
     v_arr = np.array(v) / af.v_max_mps
     t = wp.dt_s * np.arange(1, len(v) + 1)
@@ -158,17 +161,19 @@ def run(vehicles: list[str] | None = None, periods: int = 200, json_path: Path |
         step = step_response(af)
         out["vehicles"][af.name] = {
             "hover_thrust_over_weight": hover_thrust_ratio(af), **step, "brake_extra_m": brake_extra_m(af),
+            "sideways": {k: v for k, v in step_response(af, 90.0).items() if k not in ("t_s", "v_mps")},
             "wind_5mps_drift_m": wind_hold(af),
             "cost_ms": {str(n): cost_ms(af, n, periods) for n in (5, 50)},
             "pybullet_cost_ms": {str(n): pybullet_cost_ms(af, n, max(5, periods // 10)) for n in (5, 50)},
             "track_calm_m": af.track_calm_m,
         }
     t = Table(title="velocity step 0 -> v_max, hover, wind hold, cost of one 0.1 s period")
-    for col in ("vehicle", "hover T/W", "rise [s]", "overshoot", "settle [s]", "track err [m]", "stop extra [m]", "tilt max",
+    for col in ("vehicle", "hover T/W", "rise [s]", "overshoot", "sideways overshoot", "settle [s]", "track err [m]", "stop extra [m]", "tilt max",
                 "5 m/s drift [m]", "ours n=5/50 [ms]", "PyBullet n=5/50 [ms]"):
         t.add_column(col)
     for name, r in out["vehicles"].items():
         t.add_row(name, f"{r['hover_thrust_over_weight']:.4f}", f"{r['rise_s']:.2f}", f"{100 * r['overshoot']:.1f} %",
+                  f"{100 * r['sideways']['overshoot']:.1f} %",
                   f"{r['settle_s']:.1f}", f"{r['track_err_max_m']:.3f}", f"{r['brake_extra_m']:.3f}",
                   f"{r['tilt_max_deg']:.1f} deg",
                   f"{r['wind_5mps_drift_m']:.3f}", f"{r['cost_ms']['5']:.3f} / {r['cost_ms']['50']:.3f}",

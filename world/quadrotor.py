@@ -83,7 +83,8 @@ class Quadrotors:
             1.0 - math.exp(-h / af.tau_up_s), 1.0 - math.exp(-h / af.tau_down_s),
             math.tan(math.radians(af.tilt_max_deg)), af.pos_gain_per_s, af.vel_gain_per_s,
             af.vel_int_gain_per_s2, af.att_gain_per_s, af.rate_gain_per_s, af.yaw_gain_per_s,
-            af.z_gain_per_s, af.drag_coeff_n_per_radps_mps, a, float(self.substeps), af.drag_per_mps])
+            af.z_gain_per_s, af.drag_coeff_n_per_radps_mps, a, float(self.substeps), af.drag_per_mps,
+            af.yaw_rate_gain_per_s])
         self._unmix = np.ascontiguousarray(np.linalg.inv(mix))  # (thrust, tau_x, tau_y, tau_z) -> rotor thrusts
 
         xy = np.asarray(starts_xy, dtype=np.float64).reshape(n, 2)
@@ -171,7 +172,7 @@ def _clip_rows(v: np.ndarray, limit: float) -> np.ndarray:
 def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1, wind0, wind1):  # noqa: C901
     """One control period for every UAV, in place: the reference ramps from v_ref to v1 [m/s]."""
     dt, h, _, v_max, z_ref, m, jx, jy, jz, kf, cm, f_max, al_up, al_down, tan_tilt = k[:15]
-    kp, kv, ki, katt, krate, kyaw, kz, kd, a, substeps, drag_ff = k[15:26]
+    kp, kv, ki, katt, krate, kyaw, kz, kd, a, substeps, drag_ff, kyrate = k[15:27]
     g = GRAVITY_MPS2
     i_lim = INT_MAX_MPS2 / ki if ki > 0 else 0.0
     h_outer = h * OUTER_EVERY
@@ -232,7 +233,7 @@ def _fly(k, unmix, pos, vel, quat, rate, rotor, p_ref, v_ref, yaw_ref, v_int, v1
             gx, gy, gz = (jz - jy) * wy * wz, (jx - jz) * wz * wx, (jy - jx) * wx * wy  # w x J w
             tx = jx * krate * (wdx - wx) + gx
             ty = jy * krate * (wdy - wy) + gy
-            tz = jz * krate * (wdz - wz) + gz
+            tz = jz * kyrate * (wdz - wz) + gz
             # the mixer keeps the roll and pitch torque (scaled down only where the rotors' range
             # cannot hold it at all), fits the collective thrust into what is left, then adds as
             # much of the yaw torque as still fits: the priorities of PX4's mixer

@@ -50,6 +50,7 @@ class Airframe:
     att_gain_per_s: float
     rate_gain_per_s: float
     yaw_gain_per_s: float
+    yaw_rate_gain_per_s: float  # the heading's rate loop, apart from roll and pitch (PX4 MC_YAWRATE_P)
     z_gain_per_s: float
     track_calm_m: float  # position error in calm air beyond what the lag explains [m]
     lag_s: float  # how long the flown velocity trails the commanded one [s]
@@ -82,7 +83,7 @@ _TABLES = {
     "rotor": ("thrust_coeff_n_per_radps2", "torque_per_thrust_m", "max_speed_radps", "tau_up_s",
               "tau_down_s", "drag_coeff_n_per_radps_mps"),
     "controller": ("tilt_max_deg", "pos_gain_per_s", "vel_gain_per_s", "vel_int_gain_per_s2",
-                   "att_gain_per_s", "rate_gain_per_s", "yaw_gain_per_s", "z_gain_per_s", "track_calm_m",
+                   "att_gain_per_s", "rate_gain_per_s", "yaw_gain_per_s", "yaw_rate_gain_per_s", "z_gain_per_s", "track_calm_m",
                    "lag_s"),
 }
 
