@@ -163,3 +163,32 @@ def test_a_message_of_another_schema_version_is_refused_naming_both():
     with pytest.raises(DecodeError, match=f"Command of schema {SCHEMA_VERSION + 1}; this process speaks schema {SCHEMA_VERSION}") as err:
         codec.decode(later, Command)
     assert err.value.reason == "wrong_schema"
+
+
+def test_numpy_scalars_are_written_as_msgpack_writes_them_and_int64_is_refused():
+    """Messages built from numpy arithmetic hold float64 scalars: written as plain floats."""
+    msg = NeighbourState(H, 3, (np.float64(1.25), 2.0, np.float64(3.0)), (0.1, np.float64(-0.2), 0.0))
+    assert codec.encode(msg) == msgpack.packb(codec.to_wire(msg), use_bin_type=True)
+    assert codec.decode(codec.encode(msg), NeighbourState).pos_world == (1.25, 2.0, 3.0)
+    with pytest.raises(TypeError):
+        codec.encode(Hold(H, np.int64(4)))
+
+
+def test_bytes_that_are_not_msgpack_throughout_are_refused_as_such_before_a_bad_field():
+    wire = msgpack.unpackb(codec.encode(CMD))
+    wire["uav_id"] = "one"
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire) + b"\xc1", Command)
+    assert exc.value.reason == "not_msgpack"
+
+
+def test_an_array_is_checked_keys_then_dtype_then_shape():
+    wire = msgpack.unpackb(codec.encode(CAM))
+    wire["depth_mm"].update(dtype="<f8", shape=[128])
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire, use_bin_type=True), Camera)
+    assert exc.value.reason == "bad_array" and exc.value.detail.startswith("Camera.depth_mm")
+    wire["depth_mm"]["dtype"] = "<u2"
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire, use_bin_type=True), Camera)
+    assert exc.value.reason == "bad_shape" and exc.value.detail.startswith("Camera.depth_mm.shape")

@@ -1,25 +1,31 @@
-"""The one codec: message dataclasses <-> msgpack bytes. The only user of msgpack.
+"""The one codec: message dataclasses <-> msgpack bytes. The only user of msgspec.
 
 Wire form: a msgpack map of field name -> value; the header is a nested map; arrays are maps
 `{"dtype", "shape", "data"}` with raw little-endian bytes. Decoding validates every field
 against the class's type hints and field metadata (types, lengths, finiteness, ranges, dtypes,
 shapes, sizes) and raises `DecodeError` with a short reason code, for any input and nothing
-else; it never returns a half-valid message. The checks of each class are built once from its
-hints, so a message costs no reflection.
+else; it never returns a half-valid message.
+
+msgspec does the work in C: each message class has a msgspec Struct built once from its hints
+and metadata, the bounds as `Meta` constraints (floats' bounds clipped to the finite floats, so
+they also refuse inf and NaN), string choices as `Literal`s. What msgspec cannot state is
+checked in Python after it: an array's dtype, its element count against its shape and size,
+and finiteness. A refusal's msgspec message is then translated to the reason code.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 import types
 import typing
 from collections.abc import Callable
 from functools import cache
-from typing import Any, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
-import msgpack
+import msgspec
 import numpy as np
 
 from swarm.core.errors import DecodeError
@@ -28,16 +34,33 @@ from swarm.core.messages import SCHEMA_VERSION
 T = TypeVar("T")
 
 MAX_MESSAGE_BYTES = 8 * 1024 * 1024
-_ARRAY_KEYS = {"dtype", "shape", "data"}
+_ARRAY_PARTS = ("dtype", "shape", "data")
+
+
+def _enc_hook(value: Any) -> Any:
+    """What msgspec does not write itself, as msgpack-python writes it: arrays as their wire map,
+    subclasses of float, int and str (numpy's float64) as the base value; nothing else."""
+    if isinstance(value, np.ndarray):  # as _array_wire, the data a view (msgspec copies it once, into the bytes)
+        arr = np.ascontiguousarray(value)
+        return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.data}
+    for base in (float, int, str):
+        if isinstance(value, base):
+            return base(value)
+    raise TypeError(f"codec cannot encode {type(value).__name__}")
+
+
+_ENCODER = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
+_WIRE_ENCODER = msgspec.msgpack.Encoder()
 
 
 def encode(msg: Any) -> bytes:
-    return msgpack.packb(_encoder(type(msg))(msg), use_bin_type=True)
+    """msgspec writes a dataclass as the map of its fields in order, a tuple as an array."""
+    return _ENCODER.encode(msg)
 
 
 def pack_wire(wire: Any) -> bytes:
     """msgpack bytes of a wire structure (tools use it to craft malformed input)."""
-    return msgpack.packb(wire, use_bin_type=True)
+    return _WIRE_ENCODER.encode(wire)
 
 
 def to_wire(value: Any) -> Any:
@@ -56,25 +79,6 @@ def _array_wire(value: np.ndarray) -> dict:
     return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
 
 
-@cache
-def _encoder(cls: type) -> Callable[[Any], dict]:
-    """The wire map of a `cls` message, built from its fields once (msgpack writes a tuple as
-    the same array a list would be, so tuples pass as they are)."""
-    parts = []
-    for name, hint, _meta, _ in _spec(cls):
-        if dataclasses.is_dataclass(hint):
-            parts.append((name, _encoder(hint)))
-        elif hint is np.ndarray:
-            parts.append((name, _array_wire))
-        else:
-            parts.append((name, None))
-
-    def enc(msg: Any) -> dict:
-        return {name: getattr(msg, name) if conv is None else conv(getattr(msg, name)) for name, conv in parts}
-
-    return enc
-
-
 def content_type(cls: type) -> str:
     """The encoding every sample of `cls` carries on the wire (Zenoh's encoding field):
     msgpack, the message class and the schema version, e.g. application/msgpack;swarm/Command@1."""
@@ -85,14 +89,16 @@ def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
     """Bytes -> a validated instance of `cls`; raises DecodeError(reason, detail)."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise DecodeError("too_large", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    if type(data) is not bytes:  # decoded arrays are views of these bytes: never of a mutable buffer
+        data = bytes(data)
+    decoder, convert = _decoder(cls)
     try:
-        wire = msgpack.unpackb(
-            bytes(data), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES
-        )
-    except Exception as exc:  # msgpack raises many types (ValueError, TypeError, its own) for bad bytes
-        raise DecodeError("not_msgpack", f"{cls.__name__}: {type(exc).__name__}: {str(exc)[:80]}") from None
-    try:
-        msg = _decoder(cls)(wire)
+        msg = convert(decoder.decode(data))
+    except msgspec.ValidationError as exc:
+        reason, where, detail = _translate(str(exc), cls, data)
+        raise DecodeError(reason, f"{cls.__name__}{where}: {detail}") from None
+    except msgspec.DecodeError as exc:
+        raise DecodeError("not_msgpack", f"{cls.__name__}: {str(exc)[:80]}") from None
     except _Invalid as bad:
         raise DecodeError(bad.reason, f"{cls.__name__}{''.join(reversed(bad.path))}: {bad.msg}") from None
     schema = getattr(getattr(msg, "header", None), "schema", SCHEMA_VERSION)
@@ -102,167 +108,113 @@ def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
 
 
 class _Invalid(Exception):
-    """A field failed validation; `path` collects the field names on the way out."""
+    """An array failed the checks after msgspec; `path` collects the field names on the way out."""
 
     def __init__(self, reason: str, msg: str):
         self.reason, self.msg, self.path = reason, msg, []
 
 
 @cache
-def _spec(cls: type) -> tuple[tuple[str, Any, dict, bool], ...]:
+def _spec(cls: type) -> tuple[tuple[str, Any, dict, Any], ...]:
+    """(name, hint, metadata, default or NODEFAULT) of each field of message class `cls`."""
     hints = typing.get_type_hints(cls)
     out = []
     for f in dataclasses.fields(cls):
-        has_default = f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-        out.append((f.name, hints[f.name], dict(f.metadata), has_default))
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()  # only the arrays' empty defaults: read-only, shared
+            if isinstance(default, np.ndarray):
+                default.flags.writeable = False
+        else:
+            default = msgspec.NODEFAULT
+        out.append((f.name, hints[f.name], dict(f.metadata), default))
     return tuple(out)
 
 
-# Decoders are built once per message class from its type hints and metadata: a decode then
-# calls one small checking function per field, with no reflection per message.
+# Built once per message class: a msgspec Decoder of its Struct, and the function that makes the
+# Struct it returns the message (nested messages and arrays converted, the arrays checked).
 
 @cache
-def _decoder(cls: type) -> Callable[[Any], Any]:
-    fields = tuple((name, _field(hint, meta), has_default) for name, hint, meta, has_default in _spec(cls))
+def _decoder(cls: type) -> tuple[msgspec.msgpack.Decoder, Callable[[Any], Any]]:
+    struct, convert = _struct(cls)
+    return msgspec.msgpack.Decoder(struct), convert
 
-    def dec(wire: Any) -> Any:
-        if type(wire) is not dict:
-            raise _Invalid("wrong_type", f"expected a map, got {type(wire).__name__}")
-        kwargs = {}
-        for name, check, has_default in fields:
-            if name in wire:
+
+@cache
+def _struct(cls: type) -> tuple[type, Callable[[Any], Any]]:
+    fields, converts = [], []
+    for i, (name, hint, meta, default) in enumerate(_spec(cls)):
+        typ, conv = _field(hint, meta)
+        fields.append((name, typ, default))
+        if conv is not None:
+            converts.append((i, conv))
+    struct = msgspec.defstruct(f"{cls.__name__}Wire", fields)
+    astuple = msgspec.structs.astuple
+
+    def convert(s: Any) -> Any:
+        values = astuple(s)
+        if converts:
+            values = list(values)
+            for i, conv in converts:
                 try:
-                    kwargs[name] = check(wire[name])
+                    values[i] = conv(values[i])
                 except _Invalid as bad:
-                    bad.path.append(f".{name}")
+                    bad.path.append(f".{struct.__struct_fields__[i]}")
                     raise
-            elif not has_default:
-                bad = _Invalid("missing_field", "missing")
-                bad.path.append(f".{name}")
-                raise bad
-        return cls(**kwargs)
+        return cls(*values)
 
-    return dec
+    return struct, convert
 
 
-def _field(hint: Any, meta: dict) -> Callable[[Any], Any]:
+def _field(hint: Any, meta: dict) -> tuple[Any, Callable[[Any], Any] | None]:
+    """The msgspec type of a field, and the conversion its decoded value needs (None: none)."""
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
-        inner = _field([a for a in typing.get_args(hint) if a is not type(None)][0], meta)
-        return lambda raw: None if raw is None else inner(raw)
+        typ, conv = _field([a for a in typing.get_args(hint) if a is not type(None)][0], meta)
+        return typ | None, None if conv is None else (lambda v: None if v is None else conv(v))
     if dataclasses.is_dataclass(hint):
-        return _decoder(hint)
+        return _struct(hint)
     if hint is np.ndarray:
-        return lambda raw: _array(raw, meta)
+        return _array_struct(meta["ndim"], meta["max_elems"]), lambda v: _array(v, meta)
     if hint is bool:
-        return _bool
+        return bool, None
     if hint is int:
-        return _int(meta)
+        return Annotated[int, msgspec.Meta(**_bounds(meta))], None
     if hint is float:
-        return _float(meta)
+        lo = max(meta.get("lo", -math.inf), -sys.float_info.max)
+        hi = min(meta.get("hi", math.inf), sys.float_info.max)
+        return Annotated[float, msgspec.Meta(ge=float(lo), le=float(hi))], None
     if hint is str:
-        return _str(meta)
+        if meta.get("choices") is not None:
+            return Literal[tuple(meta["choices"])], None
+        return Annotated[str, msgspec.Meta(max_length=meta.get("max_len", 256))], None
     if origin is tuple:
-        return _tuple(typing.get_args(hint), meta)
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item, conv = _field(args[0], meta)
+            if conv is not None:
+                raise TypeError(f"codec cannot convert the items of {hint}")  # a bug in messages.py
+            return Annotated[tuple[item, ...], msgspec.Meta(max_length=meta.get("max_len", 1024))], None
+        items = [_field(a, meta) for a in args]
+        if any(c is not None for _, c in items):
+            raise TypeError(f"codec cannot convert the items of {hint}")  # a bug in messages.py
+        return tuple[tuple(t for t, _ in items)], None
     raise TypeError(f"codec cannot handle {hint}")  # a bug in messages.py, not input
 
 
-def _bool(raw: Any) -> bool:
-    if raw is True or raw is False:
-        return raw
-    raise _Invalid("wrong_type", f"expected bool, got {type(raw).__name__}")
+def _bounds(meta: dict) -> dict:
+    return {k: v for k, v in (("ge", meta.get("lo")), ("le", meta.get("hi"))) if v is not None}
 
 
-def _str(meta: dict) -> Callable[[Any], str]:
-    max_len, choices = meta.get("max_len", 256), meta.get("choices")
-
-    def check(raw: Any) -> str:
-        if type(raw) is not str:
-            raise _Invalid("wrong_type", f"expected str, got {type(raw).__name__}")
-        if len(raw) > max_len:
-            raise _Invalid("too_large", f"string of {len(raw)} characters")
-        if choices is not None and raw not in choices:
-            raise _Invalid("out_of_range", f"{raw[:40]!r} not one of {choices}")
-        return raw
-
-    return check
-
-
-def _tuple(args: tuple, meta: dict) -> Callable[[Any], tuple]:
-    if len(args) == 2 and args[1] is Ellipsis:
-        item, max_len = _field(args[0], meta), meta.get("max_len", 1024)
-
-        def check_var(raw: Any) -> tuple:
-            if type(raw) is not list:
-                raise _Invalid("wrong_type", f"expected a list, got {type(raw).__name__}")
-            if len(raw) > max_len:
-                raise _Invalid("too_large", f"list of {len(raw)} items")
-            try:
-                return tuple(map(item, raw))
-            except _Invalid:
-                _locate(raw, [item] * len(raw))
-                raise
-
-        return check_var
-    items = tuple(_field(a, meta) for a in args)
-
-    def check_fixed(raw: Any) -> tuple:
-        if type(raw) is not list:
-            raise _Invalid("wrong_type", f"expected a list, got {type(raw).__name__}")
-        if len(raw) != len(items):
-            raise _Invalid("bad_shape", f"expected {len(items)} items, got {len(raw)}")
-        try:
-            return tuple([check(v) for check, v in zip(items, raw)])
-        except _Invalid:
-            _locate(raw, items)
-            raise
-
-    return check_fixed
-
-
-def _locate(raw: list, checks) -> None:
-    """Re-check item by item (only after a failure) to name the item that failed."""
-    for i, (check, v) in enumerate(zip(checks, raw)):
-        try:
-            check(v)
-        except _Invalid as bad:
-            bad.path.append(f"[{i}]")
-            raise
-
-
-def _int(meta: dict) -> Callable[[Any], int]:
-    lo, hi = meta.get("lo", -math.inf), meta.get("hi", math.inf)
-
-    def check(raw: Any) -> int:
-        if type(raw) is not int:
-            raise _Invalid("wrong_type", f"expected int, got {type(raw).__name__}")
-        if not lo <= raw <= hi:
-            raise _Invalid("out_of_range", f"{raw} outside [{meta.get('lo')}, {meta.get('hi')}]")
-        return raw
-
-    return check
-
-
-def _float(meta: dict) -> Callable[[Any], float]:
-    # bounds clipped to the finite floats, so one comparison also refuses inf and NaN
-    lo = max(meta.get("lo", -math.inf), -sys.float_info.max)
-    hi = min(meta.get("hi", math.inf), sys.float_info.max)
-
-    def check(raw: Any) -> float:
-        t = type(raw)
-        if t is float:
-            value = raw
-        elif t is int:
-            value = float(raw)
-        else:
-            raise _Invalid("wrong_type", f"expected float, got {t.__name__}")
-        if not lo <= value <= hi:
-            if not math.isfinite(value):
-                raise _Invalid("non_finite", f"{value}")
-            raise _Invalid("out_of_range", f"{value} outside [{meta.get('lo')}, {meta.get('hi')}]")
-        return value
-
-    return check
+@cache
+def _array_struct(ndim: int, max_elems: int) -> type:
+    """An array's wire map: exactly the keys dtype, shape (`ndim` sizes of at most `max_elems`)
+    and data; the data a view of the received bytes."""
+    size = Annotated[int, msgspec.Meta(ge=0, le=max_elems)]
+    shape = Annotated[list[size], msgspec.Meta(min_length=ndim, max_length=ndim)]
+    return msgspec.defstruct(f"Array{ndim}x{max_elems}", [("dtype", str), ("shape", shape), ("data", memoryview)],
+                             forbid_unknown_fields=True)
 
 
 @cache
@@ -274,24 +226,79 @@ def _dtypes(name: str) -> dict[str, np.dtype]:
 
 
 def _array(raw: Any, meta: dict) -> np.ndarray:
-    if type(raw) is not dict or raw.keys() != _ARRAY_KEYS:
-        raise _Invalid("bad_array", f"expected a map with keys {sorted(_ARRAY_KEYS)}")
-    dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]
+    if type(raw) is np.ndarray:  # the field's default
+        return raw
     # the dtype string is compared, never parsed: numpy's parser raises ValueError, TypeError
     # (and more) for hostile strings such as "(99999999999,)u2"
-    dt = _dtypes(meta["dtype"]).get(dtype) if type(dtype) is str else None
+    dt = _dtypes(meta["dtype"]).get(raw.dtype)
     if dt is None:
-        raise _Invalid("bad_array", f"dtype {str(dtype)[:40]!r}, expected {meta['dtype']}")
-    if (type(shape) is not list or len(shape) != meta["ndim"]
-            or not all(type(s) is int and 0 <= s <= meta["max_elems"] for s in shape)):
-        raise _Invalid("bad_shape", f"shape {str(shape)[:60]}, expected {meta['ndim']} dims "
-                       f"of at most {meta['max_elems']}")
-    n = math.prod(shape)
+        raise _Invalid("bad_array", f"dtype {raw.dtype[:40]!r}, expected {meta['dtype']}")
+    n = math.prod(raw.shape)
     if n > meta["max_elems"]:
         raise _Invalid("too_large", f"{n} elements > {meta['max_elems']}")
-    if type(data) is not bytes or len(data) != n * dt.itemsize:
-        raise _Invalid("bad_array", f"{len(data) if type(data) is bytes else type(data).__name__} bytes for shape {shape}")
-    arr = np.frombuffer(data, dtype=dt).reshape(shape)  # a read-only view of the received bytes
+    if len(raw.data) != n * dt.itemsize:
+        raise _Invalid("bad_array", f"{len(raw.data)} bytes for shape {raw.shape}")
+    arr = np.frombuffer(raw.data, dtype=dt).reshape(raw.shape)  # a read-only view of the received bytes
     if dt.kind == "f" and not np.isfinite(arr).all():
         raise _Invalid("non_finite", "array holds NaN or inf")
     return arr
+
+
+# msgspec's refusals, "<what> - at `$.field[i]...`", as reason codes. The patterns are msgspec's
+# messages (tests/test_codec.py and tests/test_codec_fuzz.py hold every kind to a known reason).
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `(?:key` in `)?\$(?P<path>[^`]*)`)?$", re.S)
+_STEP = re.compile(r"\.(\w+)|\[(\d+)\]")
+_RULES = (
+    (re.compile(r"^Object missing required field `(\w+)`"), "missing_field"),
+    (re.compile(r"^Expected `(array|str)` of length <= \d+"), "too_large"),
+    (re.compile(r"^Expected `array` of length (>= )?\d+"), "bad_shape"),
+    (re.compile(r"^Expected `(int|float)` [<>]=? "), "out_of_range"),
+    (re.compile(r"^Invalid enum value "), "out_of_range"),
+    (re.compile(r"^Expected `[^`]+`, got `[^`]+`"), "wrong_type"),
+)
+
+
+def _translate(text: str, cls: type, data: bytes) -> tuple[str, str, str]:
+    """(reason, field path, what) of msgspec's refusal `text` of `data` as a `cls`. As the codec
+    has always done, bytes that are not msgpack throughout are refused as such first (msgspec
+    checks while it parses, so a field's refusal may come before bad bytes further on)."""
+    try:
+        wire = msgspec.msgpack.decode(data)
+    except msgspec.DecodeError as exc:
+        return "not_msgpack", "", str(exc)[:80]
+    m = _AT.match(text)
+    what, path = m["what"], m["path"] or ""
+    reason = next((r for pattern, r in _RULES if pattern.match(what)), "wrong_type")
+    if reason == "missing_field":
+        path += f".{_RULES[0][0].match(what)[1]}"
+    steps = [int(i) if i else name for name, i in _STEP.findall(path)]
+    array = _array_at(cls, steps)
+    if array is not None:  # inside an array's map: as the codec checks it, keys, dtype, then shape
+        k, meta = array
+        raw = _value_at(wire, steps[:k + 1])
+        keys_and_dtype = (type(raw) is dict and raw.keys() == set(_ARRAY_PARTS)
+                          and type(raw["dtype"]) is str and raw["dtype"] in _dtypes(meta["dtype"]))
+        reason = "bad_shape" if keys_and_dtype and steps[k + 1:k + 2] == ["shape"] else "bad_array"
+    elif reason == "out_of_range" and what.startswith("Expected `float`"):
+        value = _value_at(wire, steps)
+        if not math.isfinite(value):
+            reason, what = "non_finite", f"{value}"
+    return reason, path, what
+
+
+def _array_at(cls: type, steps: list) -> tuple[int, dict] | None:
+    """(index in `steps`, metadata) of the array field that `steps` lead into, or None."""
+    for k, step in enumerate(steps):
+        hint, meta = next(((h, m) for name, h, m, _ in _spec(cls) if name == step), (None, None))
+        if hint is np.ndarray:
+            return k, meta
+        if not dataclasses.is_dataclass(hint):
+            return None
+        cls = hint
+    return None
+
+
+def _value_at(wire: Any, steps: list) -> Any:
+    for step in steps:
+        wire = wire[step]
+    return wire
