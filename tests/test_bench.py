@@ -2,8 +2,10 @@
 
 import json
 import subprocess
+import sys
 
 import pytest
+from conftest import ROOT
 
 
 def test_bench_agent_writes_its_split(procs, tmp_path):
@@ -68,3 +70,27 @@ def test_bench_scale_writes_one_record_per_n_in_the_issue_schema(procs, tmp_path
 def test_bench_scale_refuses_a_bad_size_list(procs):
     out = procs.run("bench", "scale", "--n", "5,x", timeout=60)
     assert out.returncode == 1 and "error: --n 'x' is not an integer" in out.stdout and "Traceback" not in out.stdout
+
+
+def _bench_codec(*args):
+    return subprocess.run([sys.executable, "-m", "tools.bench_codec", "--rounds", "2", "--batch-ms", "1", *args],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+def test_bench_codec_pairs_two_codecs_and_writes_every_figure(tmp_path):
+    out = _bench_codec("--against", str(ROOT / "swarm" / "core" / "codec.py"), "--json", str(tmp_path / "c.json"))
+    assert out.returncode == 0, out.stdout + out.stderr
+    r = json.loads((tmp_path / "c.json").read_text())
+    assert r["sizes_bytes"]["Camera"] > 2 * 128 * 128 * 2  # the frame's two 128 x 128 uint16 arrays
+    for kind in ("Tick", "UavState", "Camera", "NeighbourState", "Command"):
+        for op in ("encode", "decode"):
+            fig = r["figures"][f"{kind} {op}"]
+            assert len(fig["A_us"]) == len(fig["B_us"]) == len(fig["ratios"]) == 2 and fig["B_median_us"] > 0
+
+
+def test_bench_codec_refuses_a_codec_that_writes_other_bytes(tmp_path):
+    other = tmp_path / "other_codec.py"
+    other.write_text("from swarm.core.codec import decode, encode as _encode\n\n\n"
+                     "def encode(msg):\n    return _encode(msg) + b'\\x00'\n")
+    out = _bench_codec("--against", str(other))
+    assert out.returncode != 0 and "the two codecs write different bytes for Tick" in out.stderr
