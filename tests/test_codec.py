@@ -192,3 +192,15 @@ def test_an_array_is_checked_keys_then_dtype_then_shape():
     with pytest.raises(DecodeError) as exc:
         codec.decode(msgpack.packb(wire, use_bin_type=True), Camera)
     assert exc.value.reason == "bad_shape" and exc.value.detail.startswith("Camera.depth_mm.shape")
+
+
+@pytest.mark.parametrize("where", ["whole", "an unknown field", "after a bad field"])
+def test_input_nested_too_deep_is_refused_as_not_msgpack(where):
+    deep = b"\x91" * 200_000 + b"\xc0"  # an array in an array ... 200000 deep
+    good = codec.encode(CMD)
+    data = {"whole": deep,
+            "an unknown field": bytes([good[0] + 1]) + good[1:] + b"\xa1x" + deep,
+            "after a bad field": b"\x82\xa6uav_id\xa3one\xa1x" + deep}[where]
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(data, Command)
+    assert exc.value.reason == "not_msgpack"

@@ -97,7 +97,7 @@ def decode(data: bytes | bytearray | memoryview, cls: type[T]) -> T:
     except msgspec.ValidationError as exc:
         reason, where, detail = _translate(str(exc), cls, data)
         raise DecodeError(reason, f"{cls.__name__}{where}: {detail}") from None
-    except msgspec.DecodeError as exc:
+    except (msgspec.DecodeError, RecursionError) as exc:  # RecursionError: nested deeper than msgspec goes
         raise DecodeError("not_msgpack", f"{cls.__name__}: {str(exc)[:80]}") from None
     except _Invalid as bad:
         raise DecodeError(bad.reason, f"{cls.__name__}{''.join(reversed(bad.path))}: {bad.msg}") from None
@@ -264,7 +264,7 @@ def _translate(text: str, cls: type, data: bytes) -> tuple[str, str, str]:
     checks while it parses, so a field's refusal may come before bad bytes further on)."""
     try:
         wire = msgspec.msgpack.decode(data)
-    except msgspec.DecodeError as exc:
+    except (msgspec.DecodeError, RecursionError) as exc:
         return "not_msgpack", "", str(exc)[:80]
     m = _AT.match(text)
     what, path = m["what"], m["path"] or ""
