@@ -77,9 +77,10 @@ def _bench_codec(*args):
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
 
 
-def test_bench_codec_pairs_two_codecs_and_writes_every_figure(tmp_path):
-    out = _bench_codec("--against", str(ROOT / "swarm" / "core" / "codec.py"), "--json", str(tmp_path / "c.json"))
-    assert out.returncode == 0, out.stdout + out.stderr
+def test_bench_codec_pairs_two_codecs_and_writes_every_figure(procs, tmp_path):
+    out = procs.run("bench", "codec", "--rounds", "2", "--batch-ms", "1", "--against",
+                    str(ROOT / "swarm" / "core" / "codec.py"), "--json", str(tmp_path / "c.json"), timeout=120)
+    assert out.returncode == 0, out.stdout
     r = json.loads((tmp_path / "c.json").read_text())
     assert r["sizes_bytes"]["Camera"] > 2 * 128 * 128 * 2  # the frame's two 128 x 128 uint16 arrays
     for kind in ("Tick", "UavState", "Camera", "NeighbourState", "Command"):

@@ -89,6 +89,7 @@ NOT_RUN = {
     "bench paper --json results.json --plots docs/img": BENCH + "; it also rewrites docs/img",
     "bench paper --distributed --json results-dist.json": BENCH,
     "bench step --json step.json": BENCH,
+    "bench codec --json codec.json": BENCH,
     "bench frames --json frames.json": BENCH,
     "bench scale --n 5,10,20,50 --json scale.json --plots out/": BENCH,
     "bench mc --scenario random-4,random-6,random-10 --seed 0:100 --n 1,3,5 --planner tapf,iapf,oapf,orca "

@@ -138,6 +138,8 @@ def main() -> None:
     ap.add_argument("--batch-ms", type=float, default=50.0, help="CPU time per figure [ms]")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON to this file")
     a = ap.parse_args()
+    if a.rounds < 1 or a.batch_ms <= 0:
+        ap.error("--rounds must be at least 1 and --batch-ms positive")
     run(a.against, a.rounds, a.batch_ms, a.json)
 
 

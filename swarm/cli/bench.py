@@ -148,6 +148,22 @@ def bench_agent(
         run(json_path=out, planner=planner, frames=frames, safety=check_filter(safety), neighbours=neighbours)
 
 
+@bench_app.command("codec")
+@user_errors
+def bench_codec(
+    json_: JsonOpt = None,
+    against: Annotated[Path | None, typer.Option(
+        help="another codec module's file (git show REV:swarm/core/codec.py > FILE), timed as A interleaved with this tree's")] = None,
+    rounds: Annotated[int, typer.Option(min=1, help="rounds (A, B interleaved with --against)")] = 7,
+    batch_ms: Annotated[float, typer.Option(min=0.1, help="CPU time per figure [ms]")] = 50.0,
+) -> None:
+    """The codec's CPU time per message an agent handles each tick: encode, decode with every check."""
+    from tools.bench_codec import run
+
+    with json_file(json_) as out:
+        run(against=against, rounds=rounds, batch_ms=batch_ms, json_path=out)
+
+
 @bench_app.command("step")
 @user_errors
 def bench_step(
