@@ -204,3 +204,27 @@ def test_input_nested_too_deep_is_refused_as_not_msgpack(where):
     with pytest.raises(DecodeError) as exc:
         codec.decode(data, Command)
     assert exc.value.reason == "not_msgpack"
+
+
+def _map_of(pairs) -> bytes:
+    """A msgpack map of `pairs` as they are, a key twice included."""
+    out = bytes([0x80 + len(pairs)])
+    for k, v in pairs:
+        out += msgpack.packb(k) + msgpack.packb(v, use_bin_type=True)
+    return out
+
+
+@pytest.mark.parametrize("cls,key,first,last", [
+    (Command, "header", {**codec.to_wire(H), "t_sim": math.inf}, 5),
+    (Command, "vel_cmd_xy", [1e9, 0.0], 7),
+    (Camera, "depth_mm", {**codec.to_wire(CAM)["depth_mm"], "shape": [1]}, 3),
+    (Command, "uav_id", 1, 2),
+])
+def test_a_key_twice_in_a_map_is_decoded_or_refused(cls, key, first, last):
+    wire = codec.to_wire(CMD if cls is Command else CAM)
+    data = _map_of([(key, first), (key, last)] + [(k, v) for k, v in wire.items() if k != key])
+    try:
+        msg = codec.decode(data, cls)
+    except DecodeError:
+        return
+    assert getattr(msg, key) in (first, last)

@@ -281,7 +281,7 @@ def _translate(text: str, cls: type, data: bytes) -> tuple[str, str, str]:
         reason = "bad_shape" if keys_and_dtype and steps[k + 1:k + 2] == ["shape"] else "bad_array"
     elif reason == "out_of_range" and what.startswith("Expected `float`"):
         value = _value_at(wire, steps)
-        if not math.isfinite(value):
+        if type(value) is float and not math.isfinite(value):
             reason, what = "non_finite", f"{value}"
     return reason, path, what
 
@@ -299,6 +299,13 @@ def _array_at(cls: type, steps: list) -> tuple[int, dict] | None:
 
 
 def _value_at(wire: Any, steps: list) -> Any:
+    """The value at `steps` in the plain decoding `wire`, or None where there is none: in a map
+    with a key twice msgspec refused one value, and the plain decoding kept the last."""
     for step in steps:
-        wire = wire[step]
+        if type(step) is int and type(wire) is list and step < len(wire):
+            wire = wire[step]
+        elif type(step) is str and type(wire) is dict and step in wire:
+            wire = wire[step]
+        else:
+            return None
     return wire
