@@ -163,3 +163,68 @@ def test_a_message_of_another_schema_version_is_refused_naming_both():
     with pytest.raises(DecodeError, match=f"Command of schema {SCHEMA_VERSION + 1}; this process speaks schema {SCHEMA_VERSION}") as err:
         codec.decode(later, Command)
     assert err.value.reason == "wrong_schema"
+
+
+def test_numpy_scalars_are_written_as_msgpack_writes_them_and_int64_is_refused():
+    """Messages built from numpy arithmetic hold float64 scalars: written as plain floats."""
+    msg = NeighbourState(H, 3, (np.float64(1.25), 2.0, np.float64(3.0)), (0.1, np.float64(-0.2), 0.0))
+    assert codec.encode(msg) == msgpack.packb(codec.to_wire(msg), use_bin_type=True)
+    assert codec.decode(codec.encode(msg), NeighbourState).pos_world == (1.25, 2.0, 3.0)
+    with pytest.raises(TypeError):
+        codec.encode(Hold(H, np.int64(4)))
+
+
+def test_bytes_that_are_not_msgpack_throughout_are_refused_as_such_before_a_bad_field():
+    wire = msgpack.unpackb(codec.encode(CMD))
+    wire["uav_id"] = "one"
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire) + b"\xc1", Command)
+    assert exc.value.reason == "not_msgpack"
+
+
+def test_an_array_is_checked_keys_then_dtype_then_shape():
+    wire = msgpack.unpackb(codec.encode(CAM))
+    wire["depth_mm"].update(dtype="<f8", shape=[128])
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire, use_bin_type=True), Camera)
+    assert exc.value.reason == "bad_array" and exc.value.detail.startswith("Camera.depth_mm")
+    wire["depth_mm"]["dtype"] = "<u2"
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(msgpack.packb(wire, use_bin_type=True), Camera)
+    assert exc.value.reason == "bad_shape" and exc.value.detail.startswith("Camera.depth_mm.shape")
+
+
+@pytest.mark.parametrize("where", ["whole", "an unknown field", "after a bad field"])
+def test_input_nested_too_deep_is_refused_as_not_msgpack(where):
+    deep = b"\x91" * 200_000 + b"\xc0"  # an array in an array ... 200000 deep
+    good = codec.encode(CMD)
+    data = {"whole": deep,
+            "an unknown field": bytes([good[0] + 1]) + good[1:] + b"\xa1x" + deep,
+            "after a bad field": b"\x82\xa6uav_id\xa3one\xa1x" + deep}[where]
+    with pytest.raises(DecodeError) as exc:
+        codec.decode(data, Command)
+    assert exc.value.reason == "not_msgpack"
+
+
+def _map_of(pairs) -> bytes:
+    """A msgpack map of `pairs` as they are, a key twice included."""
+    out = bytes([0x80 + len(pairs)])
+    for k, v in pairs:
+        out += msgpack.packb(k) + msgpack.packb(v, use_bin_type=True)
+    return out
+
+
+@pytest.mark.parametrize("cls,key,first,last", [
+    (Command, "header", {**codec.to_wire(H), "t_sim": math.inf}, 5),
+    (Command, "vel_cmd_xy", [1e9, 0.0], 7),
+    (Camera, "depth_mm", {**codec.to_wire(CAM)["depth_mm"], "shape": [1]}, 3),
+    (Command, "uav_id", 1, 2),
+])
+def test_a_key_twice_in_a_map_is_decoded_or_refused(cls, key, first, last):
+    wire = codec.to_wire(CMD if cls is Command else CAM)
+    data = _map_of([(key, first), (key, last)] + [(k, v) for k, v in wire.items() if k != key])
+    try:
+        msg = codec.decode(data, cls)
+    except DecodeError:
+        return
+    assert getattr(msg, key) in (first, last)
