@@ -297,8 +297,12 @@ def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighb
                memory: tuple[MemObstacle, ...], params: PlannerParams, hold_ticks: int = 1,
                lead_xy: np.ndarray | None = None) -> FilterResult:
     """The command to send instead of the planner's `v_nom`. Unchanged when the velocity the
-    world would fly for it keeps every barrier; else the QP's answer; else (infeasible) the
-    prioritised answer that keeps every obstacle barrier; else the obstacle `backup`.
+    world would fly for it keeps every barrier and, where it may be flown for more than one
+    period, so does v_nom itself (the world goes on ramping towards it a_max dt a period, along
+    the segment from the first period's velocity to v_nom, which keeps a row if both ends do);
+    else the QP's answer (within one period's change of the velocity, so flown as it is however
+    long); else (infeasible) the prioritised answer that keeps every obstacle barrier; else the
+    obstacle `backup`.
     `hold_ticks`: periods the world may fly this command (`approach_limit`); 1 in lockstep.
     `lead_xy`: a quadrotor's flown velocity less `lag_model_velocity` (None for a kinematic
     point, which flies its command): every barrier allows that much less closing speed."""
@@ -306,7 +310,8 @@ def cbf_filter(pos_xy: np.ndarray, vel_xy: np.ndarray, v_nom: np.ndarray, neighb
     # the world's reference starts from within the speed limit (world/quadrotor.py); a flown or
     # estimated velocity beyond it (an overshoot, a gust, noise) counts as at the limit
     vel_xy = _clip_norm(np.asarray(vel_xy, dtype=float), params.v_max_mps)
-    if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs):
+    if _satisfies(reachable_velocity(vel_xy, v_nom, params), bs) and (
+            hold_ticks <= 1 or _satisfies(_clip_norm(np.asarray(v_nom, dtype=float), params.v_max_mps), bs)):
         return FilterResult((float(v_nom[0]), float(v_nom[1])), 0, len(bs))
     v = solve_qp(v_nom, vel_xy, bs, params)
     flags = 0

@@ -1,7 +1,7 @@
 """Quadrotors in moderate wind with noisy sensing, flown by the real runtime (a Zenoh router, the
 world server, five agent processes, lockstep), on a layout where the filter's kinematic margins
 alone let UAVs hit boxes: `swarm bench mc --dynamics quadrotor --wind moderate --noise on
---scenario random-boxes-10 --seed 0 --n 5` with the flight margins (--set margin_track_m=0
+--scenario random-boxes-10 --seed 6 --n 5` with the flight margins (--set margin_track_m=0
 --set margin_est_obs_m=0 --set margin_est_pair_m=0 --set lag_s=0) and without."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from swarm.runtime.evaluator import evaluate, options
 
 pytestmark = pytest.mark.slow
 
-LAYOUT = {"scenario": "random-boxes-10", "seed": 0, "n": 5}
+LAYOUT = {"scenario": "random-boxes-10", "seed": 6, "n": 5}
 FLIGHT = {"dynamics": "quadrotor", "wind": "moderate", "noise": "on"}
 NO_FLIGHT_MARGINS = ("margin_track_m=0", "margin_est_obs_m=0", "margin_est_pair_m=0", "lag_s=0")
 

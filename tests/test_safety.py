@@ -307,6 +307,36 @@ def _fly_late(lag: int, age: int, aware: bool, n: int = 4, ticks: int = 120) -> 
     return worst
 
 
+def _clearance_flown(cmd, hold: int, start_gap_m: float) -> float:
+    """A UAV at rest `start_gap_m` from a cylinder's surface, flying `cmd` straight at it for
+    `hold` periods (the world flies a command until a newer one or its horizon), then braked by
+    the world (a zero command) to rest: its least distance to the surface [m]."""
+    kin, least = Kin((0.0, 0.0), (0.0, 0.0), 0.0), start_gap_m
+    for k in range(hold + 40):
+        kin = step_kinematics(kin, cmd if k < hold else (0.0, 0.0), W)
+        least = min(least, start_gap_m - kin.pos_xy[0])
+    return least
+
+
+@pytest.mark.parametrize("hold", [1, 5, 8])
+def test_a_command_that_may_be_flown_for_several_periods_is_safe_for_all_of_them(hold):
+    """At rest 1.3 m in front of an obstacle, the planner asks for v_max at it. In the first
+    period the UAV reaches only a_max dt, which the barrier allows; but a command the world may
+    fly `hold` periods (a realtime agent whose next command is late) keeps ramping towards v_max,
+    so the filter must judge the command itself, not only its first period."""
+    gap = 1.3
+    wall = cylinder(gap + 3.0, 0.0, 3.0)
+    v_nom = np.array([P.v_max_mps, 0.0])
+    res = safety.cbf_filter(np.zeros(2), np.zeros(2), v_nom, (), (wall,), P, hold_ticks=hold)
+    keep = P.r_uav_m + P.cbf_margin_obs_m - P.cbf_brake_share * P.a_max_mps2 * P.dt_s ** 2 / 8
+    assert _clearance_flown(res.vel_cmd_xy, hold, gap) >= keep
+    if hold == 1:
+        assert res.vel_cmd_xy == (P.v_max_mps, 0.0)  # lockstep: flown one period, then replanned
+    else:
+        assert _clearance_flown(tuple(v_nom), hold, gap) < keep  # the planner's command held would not be
+        assert res.flags & FILTER_INTERVENED
+
+
 @pytest.mark.parametrize(("lag", "age"), [(2, 3), (4, 5), (4, 8)])
 def test_late_states_and_late_commands_keep_uavs_apart_only_when_planned_for(lag, age):
     assert _fly_late(lag, age, aware=True) > 2 * P.r_uav_m
