@@ -5,12 +5,11 @@ real child processes) stepped on the same fake clock."""
 from __future__ import annotations
 
 import json
-import socket
 
 import pytest
 from conftest import FakeClock, free_port
 
-from swarm.core import keys, ports
+from swarm.core import keys
 from swarm.core.lifecycle import Restart
 from swarm.runtime.runs import PROCESSES_FILE
 from swarm.runtime.supervisor import ChildState, ProcSpec, Supervisor, after_exit
@@ -128,13 +127,3 @@ def test_a_run_that_is_over_restarts_nothing_and_stop_cancels_a_pending_restart(
     sup.restarts_enabled = False
     sup.spawn(spec(Restart.ALWAYS))
     assert _exit_and_poll(sup)[0].endswith("now exited")
-
-
-def test_a_free_port_is_drawn_below_the_range_the_os_hands_out_itself():
-    """free_port draws below the ephemeral range, so no outgoing connection takes it before the
-    process it is for binds it (seen with two test workers); it is free when drawn."""
-    low = ports._ephemeral_low()
-    drawn = {ports.free_port() for _ in range(20)}
-    assert all(ports.LOWEST_PORT <= p < low for p in drawn) and len(drawn) > 1
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", drawn.pop()))

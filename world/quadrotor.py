@@ -28,7 +28,8 @@ The flight controller, in the structure of PX4's multicopter controllers:
 3. attitude, tilt first (PX4's reduced attitude): the body rates that turn body z onto the thrust
    direction z_d of m (a_sp + g e_z), w_d,xy = K_att theta (b_z x z_d / |b_z x z_d|) in the body
    frame (theta the angle between them), and apart from it the heading, w_d,z = K_yaw (psi_ref - psi);
-4. rates (every substep): tau = J K_rate (w_d - w_b) + w_b x J w_b; the mixer turns the collective
+4. rates (every substep): tau = J K (w_d - w_b) + w_b x J w_b, K = K_rate about roll and pitch and
+   K_yaw,rate (slower: the yaw torque is weak) about the heading; the mixer turns the collective
    thrust and the torques into the four rotor thrusts in the priorities of PX4's mixer: the roll
    and pitch torque first (scaled down only where the rotors' range cannot hold it), the
    collective thrust within what it leaves, then as much of the yaw torque (weak: rotor drag

@@ -4,7 +4,8 @@ Flies crossing-4 at n = 5, seed 4, x500 quadrotors in moderate wind with noise, 
 filter, through the in-process evaluator, twice: with the x500 as shipped and with its heading
 rate gain set to the roll and pitch one (40). Prints, for each, the collisions, the least
 clearance (UAV centre to obstacle surface), the largest altitude error, and the share of UAV
-control periods that ended with some rotor pinned near zero or at full speed; and first the
+control periods that ended with some rotor pinned near zero or at full speed. First it prints
+the largest yaw and roll torques the x500's rotors can give, and for each controller the
 overshoot and the trail behind the kinematic model of a 0 -> v_max step sideways to the heading
 (`tools.bench_step.step_response`).
 
@@ -55,6 +56,9 @@ def fly(vehicle_ref: str) -> dict:
 
 def main() -> None:
     shipped = load_vehicle("x500")
+    f_max = shipped.thrust_coeff_n_per_radps2 * shipped.max_speed_radps ** 2  # one rotor's [N]
+    print(f"largest torque: yaw {2 * f_max * shipped.torque_per_thrust_m:.2f} N m (rotor drag), "
+          f"roll {2 * f_max * shipped.arm_m / 2 ** 0.5:.2f} N m")
     text = (Path(wq.__file__).resolve().parents[1] / "swarm/core/vehicles/x500.toml").read_text()
     fast = text.replace(f"yaw_rate_gain_per_s = {shipped.yaw_rate_gain_per_s}",
                         f"yaw_rate_gain_per_s = {shipped.rate_gain_per_s}")

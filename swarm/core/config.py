@@ -70,7 +70,7 @@ def safety_mode(text: str) -> str:
     """`--safety TEXT` checked by name (a built-in, a registered filter, or package.module:attr,
     which agents.plugins.load_filter loads): ConfigError naming the choices."""
     text = str(text)
-    if text in Safety.__members__.values() or ":" in text or text in _registered_filters():
+    if text in {s.value for s in Safety} or ":" in text or text in _registered_filters():
         return text
     raise ConfigError(f"--safety {text!r}; choose one of {', '.join(filter_names())}, "
                       "or give package.module:function")
