@@ -11,11 +11,21 @@ import sys
 import pytest
 from conftest import wait_until
 
+# two UAVs 300 m from their slots: the run is still flying when the test stops it, however slow
+# the CLI calls before are on a loaded machine (open's 23 s of flight once ended first)
+LONG_OPEN = """
+name = "long-open"
+altitude = 3.0
+starts = [[0.0, 0.0], [-3.4641016151377544, 2.0]]
+goal_offset = [300.0, 0.0]
+"""
+
 
 @pytest.mark.slow
 def test_ls_logs_and_stop_a_live_run(procs, endpoint, tmp_path):
     runs = tmp_path / "runs"
-    up = procs.swarm("up", "--n", "2", "--scenario", "open", "--planner", "straight", "--no-until-done",
+    (tmp_path / "long.toml").write_text(LONG_OPEN)
+    up = procs.swarm("up", "--n", "2", "--scenario", str(tmp_path / "long.toml"), "--planner", "straight", "--no-until-done",
                      "--run", "lsrun", "--run-dir", str(runs / "lsrun"), "--listen", endpoint, log=tmp_path / "up.log")
     assert wait_until(lambda: (runs / "lsrun" / "ticks.jsonl").exists() or up.poll() is not None, 120), \
         (tmp_path / "up.log").read_text()
