@@ -58,6 +58,17 @@ def _state_ticks(rrd) -> dict[str, list[int]]:
     return out
 
 
+def _wait_recorded(rrd, tick: int, timeout: float) -> None:
+    """Until every UAV's pose of `tick` or later is in the recording still being written."""
+    deadline = time.monotonic() + timeout
+    while True:
+        poses = _state_ticks(rrd) if rrd.exists() else {}
+        if len(poses) == 3 and all(max(t) >= tick for t in poses.values()):
+            return
+        assert time.monotonic() < deadline, f"the recording never reached tick {tick}: {poses and {e: max(t) for e, t in poses.items()}}"
+        time.sleep(0.5)
+
+
 # 90 m east (about 450 ticks): the run outlasts the observer's freezes however fast the machine
 LONG_OPEN = """
 name = "long-open"
@@ -67,6 +78,7 @@ goal_offset = [90.0, 0.0]
 """
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the live file, read while it is written
 def test_a_frozen_observer_never_holds_the_swarm_back(swarm, swarm_evaluator, tmp_path):
     """A recording observer frozen for 3 s, then (after a killed and resumed world published its
     first tick again) frozen to the world's end: the record is the untouched run's to the last
@@ -81,6 +93,8 @@ def test_a_frozen_observer_never_holds_the_swarm_back(swarm, swarm_evaluator, tm
     s.kill("world")                                    # SIGKILL: the resumed world replays its tick
     killed = len(s.ticks())
     s.wait_tick(killed + 20, timeout=120)
+    # the observer, just woken, may lag the world: freeze it again only once its file is past the resume
+    _wait_recorded(rrd, killed + 10, timeout=120)
     s.kill("observer", signal="STOP")                  # to the end of the world
     deadline = time.monotonic() + 300
     while not any(p["name"] == "world" and p["state"] == "exited" for p in s.ps()):
