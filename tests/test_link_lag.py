@@ -12,6 +12,7 @@ summary (collisions, arrivals), never from wall-clock budgets.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import subprocess
@@ -36,7 +37,8 @@ DROP_ALL = "1,6 0 0 2"
 
 def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scenario: str = SCENARIO,
         n: int = N, far: tuple[int, ...] = FAR, sets: tuple[str, ...] = SETS, ns: dict | None = None,
-        addr: dict | None = None, during=None, timeout_s: float = 300.0) -> dict:
+        addr: dict | None = None, during=None, timeout_s: float = 300.0, seed: int = 0,
+        noise: str = "off") -> dict:
     """One realtime run: router, world and the near agents side `r`, the far agents side `a`
     dialling the router through a relay adding `up_ms` to what they send and `down_ms` to what
     they receive. Sides are network namespaces `ns` (addresses `addr`) or, without them, this
@@ -59,6 +61,7 @@ def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scen
     time.sleep(1.0)  # the router listens before anyone dials
     world = procs.start(on("r", "swarm", "world", "--run", run, "--connect", router, "--scenario", scenario,
                            "--n", str(n), "--clock", "realtime", "--run-dir", str(d / "run"),
+                           "--seed", str(seed), "--noise", noise,
                            *[a for s in sets for a in ("--set", s)]), log=d / "world.log")
     for i in range(n):
         side, ep = ("a", f"tcp/127.0.0.1:{relay_port}") if i in far else ("r", router)
@@ -89,12 +92,10 @@ def _tc(ns: str, veth: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(["ip", "netns", "exec", ns, "tc", *args], capture_output=True, text=True, timeout=30)
 
 
-@pytest.fixture
-def link():
+@contextlib.contextmanager
+def lossy_link():
     """Namespaces `r` (router, world, near agents) and `a` (far agents), a clsact qdisc on each
-    end of the veth link; yields (ns, addr, veth)."""
-    if shutil.which("tc") is None:
-        pytest.skip("needs `tc` for a lossy link")
+    end of the veth link; yields (ns, addr, veth) and deletes both namespaces after."""
     veths: dict[str, str] = {}
 
     def steps(side, ns, veth):
@@ -106,7 +107,15 @@ def link():
     try:
         yield ns, addr, veths
     finally:
-        pair.close()  # deletes both namespaces
+        pair.close()
+
+
+@pytest.fixture
+def link():
+    if shutil.which("tc") is None:
+        pytest.skip("needs `tc` for a lossy link")
+    with lossy_link() as ends:
+        yield ends
 
 
 def _drop(ns: dict, veth: dict, bytecode: str | None) -> None:
@@ -143,11 +152,58 @@ def test_realtime_flies_safely_through_a_2_s_partition_of_one_agent(procs, tmp_p
     assert {"silent", "lost"} & set(cut_off), cut_off  # the partition was real
 
 
-def main() -> None:
-    """`python tests/test_link_lag.py OUT SCENARIO DELAY_MS...`: one run per upstream delay,
-    one JSON line each (what docs/safety.md's lag table holds)."""
+def fly_every_fault(procs: Procs, d: Path, ns: dict, addr: dict, veth: dict, seed: int) -> dict:
+    """The far agents 100 ms behind on what they send, 10 % of the link's packets lost both ways,
+    and the link cut for 2 s while the swarm flies to the centre; noisy sensing drawn from `seed`."""
+    _drop(ns, veth, DROP_10_PERCENT)
+
+    def cut(world):
+        time.sleep(2.0)
+        _drop(ns, veth, DROP_ALL)
+        time.sleep(2.0)
+        _drop(ns, veth, DROP_10_PERCENT)
+
+    return fly(procs, d, 100, ns=ns, addr=addr, during=cut, seed=seed, noise="on")
+
+
+@pytest.mark.netns
+def test_realtime_flies_safely_through_delay_loss_and_a_partition_at_once(procs, tmp_path, link):
+    s = fly_every_fault(procs, tmp_path, *link, seed=0)
+    _safe(s)
+    cut_off = [e.kind for r in read_ticks(tmp_path / "run") for e in r.events if e.uav_id in FAR]
+    assert {"silent", "lost"} & set(cut_off), cut_off
+
+
+def _every_fault_runs(out: Path, seeds: range) -> None:
+    """One run of `fly_every_fault` per seed, each in fresh namespaces (needs root)."""
     import tempfile
 
+    for seed in seeds:
+        procs = Procs()
+        t0 = time.monotonic()
+        with lossy_link() as (ns, addr, veth):
+            try:
+                s = fly_every_fault(procs, Path(tempfile.mkdtemp(dir=out)), ns, addr, veth, seed)
+            finally:
+                procs.stop_all()
+        print(json.dumps({"faults": "100 ms up, 10 % loss, 2 s partition", "seed": seed, "dynamics": s["dynamics"],
+                          "noise": s["noise"], "arrived": s["arrived"], "lost": s["lost"],
+                          "collisions": s["collisions"], "min_separation_m": s["min_separation_m"],
+                          "min_clearance_m": s["min_clearance_m"], "infeasible": s["filter_infeasible"]["total"],
+                          "sim_time_s": s["sim_time_s"], "wall_s": round(time.monotonic() - t0, 1),
+                          "reason": s["reason"]}), flush=True)
+
+
+def main() -> None:
+    """`python tests/test_link_lag.py OUT SCENARIO DELAY_MS...`: one run per upstream delay,
+    one JSON line each (what docs/safety.md's lag table holds). `python tests/test_link_lag.py
+    OUT every-fault A:B`: `fly_every_fault` for seeds A to B-1 (as root)."""
+    import tempfile
+
+    if sys.argv[2] == "every-fault":
+        a, b = sys.argv[3].split(":")
+        _every_fault_runs(Path(sys.argv[1]), range(int(a), int(b)))
+        return
     out, scenario, delays = Path(sys.argv[1]), sys.argv[2], [float(a) for a in sys.argv[3:]]
     for ms in delays:
         procs = Procs()
