@@ -228,7 +228,7 @@ def test_the_docs_examples_work_as_shown_against_a_default_swarm(procs, tmp_path
         # on a machine of its own (its own state folder: `swarm ps` shows the newest run here)
         small = procs.start([sys.executable, "-m", "swarm", *here(SMALL_FLIGHT, "", f"tcp/127.0.0.1:{free_port()}")],
                             log=small_dir / "up.log", cwd=small_dir, env={"SWARM_STATE_DIR": str(small_dir / "state")})
-        held = s.hold(s.ticks()[-1].tick + 40)
+        held = s.hold(s.ticks()[-1].tick + 100)  # room for a busy machine before the hold lands
         observers = {}
         for k, text in enumerate(OBSERVERS):
             cwd = folder(k)
@@ -264,8 +264,8 @@ def test_the_docs_examples_work_as_shown_against_a_default_swarm(procs, tmp_path
             assert wait_until(lambda: obs.poll() is not None or ready(), 90), _log(text, cwd)  # noqa: B023
             assert obs.poll() is None, _log(text, cwd)
         s.resume()
-        s.wait_tick(held.tick + 30, timeout=120)
-        held = s.hold(held.tick + 50)
+        s.wait_tick(held.tick + 20, timeout=120)
+        held = s.hold(held.tick + 70)
         for text, (obs, _, argv) in observers.items():
             if "--serve" in argv:
                 port = int(argv[argv.index("--port") + 1])

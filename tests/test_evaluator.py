@@ -10,7 +10,7 @@ import pytest
 from agents import core
 from swarm.core import scenario
 from swarm.core.config import WorldParams, planner_params, split_sets
-from swarm.core.flight import flight
+from swarm.core.flight import DEFAULT_DYNAMICS, flight
 from swarm.core.record import read_ticks
 from swarm.runtime.evaluator import EvalOptions, evaluate, max_ticks_for, options, simulate
 from world.kinematics import Kin, step_kinematics
@@ -96,8 +96,8 @@ def test_in_process_runs_are_deterministic():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("planner,safety,n,sets,flight_args", [
-    ("oapf", "cbf", 3, (), ()),  # swarm up's default: the filter after the planner, kinematic points
-    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--dynamics", "quadrotor")),  # quadrotors in calm air
+    ("oapf", "cbf", 3, (), ()),  # swarm up's default: the filter after the planner, x500 quadrotors in calm air
+    ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--dynamics", "kinematic")),  # ideal points
     # the real flight in full: quadrotors in moderate wind (turbulence, gusts) with noisy sensing
     ("oapf", "cbf", 3, ("time_limit_factor=1.0",), ("--dynamics", "quadrotor", "--wind", "moderate", "--noise", "on",
                                                     "--seed", "3")),
@@ -122,7 +122,7 @@ def test_lockstep_distributed_run_gives_the_in_process_record(procs, endpoint, t
     psets, wsets = split_sets(list(sets))  # as swarm up routes them
     opts = dict(zip(flight_args[::2], flight_args[1::2]))
     sc = scenario.load("paper", n)
-    fl = flight(opts.get("--dynamics", "kinematic"), "x500", opts.get("--wind", "calm"), opts.get("--noise", "off"),
+    fl = flight(opts.get("--dynamics", DEFAULT_DYNAMICS), "x500", opts.get("--wind", "calm"), opts.get("--noise", "off"),
                 int(opts.get("--seed", 0)), sc.altitude_m)
     assert summary["dynamics"] == fl.dynamics and summary["wind"] == fl.wind.label() and summary["noise"] == fl.noise.label()
     ours = simulate(sc, options(sc, planner=planner, safety=safety, fl=fl, planner_sets=psets, world_sets=wsets))

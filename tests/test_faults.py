@@ -4,6 +4,7 @@ killed supervisor, and bad input on every key the runtime listens to."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
@@ -13,9 +14,10 @@ from pathlib import Path
 import pytest
 from conftest import pid_alive, wait_until
 
-from swarm.core import scenario
-from swarm.core.record import read_ticks
-from swarm.runtime.evaluator import EvalOptions, simulate
+from agents.plugins import params_type
+from swarm.core import run_config
+from swarm.core.record import META_FILE, read_ticks
+from swarm.runtime.evaluator import of_config, simulate
 from swarm.runtime.runs import proc_state
 
 pytestmark = pytest.mark.slow
@@ -50,16 +52,17 @@ def test_killed_agent_without_restart_is_lost_and_the_others_arrive(procs, endpo
     assert s["success"] is False  # not every UAV arrived: reported, not hidden
     lost = _events(d, "lost")
     assert [u for _, u in lost] == [1]
-    # the dead body holds where it was and stays in the record
+    # the dead body brakes to a hover where it was and stays in the record
     rows = read_ticks(d)
     held = [r.uav[1].pos for r in rows if r.tick > lost[0][0]]
-    assert len(set(held)) == 1
+    settled = held[30:]  # 3 s: braked from cruise to a hover
+    assert settled and max(math.dist(p, settled[0]) for p in settled) < 0.05, settled
+    assert math.dist(held[0], settled[0]) < 2.0  # braked where it was, not flown on
     # the others never came nearer the held body than two radii
-    hx, hy = held[0]
     for r in rows[lost[0][0]:]:
         for u in r.uav:
             if u.id != 1:
-                assert ((u.pos[0] - hx) ** 2 + (u.pos[1] - hy) ** 2) ** 0.5 > 0.6
+                assert math.dist(u.pos, r.uav[1].pos) > 0.6
     uav1 = next(p for p in s["processes"] if p["name"] == "uav-1")
     assert uav1["exit_code"] == -signal.SIGKILL and uav1["restarts"] == 0
 
@@ -171,7 +174,7 @@ def test_bad_input_on_every_key_is_refused_counted_and_never_applied(procs, endp
         for u in r.uav:
             assert u.cmd != (2.0, 2.0) or u.id != 0
     # lockstep stays exact under the flood: the record is the untouched run's to the last bit
-    untouched = simulate(scenario.load("paper", 3), EvalOptions(planner="oapf", safety="cbf"))
+    untouched = simulate(*of_config(run_config.decode((d / META_FILE).read_bytes(), "meta.json", params_type)))
     assert [[u.pos for u in r.uav] for r in read_ticks(d)] == [[u.pos for u in r.uav] for r in untouched]
     # logged once per key and reason, not per sample
     log = (d / "logs" / "world.log").read_text()

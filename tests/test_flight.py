@@ -10,19 +10,35 @@ import pytest
 from swarm.core import scenario
 from swarm.core.config import planner_params
 from swarm.core.errors import ConfigError
-from swarm.core.flight import Flight, apply, flight, l1_gain_s, tracking_margin_m
+from swarm.core.flight import (
+    BENCH_DYNAMICS,
+    DEFAULT_DYNAMICS,
+    Flight,
+    apply,
+    flight,
+    l1_gain_s,
+    tracking_margin_m,
+)
 from swarm.core.noise import estimate_margins_m
 from swarm.runtime.evaluator import options, simulate
 
 ALT_M = 3.0
 
 
-def test_the_default_flight_is_the_kinematic_point_without_margins():
+def test_the_default_flight_is_the_x500_in_calm_air_with_its_tracking_margins_only():
     fl = flight()
-    assert fl.dynamics == "kinematic" and not fl.quadrotor and fl.wind.name == "calm" and fl.noise.name == "off"
+    assert fl.quadrotor and fl.vehicle.name == "x500" and fl.wind.name == "calm" and fl.noise.name == "off"
+    pp = apply(fl, planner_params("cbf"), ALT_M)
+    assert pp.margin_track_m > 0 and pp.lag_s > 0 and (pp.margin_est_obs_m, pp.margin_est_pair_m) == (0.0, 0.0)
+    assert fl.to_json()["dynamics"] == "quadrotor" and fl.to_json()["wind"] == "calm"
+
+
+def test_the_kinematic_point_flies_without_margins():
+    fl = flight("kinematic")
+    assert not fl.quadrotor and fl.wind.name == "calm" and fl.noise.name == "off"
     pp = apply(fl, planner_params("cbf"), ALT_M)
     assert (pp.margin_track_m, pp.margin_est_obs_m, pp.margin_est_pair_m, pp.lag_s) == (0.0, 0.0, 0.0, 0.0)
-    assert fl.to_json()["dynamics"] == "kinematic" and fl.to_json()["wind"] == "calm"
+    assert fl.to_json()["dynamics"] == "kinematic"
 
 
 @pytest.mark.parametrize("args,message", [
@@ -82,8 +98,9 @@ def test_the_same_flight_is_the_same_record_and_another_seed_another():
     assert [r.to_json() for r in runs[0]] != [r.to_json() for r in runs[2]]
 
 
-def test_flight_options_default_like_the_cli():
+def test_the_bare_flight_value_is_the_kinematic_point_and_a_runs_default_the_quadrotor():
     assert Flight().dynamics == "kinematic" and Flight().vehicle.name == "x500"
+    assert DEFAULT_DYNAMICS == "quadrotor" and BENCH_DYNAMICS == "kinematic"
 
 
 def test_a_quadrotor_world_resumed_from_its_checkpoint_flies_on_as_the_uninterrupted_one(tmp_path):

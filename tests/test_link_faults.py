@@ -14,9 +14,9 @@ import time
 import pytest
 from conftest import free_port, netns_pair
 
-from swarm.core import scenario
+from swarm.core import run_config
 from swarm.core.record import read_ticks
-from swarm.runtime.evaluator import EvalOptions, simulate
+from swarm.runtime.evaluator import of_config, simulate
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
@@ -67,7 +67,8 @@ def test_lockstep_is_bit_exact_over_a_lossy_delayed_link(procs, tmp_path, lossy_
     code, log = _fly(procs, tmp_path, ns, addr, "lockstep")
     assert code == 0, log[-3000:]
     rows = read_ticks(tmp_path / "lockstep")
-    untouched = simulate(scenario.load("open", 3), EvalOptions(planner="oapf"))
+    alone, _, _ = run_config.build("open", 3, planner="oapf")  # the command line's defaults
+    untouched = simulate(*of_config(alone))
     assert [[u.pos for u in r.uav] for r in rows] == [[u.pos for u in r.uav] for r in untouched]
     assert not [e for r in rows for e in r.events if e.kind in ("lost", "restarted")]
 

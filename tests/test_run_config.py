@@ -30,8 +30,9 @@ def test_build_resolves_the_planner_parameters_once_for_the_safety_mode():
     assert (cfg.n, sc.n, cfg.seed, fl.seed) == (3, 3, 2, 2)
     assert cfg.planner_params.m_safe_m == M_SAFE_FILTERED_M and cfg.planner_params.k_rep == 300.0
     assert cfg.planner_params.v_max_mps == cfg.world_params.v_max_mps == 1.5
-    off, _, _ = run_config.build("random-4", 3, seed=2, safety="off")
+    off, _, _ = run_config.build("random-4", 3, seed=2, safety="off", dynamics="kinematic")
     assert off.planner_params == planner_params("off") == PlannerParams()
+    assert cfg.dynamics == "quadrotor" and cfg.planner_params.lag_s > 0  # the default vehicle's tracking lag
     # the evaluator resolves the same way, so it flies what swarm up flies
     ev = options(sc, safety="cbf", fl=fl, planner_sets=cfg.planner_sets, world_sets=cfg.world_sets)
     assert (ev.planner_params, ev.world_params, ev.safety) == (cfg.planner_params, cfg.world_params, Safety.CBF)

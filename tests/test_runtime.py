@@ -72,9 +72,8 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
 
     from conftest import wait_until
 
-    from swarm.core import scenario
-    from swarm.core.config import WorldParams
-    from swarm.runtime.evaluator import EvalOptions, simulate
+    from swarm.core import run_config
+    from swarm.runtime.evaluator import of_config, simulate
 
     alpha, beta = tmp_path / "alpha", tmp_path / "beta"
     up = procs.swarm("up", "--n", "2", "--planner", "straight", "--scenario", "open", "--run", "alpha",
@@ -99,9 +98,11 @@ def test_two_runs_sharing_one_router_do_not_cross(procs, endpoint, tmp_path):
     def positions(rows):
         return [[u.pos for u in r.uav] for r in rows]
 
-    solo_alpha = simulate(scenario.load("open", 2), EvalOptions(
-        planner="straight", world_params=WorldParams(time_limit_factor=6.0), until_done=False))
-    solo_beta = simulate(scenario.load("open", 1), EvalOptions(planner="straight"))
+    # each alone, with the command line's defaults
+    alone_alpha, _, _ = run_config.build("open", 2, planner="straight", sets=["time_limit_factor=6"])
+    alone_beta, _, _ = run_config.build("open", 1, planner="straight")
+    solo_alpha = simulate(*of_config(alone_alpha, until_done=False))
+    solo_beta = simulate(*of_config(alone_beta))
     assert positions(read_ticks(alpha)) == positions(solo_alpha)
     assert positions(read_ticks(beta)) == positions(solo_beta)
     assert _summary(alpha)["rejected_messages"] == 0  # beta's samples never reached alpha's subscribers

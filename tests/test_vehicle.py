@@ -63,9 +63,11 @@ def test_the_evaluator_refuses_a_planner_that_flies_another_vehicle():
 @pytest.mark.slow
 def test_one_set_v_max_flies_world_and_agents_at_that_speed(procs, endpoint, tmp_path):
     """`swarm up --set v_max_mps=1.5`: the world limits the bodies to it and the agents, which
-    are not given it, plan with it (straight flight commands exactly v_max while far out)."""
+    are not given it, plan with it (straight flight commands exactly v_max while far out). The
+    ideal point, which flies its limit exactly (a quadrotor's flown speed overshoots its
+    set-point: tests/test_quadrotor.py)."""
     d = tmp_path / "run"
-    out = procs.run("up", "--n", "2", "--planner", "straight", "--safety", "off", "--scenario", "open",
+    out = procs.run("up", "--n", "2", "--planner", "straight", "--safety", "off", "--scenario", "open", "--dynamics", "kinematic",
                     "--run-dir", str(d), "--listen", endpoint, "--set", "v_max_mps=1.5")
     assert out.returncode == 0, out.stdout[-3000:]
     rows = read_ticks(d)

@@ -23,7 +23,7 @@ from rich.table import Table
 from swarm.core import security
 from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import SwarmError
-from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.flight import BENCH_DYNAMICS
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
 from swarm.core.provenance import provenance
@@ -33,7 +33,7 @@ from tools.common import stats, wait_port
 
 
 def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Console,
-            render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: str = DEFAULT_DYNAMICS) -> dict:
+            render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: str = BENCH_DYNAMICS) -> dict:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = f"bench-{os.getpid()}"
@@ -94,7 +94,7 @@ def measure(n: int, planner: str, scenario: str, work_dir: Path, console: Consol
 
 
 def run(json_path: Path | None, n: int = 5, planner: str = "oapf", scenario: str = "paper",
-        render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: tuple[str, ...] = (DEFAULT_DYNAMICS,)) -> dict:
+        render_workers: int = 1, safety: str = DEFAULT_SAFETY, dynamics: tuple[str, ...] = (BENCH_DYNAMICS,)) -> dict:
     """One run per dynamics, one after the other on this machine; with several, the real-time
     factor of each against the last's (e.g. quadrotor,kinematic: the quadrotor's cost)."""
     results = {d: _one(n, planner, scenario, render_workers, safety, d) for d in dynamics}

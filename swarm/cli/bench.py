@@ -27,7 +27,7 @@ from swarm.cli.options import (
 )
 from swarm.core.config import DEFAULT_SAFETY, split_sets
 from swarm.core.errors import ConfigError
-from swarm.core.flight import DEFAULT_DYNAMICS
+from swarm.core.flight import BENCH_DYNAMICS
 from swarm.core.run_config import DEFAULT_PLANNER
 
 bench_app = typer.Typer(help="Benchmarks that print figures (median, p99, ratios).")
@@ -72,7 +72,7 @@ def bench_runtime(
     scenario: Annotated[str, typer.Option(help="scenario name or path")] = "paper",
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     safety: SafetyOpt = DEFAULT_SAFETY,
-    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = "kinematic",
+    dynamics: Annotated[str, typer.Option(help="comma-separated, one run each: quadrotor,kinematic also prints the ratio of their real-time factors")] = BENCH_DYNAMICS.value,
 ) -> None:
     """Tick split, round trip and real-time factor of a real run."""
     from agents.plugins import check_filter, check_planner
@@ -99,7 +99,7 @@ def bench_scale(
     planner: PlannerOpt = DEFAULT_PLANNER,
     render_workers: Annotated[str, typer.Option(help="the world's camera-drawing processes (auto: one per core)")] = "auto",
     plots: Annotated[Path | None, typer.Option(help="folder for scale.png: each figure against n")] = None,
-    dynamics: DynamicsOpt = DEFAULT_DYNAMICS,
+    dynamics: DynamicsOpt = BENCH_DYNAMICS,
 ) -> None:
     """Per swarm size: tick time, real-time factor, CPU per tick of each process, fan-in, RSS."""
     from agents.plugins import check_planner
@@ -227,7 +227,7 @@ def bench_mc(
     plots: Annotated[Path | None, typer.Option(help="folder for the success / collision and separation PNGs")] = None,
     dask: Annotated[str | None, typer.Option(help="send the runs to this Dask scheduler, e.g. tcp://HOST:8786")] = None,
     set_: SetOpt = None,
-    dynamics: Annotated[str, typer.Option(help="comma-separated: kinematic, quadrotor")] = "kinematic",
+    dynamics: Annotated[str, typer.Option(help="comma-separated: kinematic, quadrotor")] = BENCH_DYNAMICS.value,
     wind: Annotated[str, typer.Option(help="comma-separated winds: calm, light, moderate, severe (quadrotor only)")] = "calm",
     noise: Annotated[str, typer.Option(help="comma-separated: off, on")] = "off",
     vehicle: VehicleOpt = "x500",

@@ -31,12 +31,14 @@ class Dynamics(StrEnum):
 
 DYNAMICS = tuple(d.value for d in Dynamics)
 MIN_AIRSPEED_MPS = 1.0  # the turbulence's time scale uses V = max(wind speed, this) (world/wind.py)
-DEFAULT_DYNAMICS = Dynamics.KINEMATIC  # quadrotor once the targets of docs/safety.md hold (they do not yet)
+DEFAULT_DYNAMICS = Dynamics.QUADROTOR  # what a run flies unless told (swarm up, swarm world, RunConfig)
+# the benches compare methods on the ideal point unless told (`swarm bench paper` always: Table 2)
+BENCH_DYNAMICS = Dynamics.KINEMATIC
 
 
 @dataclass(frozen=True)
 class Flight:
-    dynamics: str = "kinematic"
+    dynamics: str = Dynamics.KINEMATIC.value  # the bare value, for pure code; a run's is DEFAULT_DYNAMICS
     vehicle: Airframe = field(default_factory=lambda: load_vehicle(DEFAULT_VEHICLE))
     wind: WindSpec = field(default_factory=lambda: parse_wind("calm"))
     noise: NoiseSpec = field(default_factory=lambda: parse_noise("off"))

@@ -447,6 +447,7 @@ def print_summary(console: Console, s: dict, run_dir: Path) -> None:
     t.add_row("success", "[green]yes[/]" if s["success"] else "[red]no[/]")
     t.add_row("outcome (exit code)", f"{s['outcome']} ({s['exit_code']}): {s['reason']}")
     t.add_row("scenario / planner / clock", f"{s['scenario']} / {s['planner']} / {s['clock']}")
+    t.add_row("dynamics / vehicle / wind / noise", f"{s['dynamics']} / {s['vehicle']} / {s['wind']} / {s['noise']}")
     t.add_row("arrived", f"{len(s['arrived'])}/{s['n']} {s['arrived']}")
     t.add_row("lost", str(s["lost"]))
     t.add_row("collisions (obstacle, uav)", f"{s['collisions']['obstacle']}, {s['collisions']['uav']}")
