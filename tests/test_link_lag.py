@@ -8,7 +8,8 @@ summary (collisions, arrivals), never from wall-clock budgets.
   filter on both ends of the veth link (this kernel has no netem); skipped with the reason where
   namespaces cannot be made (they need root).
 
-`fly` is also what docs/safety.md's lag table was measured with."""
+`fly` is also what docs/safety.md's lag table was measured with; it starts the router again
+whenever it exits, as `swarm up` does."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import json
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -54,7 +56,8 @@ def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scen
     def on(side: str, *cmd: str) -> list[str]:
         return (["ip", "netns", "exec", ns[side]] if ns else []) + [py, "-m", *cmd]
 
-    procs.start(on("r", "swarm", "router", "--run", run, "--listen", router), log=d / "router.log")
+    stop_keeping = threading.Event()
+    keeper = _keep_running(procs, on("r", "swarm", "router", "--run", run, "--listen", router), d / "router", stop_keeping)
     procs.start(on("a", "tools.relay", "--listen", f"127.0.0.1:{relay_port}", "--to", router.removeprefix("tcp/"),
                    "--delay-ms", str(up_ms), "--down-delay-ms", str(down_ms)), log=d / "relay.log")
     assert wait_until(lambda: "relaying" in (d / "relay.log").read_text(), 30), (d / "relay.log").read_text()
@@ -70,8 +73,26 @@ def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scen
         assert wait_until(lambda: (d / "run" / "ticks.jsonl").exists() or world.poll() is not None, 120)
         during(world)
     code = world.wait(timeout_s)
+    stop_keeping.set()
+    keeper.join()
     assert code == 0, (d / "world.log").read_text()[-3000:]
     return json.loads((d / "run" / "summary.json").read_text())
+
+
+def _keep_running(procs: Procs, cmd: list[str], log: Path, stop: threading.Event) -> threading.Thread:
+    """Start `cmd` (log LOG.log, then LOG-1.log, ...) and again each time it exits, as `swarm up`
+    does for its router, until `stop`."""
+
+    def keep() -> None:
+        p, k = procs.start(cmd, log=log.with_suffix(".log")), 0
+        while not stop.wait(0.5):
+            if p.poll() is not None:
+                k += 1
+                p = procs.start(cmd, log=log.with_name(f"{log.name}-{k}.log"))
+
+    t = threading.Thread(target=keep, name="router-keeper", daemon=True)
+    t.start()
+    return t
 
 
 def _safe(s: dict) -> None:
@@ -154,10 +175,11 @@ def test_realtime_flies_safely_through_a_2_s_partition_of_one_agent(procs, tmp_p
 
 def fly_every_fault(procs: Procs, d: Path, ns: dict, addr: dict, veth: dict, seed: int) -> dict:
     """The far agents 100 ms behind on what they send, 10 % of the link's packets lost both ways,
-    and the link cut for 2 s while the swarm flies to the centre; noisy sensing drawn from `seed`."""
-    _drop(ns, veth, DROP_10_PERCENT)
+    and the link cut for 2 s while the swarm flies to the centre; noisy sensing drawn from `seed`.
+    The loss begins with the first tick, once every agent has joined."""
 
     def cut(world):
+        _drop(ns, veth, DROP_10_PERCENT)
         time.sleep(2.0)
         _drop(ns, veth, DROP_ALL)
         time.sleep(2.0)

@@ -48,6 +48,25 @@ def test_a_router_frozen_for_good_is_killed_restarted_and_the_run_unchanged(swar
     assert router["restarts"] == 1 and router["pid"] != old
 
 
+# what Rust's panic hook writes when a thread of Zenoh's router panics (seen under link faults)
+ZENOH_PANIC = b"thread 'rx-0' panicked at zenoh/src/net/routing/dispatcher/resource.rs:486:27:\n"
+
+
+def test_a_router_whose_zenoh_thread_panicked_exits_and_swarm_up_starts_another(swarm, swarm_evaluator):
+    """The panic line written to the router's own stderr (/proc/PID/fd/2, as one of its threads
+    would): it exits, `swarm up` starts a new router, and the run is the untouched one's."""
+    s = swarm(n=3, scenario="open", planner="oapf")
+    s.wait_tick(40, timeout=120)
+    old = next(p["pid"] for p in s.ps() if p["name"] == "router")
+    with open(f"/proc/{old}/fd/2", "wb") as err:
+        err.write(ZENOH_PANIC)
+    _same_as_untouched(s, swarm_evaluator)
+    assert ZENOH_PANIC.decode().strip() in s.log("router")
+    assert "a thread of Zenoh's router panicked (above): exiting" in s.log("router")
+    router = next(p for p in s.summary()["processes"] if p["name"] == "router")
+    assert router["restarts"] == 1 and router["pid"] != old
+
+
 
 def _state_ticks(rrd) -> dict[str, list[int]]:
     """The tick of every logged pose row, per UAV entity of a recording."""
