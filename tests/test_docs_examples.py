@@ -53,9 +53,9 @@ DISPLAY = "opens a Rerun viewer window, which needs a display"
 TLS = "needs a TLS certificate, key and CA (router.pem, ca.pem; tests/test_remote_attach.py makes them)"
 NOT_RUN = {
     "up --n 5 supervisor": "a line of a process diagram (docs/architecture.md), not a command",
-    "up --n 5 --dynamics quadrotor": FLIGHT,
-    "up --n 5 --dynamics quadrotor --wind light --noise on": FLIGHT,
-    "up --n 5 --dynamics quadrotor --vehicle cf2x": FLIGHT,
+    "up --n 5 --dynamics kinematic": FLIGHT,
+    "up --n 5 --wind light --noise on": FLIGHT,
+    "up --n 5 --vehicle cf2x": FLIGHT,
     "up --n 5 --no-until-done": FLIGHT + "; to the time limit, 3 x the flight time",
     "up --n 5 --safety off": FLIGHT,
     "up --n 5 --scenario random-6 --seed 3": FLIGHT,
@@ -95,6 +95,11 @@ NOT_RUN = {
     "bench mc --scenario random-4,random-6,random-10 --seed 0:100 --n 1,3,5 --planner tapf,iapf,oapf,orca "
     "--safety off,cbf --workers 2 --json mc.json --plots mc/": GRID,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --n 5 --planner oapf --json q.json": GRID,
+    "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
+    "--seed 0:100 --n 5 --planner oapf,orca --safety cbf --workers 2 --json q5.json": GRID,
+    "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
+    "--seed 0:20 --n 10 --planner oapf,orca --safety cbf --workers 2 --json q10.json": GRID,
+    "bench mc-report q5.json q10.json --markdown mc_flight.md": REPORT,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
     "--seed 0:30 --n 5 --planner oapf --safety cbf --workers 2 --json q5_oapf.json": GRID,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
