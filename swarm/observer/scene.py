@@ -85,7 +85,9 @@ from swarm.observer.style import (
 log = logging.getLogger("observer")
 
 _TICKS_KEPT = 100  # debug (lowest priority) may arrive many ticks after its states when busy
-WORLD_GONE_S = 10.0  # without its final event, a world whose token is gone this long has ended
+# without its final event, a world whose token is gone this long has ended; a world that `swarm up`
+# restarted came back after more than 10 s on a loaded 2-core machine (start, imports, checkpoint)
+WORLD_GONE_S = 30.0
 NEAR_MISS_MARGIN_M = 0.5  # a near miss: within this of a collision (separation or clearance)
 WIND_ARROW_S = 0.2  # a wind arrow is this long per m/s of wind [m / (m/s)]
 # Per-UAV series taken from Debug: (series name under metrics/, Debug field, view title), the
