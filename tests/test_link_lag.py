@@ -58,23 +58,25 @@ def fly(procs: Procs, d: Path, up_ms: float = 0.0, down_ms: float = 0.0, *, scen
 
     stop_keeping = threading.Event()
     keeper = _keep_running(procs, on("r", "swarm", "router", "--run", run, "--listen", router), d / "router", stop_keeping)
-    procs.start(on("a", "tools.relay", "--listen", f"127.0.0.1:{relay_port}", "--to", router.removeprefix("tcp/"),
-                   "--delay-ms", str(up_ms), "--down-delay-ms", str(down_ms)), log=d / "relay.log")
-    assert wait_until(lambda: "relaying" in (d / "relay.log").read_text(), 30), (d / "relay.log").read_text()
-    time.sleep(1.0)  # the router listens before anyone dials
-    world = procs.start(on("r", "swarm", "world", "--run", run, "--connect", router, "--scenario", scenario,
-                           "--n", str(n), "--clock", "realtime", "--run-dir", str(d / "run"),
-                           "--seed", str(seed), "--noise", noise,
-                           *[a for s in sets for a in ("--set", s)]), log=d / "world.log")
-    for i in range(n):
-        side, ep = ("a", f"tcp/127.0.0.1:{relay_port}") if i in far else ("r", router)
-        procs.start(on(side, "swarm", "agent", "--run", run, "--id", str(i), "--connect", ep), log=d / f"uav-{i}.log")
-    if during is not None:
-        assert wait_until(lambda: (d / "run" / "ticks.jsonl").exists() or world.poll() is not None, 120)
-        during(world)
-    code = world.wait(timeout_s)
-    stop_keeping.set()
-    keeper.join()
+    try:
+        procs.start(on("a", "tools.relay", "--listen", f"127.0.0.1:{relay_port}", "--to", router.removeprefix("tcp/"),
+                       "--delay-ms", str(up_ms), "--down-delay-ms", str(down_ms)), log=d / "relay.log")
+        assert wait_until(lambda: "relaying" in (d / "relay.log").read_text(), 30), (d / "relay.log").read_text()
+        time.sleep(1.0)  # the router listens before anyone dials
+        world = procs.start(on("r", "swarm", "world", "--run", run, "--connect", router, "--scenario", scenario,
+                               "--n", str(n), "--clock", "realtime", "--run-dir", str(d / "run"),
+                               "--seed", str(seed), "--noise", noise,
+                               *[a for s in sets for a in ("--set", s)]), log=d / "world.log")
+        for i in range(n):
+            side, ep = ("a", f"tcp/127.0.0.1:{relay_port}") if i in far else ("r", router)
+            procs.start(on(side, "swarm", "agent", "--run", run, "--id", str(i), "--connect", ep), log=d / f"uav-{i}.log")
+        if during is not None:
+            assert wait_until(lambda: (d / "run" / "ticks.jsonl").exists() or world.poll() is not None, 120)
+            during(world)
+        code = world.wait(timeout_s)
+    finally:  # before the processes are stopped, or the keeper would start the router again
+        stop_keeping.set()
+        keeper.join()
     assert code == 0, (d / "world.log").read_text()[-3000:]
     return json.loads((d / "run" / "summary.json").read_text())
 
