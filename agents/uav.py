@@ -57,7 +57,7 @@ from swarm.core.messages import (
     UavMode,
     UavState,
 )
-from swarm.core.run_config import Overrides, RunConfig
+from swarm.core.run_config import ClockMode, Overrides, RunConfig
 
 log = logging.getLogger("agent")
 
@@ -197,10 +197,7 @@ class Agent:
         self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms),
                        opts.run, f"uav-{opts.uav_id}")
         self.inbox = _Inbox(self.bus, opts.uav_id)
-        i = opts.uav_id
-        # not heard by this agent's own inlet of state and camera, which shares their keys
-        self._pub_cmd = self.bus.publisher(keys.CMD, remote_only=True, id=i)
-        self._pub_debug = self.bus.publisher(keys.DEBUG, remote_only=True, id=i)
+        self._pub_cmd = self._pub_debug = None  # with the run's configuration (its clock sets their lanes)
         self._cell_side = 0.0  # set with the run's configuration
         self._cell: tuple[int, int] | None = None
         self._prev_cell: tuple[int, int] | None = None
@@ -233,6 +230,10 @@ class Agent:
         self.cfg = run_config.decode(payload, where, params_type)
         run_config.check_agrees(self.cfg, self.o.overrides, self.o.run)
         self.p = self.cfg.planner_params
+        self.bus.realtime = self.cfg.clock == ClockMode.REALTIME.value
+        # not heard by this agent's own inlet of state and camera, which shares their keys
+        self._pub_cmd = self.bus.publisher(keys.CMD, remote_only=True, id=self.o.uav_id)
+        self._pub_debug = self.bus.publisher(keys.DEBUG, remote_only=True, id=self.o.uav_id)
         self.core = AgentCore(self.o.uav_id, self.cfg.planner, self.p, self.cfg.safety)
         step_m = self.p.v_max_mps * self.p.dt_s
         self._cell_side = cell_side_m(heard_radius_m(neighbour_reach_m(self.p), step_m), step_m)

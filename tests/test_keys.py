@@ -28,6 +28,14 @@ def test_observers_read_only_lanes_that_drop_and_that_nothing_blocking_shares():
         [keys.TICK.msg, keys.STATE.msg, keys.CAMERA.msg]
 
 
+def test_a_realtime_run_drops_on_every_lane_and_lockstep_blocks_on_control_and_frames():
+    """Realtime: a late message is superseded, so nothing may hold the router back for everyone;
+    lockstep needs every state and frame."""
+    drop = bus.zenoh.CongestionControl.DROP
+    assert all(bus.congestion(p, realtime=True) is drop for p in keys.Prio)
+    assert {p for p in keys.Prio if bus.congestion(p, realtime=False) is not drop} == {keys.Prio.CONTROL, keys.Prio.FRAME}
+
+
 def test_pattern_wildcards_missing_placeholders():
     assert keys.pattern(keys.CMD, "r") == "swarm/r/uav/*/cmd"
     assert keys.pattern(keys.NBR, "r", cx=-1, cy=2) == "swarm/r/nbr/-1/2/*"

@@ -107,7 +107,8 @@ class WorldServer:
         self._agent_rejected: dict[int, int] = {}
         self.rtt_ms: list[float] = []
         self.timing: dict[str, list[float]] = {"render_ms": [], "physics_ms": [], "publish_ms": [], "wait_ms": [], "tick_ms": []}
-        self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world")
+        self.bus = Bus(SessionConfig("client", connect=opts.connect, lease_ms=opts.lease_ms), opts.run, "world",
+                       realtime=opts.clock is ClockMode.REALTIME)
         self.barrier = Barrier(self.ids, clock, opts.barrier, opts.clock is ClockMode.LOCKSTEP, self._note_rtt)
         self.world = WorldEngine(self.sc, self.p, opts.flight)  # the tick's logic; this class adds messaging and timing
         self.pool = RenderPool(self.sc, self.p, opts.render_workers) if opts.render_workers > 0 else None

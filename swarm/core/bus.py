@@ -42,12 +42,23 @@ _PRIORITY = {
 # forwarding to it) until its lease runs out, so observers read only dropping lanes: info and
 # the observer copies. Zenoh queues each priority apart, and a blocking message would stall the
 # dropping ones of its priority, so no blocking message uses those two priorities.
+# A realtime run's buses drop on every lane (`Bus.realtime`): there a late state or frame is
+# superseded by the next, and one cut link must not hold back the router for everyone (with
+# BLOCK, a 2 s cut of one host stalled the router's forwarding of the world's messages until the
+# world's own link to it lapsed).
 _CONGESTION = {
     Prio.CONTROL: zenoh.CongestionControl.BLOCK,
     Prio.FRAME: zenoh.CongestionControl.BLOCK,
     Prio.INFO: zenoh.CongestionControl.DROP,
     Prio.OBSERVER: zenoh.CongestionControl.DROP,
 }
+
+
+def congestion(prio: Prio, realtime: bool) -> zenoh.CongestionControl:
+    """The congestion control of lane `prio` on a bus of a realtime run or not."""
+    return zenoh.CongestionControl.DROP if realtime else _CONGESTION[prio]
+
+
 _RECONNECT = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 # Zenoh runs five tokio pools (rx, tx, net, acc, app) of one or two worker threads each. An agent
 # moves a few dozen samples a tick: one worker for all of them is enough (docs/scale.md, "Levers").
@@ -202,7 +213,7 @@ class Publisher:
         self.key_expr = key_expr
         self._pub = bus.session.declare_publisher(
             key_expr, encoding=zenoh.Encoding(codec.content_type(topic.msg)), priority=_PRIORITY[topic.prio],
-            congestion_control=_CONGESTION[topic.prio],
+            congestion_control=bus.congestion(topic.prio),
             allowed_destination=zenoh.Locality.REMOTE if remote_only else None,
         )
 
@@ -273,9 +284,11 @@ class Inlet:
 class Bus:
     """One Zenoh session bound to run `run`, speaking as `sender`."""
 
-    def __init__(self, cfg: SessionConfig, run: str, sender: str):
+    def __init__(self, cfg: SessionConfig, run: str, sender: str, realtime: bool = False):
         self.run = keys.check_run_id(run)
         self.sender = sender
+        # every lane drops (see _CONGESTION); set before declaring publishers, it applies to those after
+        self.realtime = realtime
         self.rejections = Rejections()
         self.session = open_session(cfg)
         self._closables: list[Any] = []
@@ -284,6 +297,9 @@ class Bus:
         self._closed = False
         self._stop_wakers = threading.Event()
         self._wakers: list[threading.Thread] = []
+
+    def congestion(self, prio: Prio) -> zenoh.CongestionControl:
+        return congestion(prio, self.realtime)
 
     # --- headers -------------------------------------------------------------------------
     def next_seq(self) -> int:
@@ -303,12 +319,12 @@ class Bus:
         """One sample on `topic` without a declared publisher (a re-send on a key left behind)."""
         self.session.put(keys.key(topic, self.run, **fields), codec.encode(msg),
                          encoding=zenoh.Encoding(codec.content_type(topic.msg)),
-                         priority=_PRIORITY[topic.prio], congestion_control=_CONGESTION[topic.prio])
+                         priority=_PRIORITY[topic.prio], congestion_control=self.congestion(topic.prio))
 
     def raw_publisher(self, key_expr: str) -> Any:
         """A publisher of undecoded bytes on the control lane (benchmarks, fault injection)."""
         pub = self.session.declare_publisher(key_expr, priority=_PRIORITY[Prio.CONTROL],
-                                             congestion_control=_CONGESTION[Prio.CONTROL])
+                                             congestion_control=self.congestion(Prio.CONTROL))
         self._closables.append(pub)
         return pub
 
