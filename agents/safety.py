@@ -138,7 +138,7 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams,
     velocity then; its velocity may have changed by a_max dt a period since, so p_j is known to
     e(m) (`neighbour_uncertainty_m`; a_max dt^2 for m = 1). The closing speed both can brake
     from (2 a_max together) is shared by `neighbour_budget`, with j's reported closing speed
-    less the (m + 1) a_max dt it can shed before this period ends."""
+    less what it can shed before this period ends (`neighbour_shed_mps`)."""
     offset = pos_xy - nb.pos_xy
     dist = math.hypot(float(offset[0]), float(offset[1]))
     if dist == 0.0:
@@ -150,8 +150,16 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams,
     n = offset / dist
     pair = approach_limit(h, 2.0 * params.a_max_mps2, params, hold_ticks)
     closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i when it reported
-    shed = (m + 1) * params.a_max_mps2 * params.dt_s  # j's change of velocity from then to the end of this period
-    return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j - shed))
+    return Barrier((float(n[0]), float(n[1])), neighbour_budget(pair, closing_j - neighbour_shed_mps(m, params)))
+
+
+def neighbour_shed_mps(age_ticks: int, params: PlannerParams) -> float:
+    """How much of its reported closing speed a neighbour can have shed by the end of this
+    period, `age_ticks` + 1 periods after its report [m/s]: a_max for that time less the lag
+    lag_s, for which its flown velocity still follows the set-point it had before (a kinematic
+    point has no lag: (m + 1) a_max dt)."""
+    a = params.a_max_mps2
+    return max(0.0, (age_ticks + 1) * a * params.dt_s - a * params.lag_s)
 
 
 def neighbour_budget(pair_mps: float, closing_j_mps: float) -> float:

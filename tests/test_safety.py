@@ -125,6 +125,17 @@ def test_the_neighbour_budget_takes_up_what_the_other_does_not():
     assert safety.neighbour_budget(1.0, 0.8) == pytest.approx(0.2)  # j closes at 0.8: i leaves 0.2
 
 
+def test_a_lagging_neighbour_sheds_less_of_its_closing_speed():
+    """A point sheds a_max for the m + 1 periods since its report; a vehicle whose flown velocity
+    trails its set-point by lag_s only for the time after that lag, and never less than nothing."""
+    kinematic = dataclasses.replace(P, lag_s=0.0)
+    assert safety.neighbour_shed_mps(1, kinematic) == 2 * P.a_max_mps2 * P.dt_s
+    lagging = dataclasses.replace(P, lag_s=0.1)
+    assert safety.neighbour_shed_mps(1, lagging) == pytest.approx(P.a_max_mps2 * (2 * P.dt_s - 0.1))
+    assert safety.neighbour_shed_mps(0, dataclasses.replace(P, lag_s=0.1)) == pytest.approx(0.0)
+    assert safety.neighbour_shed_mps(0, dataclasses.replace(P, lag_s=0.2)) == 0.0
+
+
 def test_filter_parameters_take_set_and_are_checked():
     from swarm.core.config import apply_overrides
 

@@ -11,15 +11,19 @@ import dataclasses
 import types
 import typing
 
-from swarm.core import codec, keys
+from swarm.core import bus, codec, keys
 from swarm.core.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header
 
-LANES = {  # Zenoh priority and congestion control of each lane (swarm/core/bus.py)
-    keys.Prio.CONTROL: "INTERACTIVE_HIGH, block",
-    keys.Prio.FRAME: "DATA, block",
-    keys.Prio.INFO: "DATA_LOW, drop",
-    keys.Prio.OBSERVER: "BACKGROUND, drop",
-}
+def lane(prio: keys.Prio) -> str:
+    """Zenoh priority and congestion control of a lane, in lockstep and in realtime (swarm/core/bus.py)."""
+    def name(x: object) -> str:
+        return str(x).rsplit(".", 1)[1]
+
+    lockstep, realtime = name(bus.congestion(prio, False)).lower(), name(bus.congestion(prio, True)).lower()
+    how = lockstep if lockstep == realtime else f"{lockstep} in lockstep, {realtime} in realtime"
+    return f"{name(bus._PRIORITY[prio])}, {how}"
+
+
 WHO = {  # publisher, rate, and the logins that may put it (swarm/core/security.py)
     "tick": ("world", "once a tick (every dt_s in realtime; in lockstep once every agent has answered), "
              "again every barrier timeout while it waits", "swarm"),
@@ -92,7 +96,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for t in keys.TOPICS:
         who, rate, logins = WHO[t.name]
-        print(f"| `{t.template}` | {t.msg.__name__} | `{codec.content_type(t.msg)}` | {LANES[t.prio]} | {who} | {rate} | {logins} |")
+        print(f"| `{t.template}` | {t.msg.__name__} | `{codec.content_type(t.msg)}` | {lane(t.prio)} | {who} | {rate} | {logins} |")
     for cls in (Header, *MESSAGE_TYPES):
         print(f"\n### {cls.__name__}\n")
         doc = " ".join((cls.__doc__ or "").strip().split("\n\n")[0].split())
