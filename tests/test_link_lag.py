@@ -196,10 +196,9 @@ def test_realtime_flies_safely_through_delay_loss_and_a_partition_at_once(procs,
     _safe(s)
     cut_off = [e.kind for r in read_ticks(tmp_path / "run") for e in r.events if e.uav_id in FAR]
     assert {"silent", "lost"} & set(cut_off), cut_off
-    # realtime lanes drop: the cut link held back no one else (with blocking lanes the router
-    # stalled for everyone until the world's own link to it lapsed, and the near agents starved)
-    world_log = (tmp_path / "world.log").read_text()
-    assert "router link lost" not in world_log, world_log[-2000:]
+    # realtime lanes drop, so the cut link held back no one else: with blocking lanes the router
+    # stalled for everyone, and in 3 of 8 runs the near agents starved and hovered to the time limit
+    assert s["arrived"] == list(range(N)), s["reason"]
 
 
 def _every_fault_runs(out: Path, seeds: range) -> None:
