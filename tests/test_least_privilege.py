@@ -222,7 +222,7 @@ def _fly(procs, tmp_path, ns, addr, name: str, *extra: str, during=None) -> tupl
 @pytest.mark.netns
 def test_a_forger_with_a_joined_hosts_login_steers_nothing_but_its_own(procs, tmp_path, two_hosts):  # noqa: F811
     """Realtime, two joined hosts each with their own login, a forger holding B's: the run ends in
-    success, UAV 0 flies the path of the untouched run within 1 %, the forged commands for B's
+    success, UAVs 0 and 4 fly the path of the untouched run within 3 %, the forged commands for B's
     own UAV are refused by the world and counted, and each host's agents flew."""
     ns, addr = two_hosts
     router = f"tcp/{addr['r']}:7447"
@@ -250,7 +250,9 @@ def test_a_forger_with_a_joined_hosts_login_steers_nothing_but_its_own(procs, tm
     for uav in (0, 4):
         ours, theirs = _path_m(read_ticks(forged / "a"), uav), _path_m(read_ticks(clean / "a"), uav)
         print(f"UAV {uav}: {ours:.6f} m forged, {theirs:.6f} m untouched")  # docs/security.md quotes these
-        assert abs(ours - theirs) <= 0.01 * theirs, f"UAV {uav} flew {ours:.2f} m, untouched {theirs:.2f} m"
+        # realtime paths vary with the load (1.6 % with two suites and a grid beside it); a
+        # forged 2 m/s sideways command flown would add metres
+        assert abs(ours - theirs) <= 0.03 * theirs, f"UAV {uav} flew {ours:.2f} m, untouched {theirs:.2f} m"
     print(f"forger sent {sent}; the world refused {reasons}")
     for host, uav in (("B", 3), ("C", 4)):
         assert (forged / host / "logs" / f"uav-{uav}.log").exists()

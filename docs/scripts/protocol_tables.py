@@ -14,6 +14,7 @@ import typing
 from swarm.core import bus, codec, keys
 from swarm.core.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header
 
+
 def lane(prio: keys.Prio) -> str:
     """Zenoh priority and congestion control of a lane, in lockstep and in realtime (swarm/core/bus.py)."""
     def name(x: object) -> str:
