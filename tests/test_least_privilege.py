@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import sys
 import time
@@ -197,7 +198,8 @@ def _path_m(rows, uav: int) -> float:
 def _fly(procs, tmp_path, ns, addr, name: str, *extra: str, during=None) -> tuple[int, Path]:
     """Host A (namespace r) flies UAVs 0-2; hosts B and C (namespace o) join with their own
     logins; `during(run_dir, run)` runs once the run has started. Returns up's exit code and its folder."""
-    run, py, d = f"lp-{name}", sys.executable, tmp_path / name
+    # the pid: two suites at once must not register the same run id on one machine
+    run, py, d = f"lp-{name}-{os.getpid()}", sys.executable, tmp_path / name
     router = f"tcp/{addr['r']}:7447"
     env = {"HOME": str(tmp_path / "home")}
     up = procs.start(in_ns(ns["r"], py, "-m", "swarm", "up", *RUN_ARGS, *extra, "--run", run, "--listen", router,
