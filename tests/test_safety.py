@@ -132,7 +132,7 @@ def test_a_lagging_neighbour_sheds_less_of_its_closing_speed():
     assert safety.neighbour_shed_mps(1, kinematic) == 2 * P.a_max_mps2 * P.dt_s
     lagging = dataclasses.replace(P, lag_s=0.1)
     assert safety.neighbour_shed_mps(1, lagging) == pytest.approx(P.a_max_mps2 * (2 * P.dt_s - 0.1))
-    assert safety.neighbour_shed_mps(0, dataclasses.replace(P, lag_s=0.1)) == pytest.approx(0.0)
+    assert safety.neighbour_shed_mps(0, lagging) == pytest.approx(0.0)
     assert safety.neighbour_shed_mps(0, dataclasses.replace(P, lag_s=0.2)) == 0.0
 
 
