@@ -4,7 +4,6 @@ become one line on stderr and exit code 1."""
 from __future__ import annotations
 
 import functools
-import logging
 import sys
 from typing import Annotated
 
@@ -52,11 +51,6 @@ def user_errors(fn):
             raise typer.Exit(1) from None
 
     return wrapper
-
-
-def setup_logging(level: str = "INFO") -> None:
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
 def watch_parent(enabled: bool) -> None:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from swarm.cli.app import app, setup_logging, user_errors, watch_parent
+from swarm.cli.app import app, user_errors, watch_parent
 from swarm.cli.options import (
     ConnectOpt,
     OverridePlannerOpt,
@@ -25,6 +25,7 @@ from swarm.core.bus import DEFAULT_ENDPOINT
 from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
 from swarm.core.flight import DEFAULT_DYNAMICS, Dynamics
+from swarm.core.lifecycle import setup_logging
 from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.run_config import DEFAULT_PLANNER, ClockMode
 

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from swarm.cli.app import app, setup_logging, user_errors
+from swarm.cli.app import app, user_errors
 from swarm.cli.options import (
     STDOUT,
     ClockOpt,
@@ -39,7 +39,7 @@ from swarm.core.bus import DEFAULT_ENDPOINT
 from swarm.core.config import DEFAULT_SAFETY
 from swarm.core.errors import ConfigError
 from swarm.core.flight import DEFAULT_DYNAMICS
-from swarm.core.lifecycle import Restart
+from swarm.core.lifecycle import Restart, setup_logging
 from swarm.core.ports import RERUN_GRPC_PORT
 from swarm.core.run_config import DEFAULT_PLANNER, ClockMode
 

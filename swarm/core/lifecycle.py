@@ -6,6 +6,7 @@ import logging
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -15,6 +16,12 @@ from typing import Protocol
 from swarm.core.clock import Clock, WallClock
 
 log = logging.getLogger(__name__)
+
+
+def setup_logging(level: str = "INFO") -> None:
+    """Every process's log lines: time, logger, level, message, to stderr (its log file)."""
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
 class Restart(str, Enum):

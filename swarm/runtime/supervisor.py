@@ -38,7 +38,7 @@ class ProcSpec:
     """One row of the process table."""
 
     name: str
-    command: str  # the `swarm` command that runs it: python -m swarm COMMAND ARGS
+    command: str  # the `swarm` command it is: python -m swarm COMMAND ARGS (an agent: python -m agents ARGS)
     args: tuple[str, ...]
     role: keys.Role
     ident: str  # its liveliness id
@@ -47,6 +47,14 @@ class ProcSpec:
     backoff_s: float = 0.5  # doubled after each restart
     restart_args: tuple[str, ...] = ()  # appended when restarted (the world's --resume)
     env: tuple[tuple[str, str], ...] = ()  # (name, value) added to the child's environment
+
+
+def child_argv(command: str, args: tuple[str, ...]) -> list[str]:
+    """How a row starts: an agent, of which a run starts one per UAV, without the command line
+    interface (agents/__main__.py), every other process through it."""
+    if command == "agent":
+        return [sys.executable, "-m", "agents", *args]
+    return [sys.executable, "-m", "swarm", command, *args]
 
 
 class ChildState(StrEnum):
@@ -146,7 +154,7 @@ class Supervisor:
         args = (*spec.args, *spec.restart_args) if restarted else spec.args
         with open(log_path, "ab") as logf:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "swarm", spec.command, *args],
+                child_argv(spec.command, args),
                 stdin=subprocess.DEVNULL, stdout=logf, stderr=subprocess.STDOUT,
                 start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1", **dict(spec.env)},
             )
