@@ -17,7 +17,7 @@ from swarm.observer.sinks import Sinks, compact_rrd
 
 log = logging.getLogger("observer")
 
-DRAIN_S = 5.0  # asked to stop before the run's end (exit_with_run): how long to wait for it
+DRAIN_S = 5.0  # exit_with_run: asked to stop before the run's end, how long to wait for it; after its end, the longest to take in what is on its way [s]
 
 
 def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -> int:
@@ -71,10 +71,15 @@ def _observe(opts: ObserveOptions, on_started, clock: Clock, stop: threading.Eve
         if on_started is not None:
             on_started(obs)
         stop_by: float | None = None
+        ended_at: float | None = None
         while True:
-            obs.step(timeout_s=0.1)
+            got = obs.step(timeout_s=0.1)
             if opts.exit_with_run and obs.over():
-                break
+                # the world's last states were sent before its end, on a lane that its final
+                # event may overtake: take in what is on its way until a step finds nothing
+                ended_at = ended_at if ended_at is not None else clock.now_s()
+                if got == 0 or clock.now_s() - ended_at >= DRAIN_S:
+                    break
             if stop.is_set():  # with exit_with_run, what is still on its way may finish the run first
                 stop_by = stop_by if stop_by is not None else clock.now_s() + (DRAIN_S if opts.exit_with_run else 0.0)
                 if clock.now_s() >= stop_by:
