@@ -30,6 +30,7 @@ options (the supervisor starts it as `python -m swarm agent`).
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 from collections import deque
@@ -466,6 +467,17 @@ class Agent:
         self.bus.close()
 
 
+# Python's collector, for a process that allocates thousands of short-lived objects a tick
+# (messages, arrays, perception's pieces): at its default threshold (700 allocations) the young
+# generation is collected several times a tick while that tick's objects are still alive, and
+# each survivor is traversed again as it is promoted. Collecting every 20000 allocations, with
+# what start-up loaded frozen out of every collection, costs less (docs/scale.md, "Levers").
+GC_THRESHOLD = (20_000, 10, 10)
+
+
 def serve(opts: AgentOptions, clock: Clock | None = None) -> int:
+    """Run one agent process to its end (the process's own: it sets the collector)."""
+    gc.freeze()
+    gc.set_threshold(*GC_THRESHOLD)
     return run_until_stopped(Agent(opts, clock or WallClock()))
 

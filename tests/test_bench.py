@@ -1,6 +1,8 @@
 """The benchmarks run for real and write the figures they print (no timing assertions)."""
 
 import json
+import re
+import shutil
 import subprocess
 import sys
 
@@ -58,8 +60,15 @@ def test_bench_scale_writes_one_record_per_n_in_the_issue_schema(procs, tmp_path
         assert rec["success"] is True and rec["ticks_counted"] > 0
         assert 0 < rec["tick_ms"]["p50"] <= rec["tick_ms"]["p99"] and rec["loop_rtf"] > 0
         assert 0 < rec["agent_cpu_ms_per_tick"]["mean"] <= rec["agent_cpu_ms_per_tick"]["max"]
+        # the main thread is a part of its process: sampled at the same moments, never more
+        assert 0 < rec["agent_main_thread_cpu_ms_per_tick"]["mean"] <= rec["agent_cpu_ms_per_tick"]["mean"]
         for key in ("router_cpu_ms_per_tick", "world_cpu_ms_per_tick", "render_cpu_ms_per_tick"):
             assert rec[key] > 0, key
+        parts = (rec["n"] * rec["agent_cpu_ms_per_tick"]["mean"] + rec["router_cpu_ms_per_tick"]
+                 + rec["supervisor_cpu_ms_per_tick"] + rec["world_cpu_ms_per_tick"] + rec["render_cpu_ms_per_tick"])
+        assert rec["all_cpu_ms_per_tick"] == pytest.approx(parts)
+        # no loop runs faster than its processes' CPU allows on the cores there are
+        assert rec["loop_rtf"] <= rec["loop_rtf_bound"] * 1.1  # 0.25 s sampling: a little slack
         assert 0 < rec["agent_rss_mb"]["max"] < 1000
     # fan-in: an agent hears every other UAV in reach, never itself
     assert r["records"][0]["nbr_msgs_per_agent_per_tick"] == {"mean": 0.0, "max": 0.0}
@@ -95,3 +104,19 @@ def test_bench_codec_refuses_a_codec_that_writes_other_bytes(tmp_path):
                      "def encode(msg):\n    return _encode(msg) + b'\\x00'\n")
     out = _bench_codec("--against", str(other))
     assert out.returncode != 0 and "the two codecs write different bytes for Tick" in out.stderr
+
+
+@pytest.mark.slow
+def test_perf_agent_profiles_a_live_agent_or_says_perf_is_missing(procs):
+    p = procs.start([sys.executable, "-m", "tools.perf_agent", "--n", "1", "--seconds", "2"], stderr=subprocess.PIPE)
+    out, err = p.communicate(timeout=240)
+    if shutil.which("perf") is None:
+        assert p.returncode == 1 and err.decode().strip() == "error: perf is not installed (Debian: apt install linux-perf)"
+        return
+    text = out.decode()
+    assert p.returncode == 0, err.decode()[-2000:]
+    shares = [float(m) for m in re.findall(r"^\s+([\d.]+)\s+\S", text, re.M)]
+    assert "libpython" in text and "zenoh" in text and shares  # the interpreter and the transport, sampled
+    assert all(0 <= v <= 100 for v in shares)
+    gc = float(re.search(r"collector .*: ([\d.]+)$", text, re.M).group(1))
+    assert 0 <= gc <= 100

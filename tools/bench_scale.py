@@ -37,10 +37,10 @@ POLL_S = 0.25
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def cpu_s(pid: int) -> float | None:
-    """utime + stime of `pid` [s], None once it is gone."""
+def cpu_s(pid: int, main_thread: bool = False) -> float | None:
+    """utime + stime of `pid` [s] (`main_thread`: of its main thread alone), None once it is gone."""
     try:
-        with open(f"/proc/{pid}/stat") as f:
+        with open(f"/proc/{pid}/task/{pid}/stat" if main_thread else f"/proc/{pid}/stat") as f:
             fields = f.read().rsplit(") ", 1)[1].split()
     except (OSError, IndexError):
         return None
@@ -124,6 +124,9 @@ class _Sampler:
         if ticks < WARMUP_TICKS or ticks == self.tick_last:
             return
         now = {name: cpu_s(pid) for name, pid in self.pids.items()}
+        # an agent's own thread apart from Zenoh's (and its two sleeping helpers)
+        now.update({f"main:{name}": cpu_s(pid, main_thread=True) for name, pid in self.pids.items()
+                    if name.startswith("uav-")})
         if any(v is None for v in now.values()):
             return  # a process is ending: the run is over, keep the last full sample
         if self.tick_start is None:
@@ -182,14 +185,19 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
     summary = json.loads((run_dir / "summary.json").read_text())
     loop_s = sum(timing["tick_ms"]) / 1e3
     agent = sampler.per_tick_ms("uav-")
+    main = sampler.per_tick_ms("main:uav-")
     nbr = fan_in(run_dir)
     tick = stats(timing["tick_ms"])
+    all_ms = sum(agent) + sum(sum(sampler.per_tick_ms(k)) for k in ("router", "supervisor", "world", "render-"))
     rec = {
         "n": n, "success": summary["success"],
         "tick_ms": {"p50": tick["p50"], "p99": tick["p99"]},
         "loop_rtf": summary["sim_time_s"] / loop_s if loop_s > 0 else None,
         "agent_cpu_ms_per_tick": {"mean": float(np.mean(agent)) if agent else None,
                                   "max": float(np.max(agent)) if agent else None},
+        # of which the agent's main thread (decoding, perception, planning, sending); the rest is
+        # Zenoh's receiving and sending thread, and the waker's and orphan watch's wake-ups
+        "agent_main_thread_cpu_ms_per_tick": {"mean": float(np.mean(main)) if main else None},
         "router_cpu_ms_per_tick": sum(sampler.per_tick_ms("router")),
         "supervisor_cpu_ms_per_tick": sum(sampler.per_tick_ms("supervisor")),
         "world_cpu_ms_per_tick": sum(sampler.per_tick_ms("world")),
@@ -197,6 +205,11 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
         "nbr_msgs_per_agent_per_tick": {"mean": float(np.mean(nbr)) if nbr else None,
                                         "max": float(np.max(nbr)) if nbr else None},
         "agent_rss_mb": {"max": max(sampler.rss_max.values(), default=None)},
+        # every process of the run together, and the loop RTF no scheduling can beat at that
+        # cost: the cores busy all the time, dt_s of simulated time a tick
+        "all_cpu_ms_per_tick": all_ms,
+        "loop_rtf_bound": (os.cpu_count() or 1) * summary["sim_time_s"] / len(timing["tick_ms"]) * 1e3 / all_ms
+        if all_ms > 0 and timing["tick_ms"] else None,
         # context, beside the figures the issue asks for
         "ticks": len(timing["tick_ms"]), "ticks_counted": sampler.tick_last - (sampler.tick_start or 0),
         "sim_time_s": summary["sim_time_s"], "wall_s": wall_s, "scenario": scenario, "planner": planner,
@@ -218,7 +231,9 @@ def run(json_path: Path | None, ns: list[int], scenario: str = "open", planner: 
               "load_avg_1m_at_end": os.getloadavg()[0], "records": records}
     t = Table(title=f"swarm bench scale: {scenario}, {planner}, {dynamics}, lockstep, every camera every tick")
     cols = ["n", "success", "tick p50 / p99 [ms]", "loop RTF", "agent CPU/tick mean / max [ms]",
+            "of it, agent main thread [ms]",
             "router CPU/tick [ms]", "world CPU/tick [ms]", "render CPU/tick [ms]",
+            "all processes CPU/tick [ms]", "loop RTF bound",
             "nbr msgs/agent/tick mean / max", "agent RSS max [MB]"]
     for c in cols:
         t.add_column(c, justify="right")
@@ -226,7 +241,9 @@ def run(json_path: Path | None, ns: list[int], scenario: str = "open", planner: 
     for r in records:
         t.add_row(str(r["n"]), str(r["success"]), f"{f(r['tick_ms']['p50'], 1)} / {f(r['tick_ms']['p99'], 1)}",
                   f(r["loop_rtf"]), f"{f(r['agent_cpu_ms_per_tick']['mean'])} / {f(r['agent_cpu_ms_per_tick']['max'])}",
+                  f(r["agent_main_thread_cpu_ms_per_tick"]["mean"]),
                   f(r["router_cpu_ms_per_tick"]), f(r["world_cpu_ms_per_tick"]), f(r["render_cpu_ms_per_tick"]),
+                  f(r["all_cpu_ms_per_tick"], 1), f(r["loop_rtf_bound"]),
                   f"{f(r['nbr_msgs_per_agent_per_tick']['mean'], 1)} / {f(r['nbr_msgs_per_agent_per_tick']['max'], 1)}",
                   f(r["agent_rss_mb"]["max"], 0))
     console.print(t)

@@ -6,7 +6,9 @@ neighbours send an agent (a tick, a state, a camera frame and `--nbr` neighbour 
 sizes the codec writes for them) and waits for the subscriber's reply (a command-sized sample);
 the subscriber only copies each payload out (no decoding, no planning). Per way of receiving
 (`callback`: a direct callback per sample that stores it and wakes the main thread, as
-`Bus.subscribe`; `pull`: rings that the main thread drains, as `Bus.inlet`), with Zenoh's
+`Bus.subscribe`; `pull`: rings that the main thread drains, as `Bus.inlet`; `bundled`: as
+`pull`, but the world's tick, state and frame travel as one sample of their three sizes, one
+world message per agent per tick), with Zenoh's
 default runtime and with the agents' one worker (`ONE_WORKER_ENV`), it prints the subscriber's
 CPU per tick and per sample, and the round trip. The variants run interleaved, `--rounds` times.
 """
@@ -33,7 +35,8 @@ RUN = "floor"
 SIZES_BYTES = {"tick": 250, "state": 316, "camera": 65836, "nbr": 158, "cmd": 172}  # codec sizes at n = 10
 WARMUP_TICKS = 20
 START_S = 60.0  # how long a process of it may take to start on a busy machine
-MODES = ("callback", "pull")
+MODES = ("callback", "pull", "bundled")
+WORLD_LEGS = ("tick", "state", "camera")
 
 
 def _key(leg: str) -> str:
@@ -49,10 +52,14 @@ def router(endpoint: str) -> None:
         threading.Event().wait()
 
 
-def publish(endpoint: str, n_nbr: int, ticks: int) -> None:
+def publish(endpoint: str, n_nbr: int, ticks: int, bundled: bool) -> None:
     """Send `ticks` ticks, each answered before the next; print the round trips [ms] as JSON."""
     with _client(endpoint) as bus:
-        pubs = {leg: bus.raw_publisher(_key(leg)) for leg in ("tick", "state", "camera")}
+        if bundled:
+            sizes = {"world": sum(SIZES_BYTES[leg] for leg in WORLD_LEGS)}
+        else:
+            sizes = {leg: SIZES_BYTES[leg] for leg in WORLD_LEGS}
+        pubs = {leg: bus.raw_publisher(_key(leg)) for leg in sizes}
         nbr = [bus.raw_publisher(_key(f"nbr/{j}")) for j in range(n_nbr)]
         answered = threading.Event()
         bus.subscribe_raw(_key("cmd"), lambda _k, _d: answered.set())
@@ -70,7 +77,7 @@ def publish(endpoint: str, n_nbr: int, ticks: int) -> None:
             for p in nbr:  # the neighbours answer tick k-1 before the world starts tick k
                 p.put(stamp + bytes(SIZES_BYTES["nbr"] - 4))
             for leg, p in pubs.items():
-                p.put(stamp + bytes(SIZES_BYTES[leg] - 4))
+                p.put(stamp + bytes(sizes[leg] - 4))
             if not answered.wait(5.0):
                 raise SystemExit(f"no reply to tick {k}")
             rtt_ms.append((time.perf_counter() - t0) * 1e3)
@@ -80,7 +87,8 @@ def publish(endpoint: str, n_nbr: int, ticks: int) -> None:
 def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int) -> None:
     """Receive `ticks` ticks and answer each; print the CPU of this process per tick [ms] after the
     warm-up, with the number of samples a tick, as JSON."""
-    want = 3 + n_nbr
+    world_legs = ("world",) if mode == "bundled" else WORLD_LEGS
+    want = len(world_legs) + n_nbr
     with _client(endpoint) as bus:
         reply = bus.raw_publisher(_key("cmd"))
         if mode == "callback":
@@ -102,9 +110,9 @@ def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int) -> None:
                         cv.wait(0.2)
                     del got[k]
         else:
-            legs = ("tick", "state", "camera", "nbr/*")  # as sent: one lane, so in this order
+            legs = (*world_legs, "nbr/*")  # as sent: one lane, so in this order
             inlets = {leg: bus.raw_inlet(_key(leg)) for leg in legs}
-            need = {"tick": 1, "state": 1, "camera": 1, "nbr/*": n_nbr}
+            need = {**dict.fromkeys(world_legs, 1), "nbr/*": n_nbr}
             have: dict[tuple[str, int], int] = {}
 
             def count(leg: str, got: list) -> None:
@@ -147,7 +155,7 @@ def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
             raise SystemExit(f"the router never listened on {endpoint}")
         sub = _start("sub", *common, "--mode", mode, env=dict(ONE_WORKER_ENV) if one_worker else None)
         procs.append(sub)
-        pub = _start("pub", *common)
+        pub = _start("pub", *common, "--mode", mode)
         procs.append(pub)
         pub_out, _ = pub.communicate(timeout=600)
         sub_out, _ = sub.communicate(timeout=30)
@@ -163,17 +171,17 @@ def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
             "rtt_ms_p50": rtt["p50"], "rtt_ms_p99": rtt["p99"]}
 
 
-def run(n_nbr: int, ticks: int, rounds: int) -> list[dict]:
+def run(n_nbr: int, ticks: int, rounds: int, modes: tuple[str, ...] = MODES) -> list[dict]:
     rows = []
     for r in range(rounds):
-        for mode in MODES:
+        for mode in modes:
             for one_worker in (False, True):
                 row = measure(mode, one_worker, n_nbr, ticks)
                 row["round"] = r
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     print(f"load average: {os.getloadavg()[0]:.1f}")
-    for mode in MODES:
+    for mode in modes:
         for one_worker in (False, True):
             mine = [x for x in rows if x["mode"] == mode and x["one_worker"] == one_worker]
             print(f"{mode:8s} {'one worker' if one_worker else 'default   '}: "
@@ -191,16 +199,20 @@ def main() -> None:
     ap.add_argument("--nbr", type=int, default=8, help="neighbour states a tick (fan-in)")
     ap.add_argument("--ticks", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every variant")
+    ap.add_argument("--modes", default=",".join(MODES), help=f"ways of receiving to measure, comma-separated ({', '.join(MODES)})")
     a = ap.parse_args()
+    modes = tuple(m for m in a.modes.split(",") if m)
+    if not modes or any(m not in MODES for m in modes):
+        ap.error(f"--modes {a.modes!r}: choose from {', '.join(MODES)}")
     try:
         if a.role == "router":
             router(a.connect)
         elif a.role == "pub":
-            publish(a.connect, a.nbr, a.ticks)
+            publish(a.connect, a.nbr, a.ticks, a.mode == "bundled")
         elif a.role == "sub":
             subscribe(a.connect, a.mode, a.nbr, a.ticks)
         else:
-            run(a.nbr, a.ticks, a.rounds)
+            run(a.nbr, a.ticks, a.rounds, modes)
     except KeyboardInterrupt:
         pass
 
