@@ -11,6 +11,8 @@ the subscriber only copies each payload out (no decoding, no planning). Per way 
 world message per agent per tick), with Zenoh's
 default runtime and with the agents' one worker (`ONE_WORKER_ENV`), it prints the subscriber's
 CPU per tick and per sample, and the round trip. The variants run interleaved, `--rounds` times.
+`--idle-subs K` has the subscriber hold K more subscriptions that nothing is sent to, as an
+agent holds one per cell of its block (49) of which most are empty.
 """
 
 from __future__ import annotations
@@ -84,13 +86,15 @@ def publish(endpoint: str, n_nbr: int, ticks: int, bundled: bool) -> None:
         print(json.dumps(rtt_ms[WARMUP_TICKS:]))
 
 
-def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int) -> None:
+def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int, idle_subs: int = 0) -> None:
     """Receive `ticks` ticks and answer each; print the CPU of this process per tick [ms] after the
     warm-up, with the number of samples a tick, as JSON."""
     world_legs = ("world",) if mode == "bundled" else WORLD_LEGS
     want = len(world_legs) + n_nbr
     with _client(endpoint) as bus:
         reply = bus.raw_publisher(_key("cmd"))
+        for c in range(idle_subs):
+            bus.raw_inlet(_key(f"idle/{c}/*"))
         if mode == "callback":
             cv = threading.Condition()
             got: dict[int, int] = {}
@@ -145,7 +149,7 @@ def _start(role: str, *args: str, env: dict[str, str] | None = None) -> subproce
                             env={**os.environ, **(env or {})})
 
 
-def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
+def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int, idle_subs: int = 0) -> dict:
     """One variant: a fresh router, subscriber and publisher (this process opens no session)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     common = ("--connect", endpoint, "--nbr", str(n_nbr), "--ticks", str(ticks))
@@ -153,7 +157,8 @@ def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
     try:
         if not wait_port(int(endpoint.rsplit(":", 1)[1]), START_S):
             raise SystemExit(f"the router never listened on {endpoint}")
-        sub = _start("sub", *common, "--mode", mode, env=dict(ONE_WORKER_ENV) if one_worker else None)
+        sub = _start("sub", *common, "--mode", mode, "--idle-subs", str(idle_subs),
+                     env=dict(ONE_WORKER_ENV) if one_worker else None)
         procs.append(sub)
         pub = _start("pub", *common, "--mode", mode)
         procs.append(pub)
@@ -166,28 +171,28 @@ def measure(mode: str, one_worker: bool, n_nbr: int, ticks: int) -> dict:
         stop_groups(procs)
     got = json.loads(sub_out.decode().strip().splitlines()[-1])
     rtt = stats(json.loads(pub_out.decode().strip().splitlines()[-1]))
-    return {"mode": mode, "one_worker": one_worker, **got,
+    return {"mode": mode, "one_worker": one_worker, "idle_subs": idle_subs, **got,
             "us_per_sample": got["cpu_ms_per_tick"] * 1e3 / got["samples_per_tick"],
             "rtt_ms_p50": rtt["p50"], "rtt_ms_p99": rtt["p99"]}
 
 
-def run(n_nbr: int, ticks: int, rounds: int, modes: tuple[str, ...] = MODES) -> list[dict]:
+def run(n_nbr: int, ticks: int, rounds: int, modes: tuple[str, ...] = MODES, idle_subs: tuple[int, ...] = (0,)) -> list[dict]:
     rows = []
+    variants = [(mode, one_worker, k) for mode in modes for one_worker in (False, True) for k in idle_subs]
     for r in range(rounds):
-        for mode in modes:
-            for one_worker in (False, True):
-                row = measure(mode, one_worker, n_nbr, ticks)
-                row["round"] = r
-                rows.append(row)
-                print(json.dumps(row), flush=True)
+        for mode, one_worker, k in variants:
+            row = measure(mode, one_worker, n_nbr, ticks, k)
+            row["round"] = r
+            rows.append(row)
+            print(json.dumps(row), flush=True)
     print(f"load average: {os.getloadavg()[0]:.1f}")
-    for mode in modes:
-        for one_worker in (False, True):
-            mine = [x for x in rows if x["mode"] == mode and x["one_worker"] == one_worker]
-            print(f"{mode:8s} {'one worker' if one_worker else 'default   '}: "
-                  f"CPU/tick median {np.median([x['cpu_ms_per_tick'] for x in mine]):.3f} ms "
-                  f"({np.median([x['us_per_sample'] for x in mine]):.0f} us a sample), "
-                  f"round trip p50 median {np.median([x['rtt_ms_p50'] for x in mine]):.3f} ms")
+    for mode, one_worker, k in variants:
+        mine = [x for x in rows if (x["mode"], x["one_worker"], x["idle_subs"]) == (mode, one_worker, k)]
+        subs = f", {k} idle subscriptions" if len(idle_subs) > 1 or k else ""
+        print(f"{mode:8s} {'one worker' if one_worker else 'default   '}{subs}: "
+              f"CPU/tick median {np.median([x['cpu_ms_per_tick'] for x in mine]):.3f} ms "
+              f"({np.median([x['us_per_sample'] for x in mine]):.0f} us a sample), "
+              f"round trip p50 median {np.median([x['rtt_ms_p50'] for x in mine]):.3f} ms")
     return rows
 
 
@@ -199,9 +204,17 @@ def main() -> None:
     ap.add_argument("--nbr", type=int, default=8, help="neighbour states a tick (fan-in)")
     ap.add_argument("--ticks", type=int, default=400)
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of every variant")
+    ap.add_argument("--idle-subs", default="0", help="subscriptions the subscriber holds that nothing is sent to; "
+                    "comma-separated counts are measured interleaved")
     ap.add_argument("--modes", default=",".join(MODES), help=f"ways of receiving to measure, comma-separated ({', '.join(MODES)})")
     a = ap.parse_args()
     modes = tuple(m for m in a.modes.split(",") if m)
+    try:
+        idle = tuple(int(k) for k in a.idle_subs.split(","))
+    except ValueError:
+        ap.error(f"--idle-subs {a.idle_subs!r}: give counts, e.g. 0,49")
+    if any(k < 0 for k in idle):
+        ap.error(f"--idle-subs {a.idle_subs!r}: counts are 0 or more")
     if not modes or any(m not in MODES for m in modes):
         ap.error(f"--modes {a.modes!r}: choose from {', '.join(MODES)}")
     try:
@@ -210,9 +223,9 @@ def main() -> None:
         elif a.role == "pub":
             publish(a.connect, a.nbr, a.ticks, a.mode == "bundled")
         elif a.role == "sub":
-            subscribe(a.connect, a.mode, a.nbr, a.ticks)
+            subscribe(a.connect, a.mode, a.nbr, a.ticks, idle[0])
         else:
-            run(a.nbr, a.ticks, a.rounds, modes)
+            run(a.nbr, a.ticks, a.rounds, modes, idle)
     except KeyboardInterrupt:
         pass
 
