@@ -125,13 +125,13 @@ def test_perf_agent_profiles_a_live_agent_or_says_perf_is_missing(procs):
 @pytest.mark.slow
 def test_zenoh_floor_measures_every_way_of_receiving_and_the_idle_subscriptions(procs):
     p = procs.start([sys.executable, "-m", "tools.zenoh_floor", "--nbr", "2", "--ticks", "40", "--rounds", "1",
-                     "--modes", "pull,bundled", "--idle-subs", "0,3"])
+                     "--modes", "pull,bundled,ping", "--idle-subs", "0,3"])
     out, _ = p.communicate(timeout=600)
     assert p.returncode == 0, out.decode()[-2000:]
     rows = [json.loads(line) for line in out.decode().splitlines() if line.startswith("{")]
-    # every mode, with either runtime, with and without the idle subscriptions: 2 x 2 x 2
+    # every mode, with either runtime, with and without the idle subscriptions: 3 x 2 x 2
     assert sorted((r["mode"], r["one_worker"], r["idle_subs"]) for r in rows) == sorted(
-        (m, w, k) for m in ("pull", "bundled") for w in (False, True) for k in (0, 3))
-    for r in rows:  # the world's three samples, or one; and the two neighbour states
-        assert r["samples_per_tick"] == (1 if r["mode"] == "bundled" else 3) + 2
+        (m, w, k) for m in ("pull", "bundled", "ping") for w in (False, True) for k in (0, 3))
+    for r in rows:  # the world's three samples and two neighbour states, the three as one, or a ping
+        assert r["samples_per_tick"] == {"pull": 3 + 2, "bundled": 1 + 2, "ping": 1}[r["mode"]]
         assert r["cpu_ms_per_tick"] > 0 and 0 < r["rtt_ms_p50"] <= r["rtt_ms_p99"]

@@ -8,7 +8,8 @@ the subscriber only copies each payload out (no decoding, no planning). Per way 
 (`callback`: a direct callback per sample that stores it and wakes the main thread, as
 `Bus.subscribe`; `pull`: rings that the main thread drains, as `Bus.inlet`; `bundled`: as
 `pull`, but the world's tick, state and frame travel as one sample of their three sizes, one
-world message per agent per tick), with Zenoh's
+world message per agent per tick; `ping`: only a tick-sized sample each way, the raw ping the
+others' round trip is compared with), with Zenoh's
 default runtime and with the agents' one worker (`ONE_WORKER_ENV`), it prints the subscriber's
 CPU per tick and per sample, and the round trip. The variants run interleaved, `--rounds` times.
 `--idle-subs K` has the subscriber hold K more subscriptions that nothing is sent to, as an
@@ -37,7 +38,7 @@ RUN = "floor"
 SIZES_BYTES = {"tick": 250, "state": 316, "camera": 65836, "nbr": 158, "cmd": 172}  # codec sizes at n = 10
 WARMUP_TICKS = 20
 START_S = 60.0  # how long a process of it may take to start on a busy machine
-MODES = ("callback", "pull", "bundled")
+MODES = ("callback", "pull", "bundled", "ping")
 WORLD_LEGS = ("tick", "state", "camera")
 
 
@@ -54,10 +55,12 @@ def router(endpoint: str) -> None:
         threading.Event().wait()
 
 
-def publish(endpoint: str, n_nbr: int, ticks: int, bundled: bool) -> None:
+def publish(endpoint: str, n_nbr: int, ticks: int, mode: str) -> None:
     """Send `ticks` ticks, each answered before the next; print the round trips [ms] as JSON."""
     with _client(endpoint) as bus:
-        if bundled:
+        if mode == "ping":
+            sizes, n_nbr = {"tick": SIZES_BYTES["tick"]}, 0
+        elif mode == "bundled":
             sizes = {"world": sum(SIZES_BYTES[leg] for leg in WORLD_LEGS)}
         else:
             sizes = {leg: SIZES_BYTES[leg] for leg in WORLD_LEGS}
@@ -89,7 +92,8 @@ def publish(endpoint: str, n_nbr: int, ticks: int, bundled: bool) -> None:
 def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int, idle_subs: int = 0) -> None:
     """Receive `ticks` ticks and answer each; print the CPU of this process per tick [ms] after the
     warm-up, with the number of samples a tick, as JSON."""
-    world_legs = ("world",) if mode == "bundled" else WORLD_LEGS
+    world_legs = {"bundled": ("world",), "ping": ("tick",)}.get(mode, WORLD_LEGS)
+    n_nbr = 0 if mode == "ping" else n_nbr
     want = len(world_legs) + n_nbr
     with _client(endpoint) as bus:
         reply = bus.raw_publisher(_key("cmd"))
@@ -221,7 +225,7 @@ def main() -> None:
         if a.role == "router":
             router(a.connect)
         elif a.role == "pub":
-            publish(a.connect, a.nbr, a.ticks, a.mode == "bundled")
+            publish(a.connect, a.nbr, a.ticks, a.mode)
         elif a.role == "sub":
             subscribe(a.connect, a.mode, a.nbr, a.ticks, idle[0])
         else:
