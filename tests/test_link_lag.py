@@ -97,14 +97,35 @@ def _keep_running(procs: Procs, cmd: list[str], log: Path, stop: threading.Event
     return t
 
 
-def _safe(s: dict) -> None:
-    assert s["collisions"] == {"obstacle": 0, "uav": 0}, s
+def _safe(s: dict, run_dir: Path) -> None:
+    """No contact. On one the message also holds the first collision's last ten ticks (the
+    record goes with the test's temporary folder, and a realtime run is not flown again alike)."""
+    ok = s["collisions"] == {"obstacle": 0, "uav": 0}
+    assert ok, f"{s}\nreal-time factor {s.get('real_time_factor')}\n{'' if ok else _collision_trace(run_dir)}"
+
+
+def _collision_trace(run_dir: Path, before: int = 10) -> str:
+    rows = read_ticks(run_dir)
+    at = next((k for k, r in enumerate(rows) if any(e.kind == "collision" for e in r.events)), None)
+    if at is None:
+        return "no collision event in the record"
+    hits = [e for e in rows[at].events if e.kind == "collision"]
+    ids = {e.uav_id for e in hits} | {e.other_id for e in hits if e.other is not None and e.other.value == "uav"}
+    what = [f"uav {e.uav_id} with {e.other.value if e.other else 'something'} {e.other_id} ({e.detail})" for e in hits]
+    lines = [f"collision at tick {rows[at].tick}: {', '.join(what)}"]
+    for r in rows[max(0, at - before):at + 1]:
+        for u in r.uav:
+            if u.id in ids:
+                cmd = "none" if u.cmd is None else f"({u.cmd[0]:.2f}, {u.cmd[1]:.2f})"
+                lines.append(f"  tick {r.tick} uav {u.id}: pos ({u.pos[0]:.2f}, {u.pos[1]:.2f}) vel ({u.vel[0]:.2f}, "
+                             f"{u.vel[1]:.2f}) cmd {cmd} filter {u.filter} mode {u.mode}")
+    return "\n".join(lines)
 
 
 @pytest.mark.parametrize("up_ms", [100, 300])
 def test_realtime_flies_safely_with_one_hosts_uplink_delayed(procs, tmp_path, up_ms):
     s = fly(procs, tmp_path, up_ms)
-    _safe(s)
+    _safe(s, tmp_path / "run")
     assert s["arrived"] == list(range(N)), s["reason"]
 
 
@@ -156,7 +177,7 @@ def test_realtime_flies_safely_with_10_percent_loss(procs, tmp_path, link):
     ns, addr, veth = link
     _drop(ns, veth, DROP_10_PERCENT)
     s = fly(procs, tmp_path, ns=ns, addr=addr)
-    _safe(s)
+    _safe(s, tmp_path / "run")
 
 
 @pytest.mark.netns
@@ -170,7 +191,7 @@ def test_realtime_flies_safely_through_a_2_s_partition_of_one_agent(procs, tmp_p
         _drop(ns, veth, None)
 
     s = fly(procs, tmp_path, far=(0,), ns=ns, addr=addr, during=cut)
-    _safe(s)
+    _safe(s, tmp_path / "run")
     cut_off = [e.kind for r in read_ticks(tmp_path / "run") for e in r.events if e.uav_id == 0]
     assert {"silent", "lost"} & set(cut_off), cut_off  # the partition was real
 
@@ -193,7 +214,7 @@ def fly_every_fault(procs: Procs, d: Path, ns: dict, addr: dict, veth: dict, see
 @pytest.mark.netns
 def test_realtime_flies_safely_through_delay_loss_and_a_partition_at_once(procs, tmp_path, link):
     s = fly_every_fault(procs, tmp_path, *link, seed=0)
-    _safe(s)
+    _safe(s, tmp_path / "run")
     cut_off = [e.kind for r in read_ticks(tmp_path / "run") for e in r.events if e.uav_id in FAR]
     assert {"silent", "lost"} & set(cut_off), cut_off
     # realtime lanes drop, so the cut link held back no one else: with blocking lanes the router
