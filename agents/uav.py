@@ -25,7 +25,7 @@ sending the command (agents/checkpoint.py); started again with `resume`, it take
 and answers the tick the world waits at as the process before it would have.
 
 It never reads another UAV's ground truth from the world. `swarm agent --help` lists the
-options (the supervisor starts it as `python -m swarm agent`).
+options (the supervisor starts it as `python -m agents`, agents/__main__.py).
 """
 
 from __future__ import annotations
@@ -471,7 +471,8 @@ class Agent:
 # (messages, arrays, perception's pieces): at its default threshold (700 allocations) the young
 # generation is collected several times a tick while that tick's objects are still alive, and
 # each survivor is traversed again as it is promoted. Collecting every 20000 allocations, with
-# what start-up loaded frozen out of every collection, costs less (docs/scale.md, "Levers").
+# what start-up loaded frozen out of every collection, costs less (docs/scale.md, "An agent's
+# memory and its collector").
 GC_THRESHOLD = (20_000, 10, 10)
 
 

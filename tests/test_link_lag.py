@@ -100,8 +100,8 @@ def _keep_running(procs: Procs, cmd: list[str], log: Path, stop: threading.Event
 def _safe(s: dict, run_dir: Path) -> None:
     """No contact. On one the message also holds the first collision's last ten ticks (the
     record goes with the test's temporary folder, and a realtime run is not flown again alike)."""
-    ok = s["collisions"] == {"obstacle": 0, "uav": 0}
-    assert ok, f"{s}\nreal-time factor {s.get('real_time_factor')}\n{'' if ok else _collision_trace(run_dir)}"
+    # the message is built only when the assertion fails
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}, f"{s}\n{_collision_trace(run_dir)}"
 
 
 def _collision_trace(run_dir: Path, before: int = 10) -> str:

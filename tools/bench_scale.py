@@ -208,8 +208,7 @@ def measure(n: int, scenario: str, planner: str, render_workers: str, work_dir: 
         # every process of the run together, and the loop RTF no scheduling can beat at that
         # cost: the cores busy all the time, dt_s of simulated time a tick
         "all_cpu_ms_per_tick": all_ms,
-        "loop_rtf_bound": (os.cpu_count() or 1) * summary["sim_time_s"] / len(timing["tick_ms"]) * 1e3 / all_ms
-        if all_ms > 0 and timing["tick_ms"] else None,
+        "loop_rtf_bound": (os.cpu_count() or 1) * summary["dt_s"] * 1e3 / all_ms if all_ms > 0 else None,
         # context, beside the figures the issue asks for
         "ticks": len(timing["tick_ms"]), "ticks_counted": sampler.tick_last - (sampler.tick_start or 0),
         "sim_time_s": summary["sim_time_s"], "wall_s": wall_s, "scenario": scenario, "planner": planner,

@@ -11,6 +11,7 @@ right to trace the process (root, or kernel.perf_event_paranoid <= 1).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -22,21 +23,19 @@ from pathlib import Path
 
 from swarm.core.lifecycle import stop_groups
 from swarm.core.ports import free_port
+from swarm.runtime.runs import PROCESSES_FILE
 
 START_S = 120.0  # how long the run may take to reach tick 20 on a busy machine
 GC_SYMBOLS = re.compile(r"^(gc_collect_main|visit_decref|visit_reachable|move_unreachable|\w+_traverse)$")
 
 
-def _agent_pid(run_id: str) -> int | None:
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                args = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if b"agents" in args and run_id.encode() in args and args[args.index(b"--id") + 1] == b"0":
-                return int(entry)
-    return None
+def _agent_pid(run_dir: Path) -> int | None:
+    """Agent 0's pid, from the run's process table."""
+    try:
+        table = json.loads((run_dir / PROCESSES_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    return next((p["pid"] for p in table["processes"] if p["name"] == "uav-0"), None)
 
 
 def _shares(data: Path, sort: str) -> list[tuple[float, str]]:
@@ -71,7 +70,7 @@ def main() -> None:
                 if up.poll() is not None or time.monotonic() > deadline:
                     sys.exit(f"error: the run did not reach tick 20 (swarm up exit {up.poll()})")
                 time.sleep(0.2)
-            pid = _agent_pid(run_id)
+            pid = _agent_pid(run_dir)
             if pid is None:
                 sys.exit("error: agent 0 of the run is not running")
             data = Path(tmp) / "perf.data"

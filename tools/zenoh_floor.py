@@ -55,15 +55,19 @@ def router(endpoint: str) -> None:
         threading.Event().wait()
 
 
+def _sent(mode: str, n_nbr: int) -> tuple[dict[str, int], int]:
+    """What a tick of `mode` sends: the world's samples (leg -> bytes) and the neighbour states."""
+    if mode == "ping":
+        return {"tick": SIZES_BYTES["tick"]}, 0
+    if mode == "bundled":
+        return {"world": sum(SIZES_BYTES[leg] for leg in WORLD_LEGS)}, n_nbr
+    return {leg: SIZES_BYTES[leg] for leg in WORLD_LEGS}, n_nbr
+
+
 def publish(endpoint: str, n_nbr: int, ticks: int, mode: str) -> None:
     """Send `ticks` ticks, each answered before the next; print the round trips [ms] as JSON."""
+    sizes, n_nbr = _sent(mode, n_nbr)
     with _client(endpoint) as bus:
-        if mode == "ping":
-            sizes, n_nbr = {"tick": SIZES_BYTES["tick"]}, 0
-        elif mode == "bundled":
-            sizes = {"world": sum(SIZES_BYTES[leg] for leg in WORLD_LEGS)}
-        else:
-            sizes = {leg: SIZES_BYTES[leg] for leg in WORLD_LEGS}
         pubs = {leg: bus.raw_publisher(_key(leg)) for leg in sizes}
         nbr = [bus.raw_publisher(_key(f"nbr/{j}")) for j in range(n_nbr)]
         answered = threading.Event()
@@ -92,8 +96,8 @@ def publish(endpoint: str, n_nbr: int, ticks: int, mode: str) -> None:
 def subscribe(endpoint: str, mode: str, n_nbr: int, ticks: int, idle_subs: int = 0) -> None:
     """Receive `ticks` ticks and answer each; print the CPU of this process per tick [ms] after the
     warm-up, with the number of samples a tick, as JSON."""
-    world_legs = {"bundled": ("world",), "ping": ("tick",)}.get(mode, WORLD_LEGS)
-    n_nbr = 0 if mode == "ping" else n_nbr
+    sizes, n_nbr = _sent(mode, n_nbr)
+    world_legs = tuple(sizes)
     want = len(world_legs) + n_nbr
     with _client(endpoint) as bus:
         reply = bus.raw_publisher(_key("cmd"))

@@ -17,7 +17,9 @@ from swarm.observer.sinks import Sinks, compact_rrd
 
 log = logging.getLogger("observer")
 
-DRAIN_S = 5.0  # exit_with_run: asked to stop before the run's end, how long to wait for it; after its end, the longest to take in what is on its way [s]
+# exit_with_run: asked to stop before the run's end, how long to wait for it; after its end, the
+# longest to take in what is still on its way [s]
+DRAIN_S = 5.0
 
 
 def observe(opts: ObserveOptions, on_started=None, clock: Clock | None = None) -> int:
