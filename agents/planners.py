@@ -55,6 +55,14 @@ def saturate(force: np.ndarray, v_lim: float) -> np.ndarray:
     return force * (v_lim / norm)
 
 
+def hold_radius_m(params: PlannerParams) -> float:
+    """How near its own estimate must put the UAV to its target before it holds [m]: eps_goal
+    less the estimate's error (`margin_est_own_m`, 0 without noise), so that the truth, which the
+    world judges arrival on, is within eps_goal too; never below eps_goal / 2. Holding at eps_goal
+    of the estimate parked UAVs just outside eps_goal of their slots in calm air for good."""
+    return max(params.eps_goal_m - params.margin_est_own_m, 0.5 * params.eps_goal_m)
+
+
 def velocity_limit(own: Own, params: PlannerParams) -> float:
     """v_lim = min(v_max, |t - p| / tau): slows down on the final approach."""
     return min(params.v_max_mps, float(np.hypot(*(own.target_xy - own.pos_xy))) / params.tau_s)
@@ -64,7 +72,7 @@ def straight(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObsta
              state: PlannerState, params: PlannerParams) -> PlanOutput:
     """Target attraction only, k_att (t - p), saturated: exercises the runtime, avoids nothing."""
     to_goal = own.target_xy - own.pos_xy
-    if float(np.hypot(*to_goal)) < params.eps_goal_m:
+    if float(np.hypot(*to_goal)) < hold_radius_m(params):
         return PlanOutput(np.zeros(2), state)
     f_att = params.k_att * to_goal
     return PlanOutput(saturate(f_att, velocity_limit(own, params)), state, f_att=f_att)
@@ -268,15 +276,42 @@ def sub_goal_blocked(point_xy: np.ndarray, owner: MemObstacle, memory: tuple[Mem
                for ob in memory if ob.key != owner.key)
 
 
+def segment_distance_m(a_xy: np.ndarray, b_xy: np.ndarray, point_xy: np.ndarray) -> float:
+    """Distance from `point_xy` to the segment a-b [m]."""
+    ab = b_xy - a_xy
+    length_sq = float(ab @ ab)
+    t = 0.0 if length_sq == 0.0 else min(1.0, max(0.0, float((point_xy - a_xy) @ ab) / length_sq))
+    return _norm(point_xy - (a_xy + t * ab))
+
+
+def passage_blocked(pos_xy: np.ndarray, point_xy: np.ndarray, owner: MemObstacle,
+                    memory: tuple[MemObstacle, ...], params: PlannerParams) -> bool:
+    """For a real flight (flight margins on; False without them, as the paper's rule has it):
+    True if the straight way from `pos_xy` to the sub-goal passes nearer another known obstacle
+    than the sub-goal keeps from its own, r_uav + m_safe + the flight margins. The paper's rule
+    judges the point alone, and a sub-goal beyond a gap narrower than the filter's two margins
+    held a UAV in that gap until the time limit (random-6 seed 18, n = 10, moderate wind)."""
+    if params.margin_track_m + params.margin_est_obs_m == 0.0:
+        return False
+    keep_m = params.r_uav_m + flown_margin_m(params)
+    return any(segment_distance_m(pos_xy, point_xy, ob.centre_xy) - ob.radius_m < keep_m
+               for ob in memory if ob.key != owner.key)
+
+
 def feasible_sub_goal(pos_xy: np.ndarray, target_xy: np.ndarray, ob: MemObstacle,
                       memory: tuple[MemObstacle, ...], params: PlannerParams) -> np.ndarray:
     """The sub-goal on the side sigma of the side rule, or on the other side when only the
-    other side is clear of the remaining obstacles."""
+    other side is clear of the remaining obstacles (the point, and for a real flight the way
+    there: `passage_blocked`)."""
+    def blocked(point_xy: np.ndarray) -> bool:
+        return (sub_goal_blocked(point_xy, ob, memory, params)
+                or passage_blocked(pos_xy, point_xy, ob, memory, params))
+
     sigma = risk_side(pos_xy, ob, target_xy)
     preferred = sub_goal_eq12_13(pos_xy, ob, sigma, params)
-    if sub_goal_blocked(preferred, ob, memory, params):
+    if blocked(preferred):
         other = sub_goal_eq12_13(pos_xy, ob, -sigma, params)
-        if not sub_goal_blocked(other, ob, memory, params):
+        if not blocked(other):
             return other
     return preferred
 
@@ -370,7 +405,7 @@ def _plan(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle
     """
     pos = own.pos_xy
     target = own.target_xy
-    if _norm(target - pos) < params.eps_goal_m:
+    if _norm(target - pos) < hold_radius_m(params):
         risks = tuple(collision_risk_eq11(pos, target, target, ob, params) for ob in memory)
         return PlanOutput(np.zeros(2), PlannerState(), risks=risks)
 
@@ -463,7 +498,7 @@ def orca(own: Own, neighbours: tuple[Neighbour, ...], memory: tuple[MemObstacle,
     orca_horizon_obst_s (obstacles); RVO2 steps once with dt and agent 0's new velocity is the
     command. RVO2 computes in float32."""
     to_goal = own.target_xy - own.pos_xy
-    if _norm(to_goal) < params.eps_goal_m:
+    if _norm(to_goal) < hold_radius_m(params):
         return PlanOutput(np.zeros(2), state)
     pref = saturate(to_goal, velocity_limit(own, params))
     sim = pyrvo.RVOSimulator(params.dt_s, params.r_comm_m, params.orca_max_neighbours, params.orca_horizon_s,

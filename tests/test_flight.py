@@ -19,7 +19,7 @@ from swarm.core.flight import (
     l1_gain_s,
     tracking_margin_m,
 )
-from swarm.core.noise import estimate_margins_m
+from swarm.core.noise import estimate_margins_m, own_estimate_margin_m
 from swarm.runtime.evaluator import options, simulate
 
 ALT_M = 3.0
@@ -29,7 +29,8 @@ def test_the_default_flight_is_the_x500_in_calm_air_with_its_tracking_margins_on
     fl = flight()
     assert fl.quadrotor and fl.vehicle.name == "x500" and fl.wind.name == "calm" and fl.noise.name == "off"
     pp = apply(fl, planner_params("cbf"), ALT_M)
-    assert pp.margin_track_m > 0 and pp.lag_s > 0 and (pp.margin_est_obs_m, pp.margin_est_pair_m) == (0.0, 0.0)
+    assert pp.margin_track_m > 0 and pp.lag_s > 0
+    assert (pp.margin_est_obs_m, pp.margin_est_pair_m, pp.margin_est_own_m) == (0.0, 0.0, 0.0)
     assert fl.to_json()["dynamics"] == "quadrotor" and fl.to_json()["wind"] == "calm"
 
 
@@ -37,7 +38,7 @@ def test_the_kinematic_point_flies_without_margins():
     fl = flight("kinematic")
     assert not fl.quadrotor and fl.wind.name == "calm" and fl.noise.name == "off"
     pp = apply(fl, planner_params("cbf"), ALT_M)
-    assert (pp.margin_track_m, pp.margin_est_obs_m, pp.margin_est_pair_m, pp.lag_s) == (0.0, 0.0, 0.0, 0.0)
+    assert (pp.margin_track_m, pp.margin_est_obs_m, pp.margin_est_pair_m, pp.margin_est_own_m, pp.lag_s) == (0.0,) * 5
     assert fl.to_json()["dynamics"] == "kinematic"
 
 
@@ -68,6 +69,7 @@ def test_the_margins_grow_with_the_wind_and_the_noise():
     assert track[0] == af.track_calm_m < track[1] < track[2]
     pp = apply(flight("quadrotor", "x500", "light", "on"), planner_params("cbf"), ALT_M)
     assert (pp.margin_est_obs_m, pp.margin_est_pair_m) == estimate_margins_m(flight(noise="on").noise)
+    assert pp.margin_est_own_m == own_estimate_margin_m(flight(noise="on").noise) > 0
     assert pp.margin_track_m == track[1] and pp.lag_s == af.lag_s
     assert apply(flight("quadrotor", "x500", "light"), planner_params("cbf"), ALT_M,
                  ("margin_track_m=0",)).margin_track_m == 0.0  # --set still has the last word

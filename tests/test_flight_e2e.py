@@ -1,13 +1,18 @@
-"""Quadrotors in moderate wind with noisy sensing, flown by the real runtime (a Zenoh router, the
-world server, five agent processes, lockstep), on a layout where the filter's kinematic margins
-alone let UAVs hit boxes: `swarm bench mc --dynamics quadrotor --wind moderate --noise on
---scenario random-boxes-10 --seed 6 --n 5` with the flight margins (--set margin_track_m=0
---set margin_est_obs_m=0 --set margin_est_pair_m=0 --set lag_s=0) and without."""
+"""Quadrotors in wind with noisy sensing, flown by the real runtime (a Zenoh router, the world
+server, one agent process per UAV, lockstep) and by the in-process evaluator, on layouts where
+what a real flight adds decides the outcome: the filter's flight margins (random-boxes-10 seed 6,
+where the kinematic margins alone let UAVs hit boxes: `swarm bench mc --dynamics quadrotor --wind
+moderate --noise on --scenario random-boxes-10 --seed 6 --n 5` with --set margin_track_m=0 --set
+margin_est_obs_m=0 --set margin_est_pair_m=0 --set lag_s=0, and without), the hold under an
+estimate, and a sub-goal's way through a gap."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
+from agents import planners
 from swarm.core import scenario
 from swarm.core.flight import flight
 from swarm.runtime.evaluator import evaluate, options
@@ -36,3 +41,52 @@ def test_quadrotors_in_moderate_wind_with_noise_fly_it_without_contact(swarm):
     # what a user sees of the flight in summary.json
     assert s["tilt_max_deg"] > 5.0 and s["tracking_error_mps"]["p99"] > 0.0
     assert 0.0 < s["estimate_error_m"]["p99"] < 0.5
+
+
+# -- arrival judged on the truth, the hold on the estimate -----------------------------------------
+# random-4 seed 4, n = 10, calm air, noise on: holding at eps_goal of its estimate, UAV 7 parked
+# 0.536 m from its slot (its estimate 0.422 m) and the run ran to its time limit
+PARKED = {"scenario": "random-4", "seed": 4, "n": 10}
+CALM_NOISY = {"dynamics": "quadrotor", "wind": "calm", "noise": "on"}
+
+
+def test_holding_at_eps_goal_of_the_estimate_parks_a_uav_outside_its_slot():
+    sc = scenario.load(PARKED["scenario"], PARKED["n"], PARKED["seed"])
+    fl = flight("quadrotor", "x500", "calm", "on", PARKED["seed"], sc.altitude_m)
+    ev = evaluate(sc, options(sc, planner="oapf", safety="cbf", fl=fl, world_sets=("margin_est_own_m=0",)))
+    assert not ev.summary["success"] and ev.summary["collisions"] == {"obstacle": 0, "uav": 0}
+    (parked,) = set(range(sc.n)) - set(ev.summary["arrived"])
+    last = ev.rows[-1].uav[parked]
+    target = sc.targets_xy[parked]
+    assert 0.5 < math.dist(last.pos[:2], target) < 0.6  # the truth, outside eps_goal
+    assert math.dist(last.est[:2], target) < 0.5  # the estimate, inside: it held
+
+
+@pytest.mark.timeout(900)
+def test_in_calm_air_with_noise_every_uav_reaches_its_slot(swarm):
+    s = swarm(planner="oapf", **PARKED, **CALM_NOISY).wait_done(timeout=600.0)
+    assert (s["dynamics"], s["wind"], s["noise"], s["seed"]) == ("quadrotor", "calm", "on", PARKED["seed"])
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}
+    assert s["arrived"] == list(range(PARKED["n"]))
+    assert s["success"] is True and s["exit_code"] == 0, s["reason"]
+
+
+# -- a sub-goal beyond a gap too narrow for the filter ---------------------------------------------
+# random-6 seed 18, n = 10, moderate wind: UAV 6's sub-goal round a cylinder lay beyond the 1.50 m
+# gap between it and the next, where the filter keeps 0.80 m from each surface; judged by the
+# point alone, the UAV pushed into the gap until the time limit
+GAP = {"scenario": "random-6", "seed": 18, "n": 10}
+
+
+@pytest.mark.parametrize("way_checked", [True, False])
+def test_a_sub_goal_is_not_taken_through_a_gap_the_filter_would_not_pass(monkeypatch, way_checked):
+    if not way_checked:
+        monkeypatch.setattr(planners, "passage_blocked", lambda *args: False)
+    sc = scenario.load(GAP["scenario"], GAP["n"], GAP["seed"])
+    fl = flight("quadrotor", "x500", "moderate", "on", GAP["seed"], sc.altitude_m)
+    s = evaluate(sc, options(sc, planner="oapf", safety="cbf", fl=fl)).summary
+    assert s["collisions"] == {"obstacle": 0, "uav": 0}
+    if way_checked:
+        assert s["success"] and s["arrived"] == list(range(sc.n))
+    else:
+        assert not s["success"] and 6 not in s["arrived"] and len(s["arrived"]) == sc.n - 1

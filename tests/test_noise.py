@@ -18,7 +18,15 @@ from swarm.core import scenario
 from swarm.core.config import PlannerParams, WorldParams
 from swarm.core.errors import ConfigError
 from swarm.core.messages import Header
-from swarm.core.noise import MEMORY_AGE_S, OFF, ON, NoiseSpec, estimate_margins_m, parse_noise
+from swarm.core.noise import (
+    MEMORY_AGE_S,
+    OFF,
+    ON,
+    NoiseSpec,
+    estimate_margins_m,
+    own_estimate_margin_m,
+    parse_noise,
+)
 from world.frames import camera_msg
 from world.kinematics import Kin
 from world.noise import StateNoise, noisy_depth
@@ -79,6 +87,8 @@ def test_margins():
     assert obstacle == pytest.approx(3 * math.sqrt(2 * s**2 + 2 * b**2 * (1 - math.exp(-MEMORY_AGE_S / tau))))
     assert pair == pytest.approx(3 * math.sqrt(2 * (s**2 + b**2)))
     assert obstacle == pytest.approx(0.1188, abs=1e-4) and pair == pytest.approx(0.2285, abs=1e-4)
+    assert own_estimate_margin_m(OFF) == 0.0
+    assert own_estimate_margin_m(ON) == pytest.approx(3 * math.hypot(s, b)) == pytest.approx(0.1616, abs=1e-4)
 
 
 # -- the state estimate ----------------------------------------------------------------------------
@@ -132,6 +142,14 @@ def test_on_error_is_bias_plus_white():
     sn = StateNoise(ON, N_UAV, 3)
     white = pos_err[10] - sn.bias(10 * DT_S)[0]
     assert white.std() == pytest.approx(ON.pos_sigma_m, rel=0.2)
+
+
+def test_the_own_margin_covers_the_estimate_error_along_a_direction():
+    """What the planners' hold takes off eps_goal (agents.planners.hold_radius_m): the error along
+    the way to the slot stays within it as a 3-sigma bound does (0.27 % beyond, for a Gaussian)."""
+    pos_err, _ = errors(ON, seed=4, ticks=600)  # 120000 samples an axis
+    beyond = np.mean(np.abs(pos_err) > own_estimate_margin_m(ON))
+    assert 0.0005 < beyond < 0.01
 
 
 def test_off_returns_the_inputs_values():

@@ -193,6 +193,33 @@ def test_feasible_sub_goal_switches_side_only_if_other_side_clear():
     np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, both, P), [5, 2.8])
 
 
+def test_a_real_flight_sub_goal_avoids_a_gap_the_filter_would_not_pass():
+    """The preferred side's point is clear of the blocker, but the way there passes 0.8 m from
+    it, nearer than the sub-goal keeps from its own obstacle (r_uav + m_safe + the flight margins,
+    1.0 m): with flight margins the other side is taken; without them (the paper's rule) the
+    preferred one."""
+    target = goal_at(0.3)  # sigma = +1: the preferred side is +y
+    base = dataclasses.replace(P, m_safe_m=0.3)  # the filter's m_safe: d_safe 1.6 m
+    flown = dataclasses.replace(base, margin_track_m=0.28, margin_est_obs_m=0.12)  # d_safe 2.0 m
+    blocker = ob(2.30, 2.32, 0.5, key=1)  # 2.2 m from (5, 2.0); 0.8 m from the way there
+    memory = (OB5, blocker)
+    assert not pl.sub_goal_blocked(v(5, 2.0), OB5, memory, flown)
+    assert pl.segment_distance_m(v(0, 0), v(5, 2.0), blocker.centre_xy) - 0.5 == pytest.approx(0.8, abs=0.01)
+    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, base), [5, 1.6])
+    assert not pl.passage_blocked(v(0, 0), v(5, 1.6), OB5, memory, base)
+    assert pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, memory, flown)
+    assert not pl.passage_blocked(v(0, 0), v(5, -2.0), OB5, memory, flown)
+    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, flown), [5, -2.0])
+    both = memory + (ob(2.30, -2.32, 0.5, key=2),)  # both ways blocked: the preferred side
+    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, both, flown), [5, 2.0])
+
+
+def test_segment_distance():
+    assert pl.segment_distance_m(v(0, 0), v(4, 0), v(2, 3)) == 3.0
+    assert pl.segment_distance_m(v(0, 0), v(4, 0), v(7, 4)) == 5.0
+    assert pl.segment_distance_m(v(1, 1), v(1, 1), v(4, 5)) == 5.0
+
+
 def test_sub_goal_created_frozen_and_released_on_arrival():
     me = own(pos=(0, 0), target=(20, 0.5), vel=(2, 0))
     out = pl.oapf(me, (), (OB5,), PlannerState(), P)
@@ -324,6 +351,22 @@ def test_hold_within_eps_goal(name):
     assert np.array_equal(out.vel_cmd_xy, np.zeros(2))
     assert out.state == PlannerState() and not out.stalled
     assert len(out.risks) == 1
+
+
+@pytest.mark.parametrize("name", ["straight", "tapf", "iapf", "oapf", "orca"])
+def test_a_noisy_estimate_holds_nearer_its_target(name):
+    """Where the agent's position is an estimate, it holds only once the estimate is within eps_goal
+    less the estimate's error: 0.45 m from the target by the estimate is not yet near enough (the
+    truth may be 0.6 m away), 0.3 m is; without noise 0.45 m holds, as the paper has it."""
+    noisy = dataclasses.replace(P, margin_est_own_m=0.16)
+    assert pl.hold_radius_m(P) == P.eps_goal_m and pl.hold_radius_m(noisy) == pytest.approx(0.34)
+    assert pl.hold_radius_m(dataclasses.replace(P, margin_est_own_m=0.4)) == 0.5 * P.eps_goal_m
+    plan = load_planner(name)
+    at = own(pos=(9.55, 0.0), target=(10, 0), start=(0, 0))
+    assert np.array_equal(plan(at, (), (), PlannerState(), P).vel_cmd_xy, np.zeros(2))
+    assert plan(at, (), (), PlannerState(), noisy).vel_cmd_xy[0] > 0.0
+    nearer = own(pos=(9.7, 0.0), target=(10, 0), start=(0, 0))
+    assert np.array_equal(plan(nearer, (), (), PlannerState(), noisy).vel_cmd_xy, np.zeros(2))
 
 
 def test_stall_when_resultant_vanishes():

@@ -20,7 +20,8 @@ def test_the_world_and_the_planner_share_exactly_the_vehicle_fields():
     world = {f.name for f in dataclasses.fields(WorldParams)}
     planner = {f.name for f in dataclasses.fields(PlannerParams)}
     assert world & planner == set(VEHICLE_FIELDS) == {"dt_s", "v_max_mps", "a_max_mps2", "r_uav_m", "eps_goal_m",
-                                                      "margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "lag_s"}
+                                                      "margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "margin_est_own_m",
+                                                      "lag_s"}
     assert issubclass(WorldParams, VehicleParams) and issubclass(PlannerParams, VehicleParams)
     for name in VEHICLE_FIELDS:  # one default, not two that happen to agree
         assert getattr(WorldParams(), name) == getattr(PlannerParams(), name) == getattr(VehicleParams(), name)

@@ -20,7 +20,7 @@ import numpy as np
 from swarm.core.airframe import DEFAULT_VEHICLE, Airframe, load_vehicle
 from swarm.core.config import apply_overrides
 from swarm.core.errors import ConfigError
-from swarm.core.noise import NoiseSpec, estimate_margins_m, parse_noise
+from swarm.core.noise import NoiseSpec, estimate_margins_m, own_estimate_margin_m, parse_noise
 from swarm.core.wind import GUSTS, WindSpec, dryden_params, dryden_psd, parse_wind
 
 
@@ -161,7 +161,8 @@ def vehicle_params(fl: Flight, altitude_m: float) -> dict[str, float]:
     obs, pair = estimate_margins_m(fl.noise)
     return {"v_max_mps": fl.vehicle.v_max_mps, "a_max_mps2": fl.vehicle.a_max_mps2,
             "r_uav_m": fl.vehicle.r_uav_m, "margin_track_m": tracking_margin_m(fl, altitude_m),
-            "margin_est_obs_m": obs, "margin_est_pair_m": pair, "lag_s": fl.vehicle.lag_s if fl.quadrotor else 0.0}
+            "margin_est_obs_m": obs, "margin_est_pair_m": pair, "margin_est_own_m": own_estimate_margin_m(fl.noise),
+            "lag_s": fl.vehicle.lag_s if fl.quadrotor else 0.0}
 
 
 def apply(fl: Flight, params, altitude_m: float, sets: tuple[str, ...] = ()):

@@ -142,3 +142,10 @@ def estimate_margins_m(spec: NoiseSpec) -> tuple[float, float]:
     white_sq, bias_sq = spec.pos_sigma_m**2, spec.pos_bias_m**2
     drift = 1.0 - math.exp(-MEMORY_AGE_S / spec.bias_time_s)
     return 3.0 * math.sqrt(2.0 * white_sq + 2.0 * bias_sq * drift), 3.0 * math.sqrt(2.0 * (white_sq + bias_sq))
+
+
+def own_estimate_margin_m(spec: NoiseSpec) -> float:
+    """3-sigma error of a UAV's own position estimate along one direction, 3 sqrt(pos_sigma^2 +
+    pos_bias^2) [m]: how far the truth can be from where the agent believes it is, as when it
+    judges its distance to its slot. 0 for "off"."""
+    return 3.0 * math.sqrt(spec.pos_sigma_m**2 + spec.pos_bias_m**2)

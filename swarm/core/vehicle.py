@@ -29,6 +29,7 @@ class VehicleParams:
     margin_track_m: float = 0.0  # one UAV's tracking error bound [m]
     margin_est_obs_m: float = 0.0  # estimate error against a remembered obstacle [m]
     margin_est_pair_m: float = 0.0  # estimate error between two UAVs [m]
+    margin_est_own_m: float = 0.0  # a UAV's own estimate error, as against its slot (the planners' hold) [m]
     lag_s: float = 0.0  # how long the flown velocity trails the commanded one (a quadrotor's) [s]
 
     def __post_init__(self) -> None:
@@ -41,7 +42,7 @@ class VehicleParams:
 
 
 VEHICLE_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(VehicleParams))
-_MAY_BE_ZERO = frozenset(("margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "lag_s"))
+_MAY_BE_ZERO = frozenset(("margin_track_m", "margin_est_obs_m", "margin_est_pair_m", "margin_est_own_m", "lag_s"))
 
 
 def vehicle_of(params: VehicleParams) -> VehicleParams:
