@@ -287,14 +287,18 @@ def segment_distance_m(a_xy: np.ndarray, b_xy: np.ndarray, point_xy: np.ndarray)
 def passage_blocked(pos_xy: np.ndarray, point_xy: np.ndarray, owner: MemObstacle,
                     memory: tuple[MemObstacle, ...], params: PlannerParams) -> bool:
     """For a real flight (flight margins on; False without them, as the paper's rule has it):
-    True if the straight way from `pos_xy` to the sub-goal passes nearer another known obstacle
-    than the sub-goal keeps from its own, r_uav + m_safe + the flight margins. The paper's rule
-    judges the point alone, and a sub-goal beyond a gap narrower than the filter's two margins
-    held a UAV in that gap until the time limit (random-6 seed 18, n = 10, moderate wind)."""
+    True if the straight way from `pos_xy` to the sub-goal passes another known obstacle (nearer
+    than the sub-goal keeps from its own, r_uav + m_safe + the flight margins) that leaves its
+    owner a gap the UAV cannot fly through: narrower than the safety filter's obstacle margin
+    on both sides, 2 (r_uav + cbf_margin_obs_m + the flight margins). The paper's rule judges the
+    point alone, and a sub-goal beyond a 1.50 m gap (the filter keeps 0.80 m from each surface
+    in moderate wind) held a UAV in it until the time limit (random-6 seed 18, n = 10)."""
     if params.margin_track_m + params.margin_est_obs_m == 0.0:
         return False
     keep_m = params.r_uav_m + flown_margin_m(params)
+    fits_m = 2.0 * (params.r_uav_m + params.cbf_margin_obs_m + params.margin_track_m + params.margin_est_obs_m)
     return any(segment_distance_m(pos_xy, point_xy, ob.centre_xy) - ob.radius_m < keep_m
+               and _norm(ob.centre_xy - owner.centre_xy) - ob.radius_m - owner.radius_m < fits_m
                for ob in memory if ob.key != owner.key)
 
 

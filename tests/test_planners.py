@@ -194,24 +194,26 @@ def test_feasible_sub_goal_switches_side_only_if_other_side_clear():
 
 
 def test_a_real_flight_sub_goal_avoids_a_gap_the_filter_would_not_pass():
-    """The preferred side's point is clear of the blocker, but the way there passes 0.8 m from
-    it, nearer than the sub-goal keeps from its own obstacle (r_uav + m_safe + the flight margins,
-    1.0 m): with flight margins the other side is taken; without them (the paper's rule) the
-    preferred one."""
+    """The preferred side's point is clear of the blocker, but the way there runs through the
+    0.96 m gap between the blocker and the obstacle, where the filter keeps 0.8 m from each
+    surface (1.6 m): with flight margins the other side is taken; without them (the paper's
+    rule) the preferred one. A way past an obstacle that leaves a gap wide enough stays."""
     target = goal_at(0.3)  # sigma = +1: the preferred side is +y
     base = dataclasses.replace(P, m_safe_m=0.3)  # the filter's m_safe: d_safe 1.6 m
     flown = dataclasses.replace(base, margin_track_m=0.28, margin_est_obs_m=0.12)  # d_safe 2.0 m
-    blocker = ob(2.30, 2.32, 0.5, key=1)  # 2.2 m from (5, 2.0); 0.8 m from the way there
+    blocker = ob(3.6, 1.9, 0.4, key=1)  # 1.0 m from (5, 2.0); a 0.96 m gap to OB5
     memory = (OB5, blocker)
     assert not pl.sub_goal_blocked(v(5, 2.0), OB5, memory, flown)
-    assert pl.segment_distance_m(v(0, 0), v(5, 2.0), blocker.centre_xy) - 0.5 == pytest.approx(0.8, abs=0.01)
     np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, base), [5, 1.6])
     assert not pl.passage_blocked(v(0, 0), v(5, 1.6), OB5, memory, base)
     assert pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, memory, flown)
     assert not pl.passage_blocked(v(0, 0), v(5, -2.0), OB5, memory, flown)
     np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, flown), [5, -2.0])
-    both = memory + (ob(2.30, -2.32, 0.5, key=2),)  # both ways blocked: the preferred side
+    both = memory + (ob(3.6, -1.9, 0.4, key=2),)  # both ways blocked: the preferred side
     np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, both, flown), [5, 2.0])
+    wide = ob(2.30, 2.32, 0.5, key=1)  # 0.8 m from the way there, but a 2.06 m gap to OB5
+    assert pl.segment_distance_m(v(0, 0), v(5, 2.0), wide.centre_xy) - 0.5 == pytest.approx(0.8, abs=0.01)
+    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, (OB5, wide), flown)
 
 
 def test_segment_distance():
