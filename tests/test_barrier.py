@@ -171,6 +171,37 @@ def test_a_vanished_token_is_lost_after_confirm_and_not_waited_for():
     assert sorted(b.poll().commands) == [0, 2]
 
 
+def test_a_realtime_run_ends_without_a_lost_uav_only_rejoin_s_after_its_loss():
+    for lockstep in (True, False):
+        b, clock = barrier(lockstep=lockstep)
+        b.open_tick(0)
+        clock.t += 5.0  # the link was fine for the settle time before
+        b.on_token(1, False)
+        clock.t += T.confirm_s
+        b.poll()
+        assert b.lost() == {1}
+        # lockstep ends without it at once (the record equals the evaluator's); realtime waits
+        assert b.settled_lost() == ({1} if lockstep else frozenset())
+        clock.t += T.rejoin_s
+        assert b.settled_lost() == {1}
+    b, clock = barrier(lockstep=False)
+    b.open_tick(0)
+    clock.t += 5.0
+    b.on_token(2, False)
+    clock.t += T.confirm_s
+    b.poll()
+    clock.t += T.rejoin_s / 2
+    b.on_token(2, True)  # its link came back: it flies on
+    assert b.lost() == frozenset() and b.settled_lost() == frozenset()
+    b.on_token(2, False)  # and lapsed again: the wait starts anew
+    clock.t += T.confirm_s
+    b.poll()
+    clock.t += T.rejoin_s - 0.1
+    assert b.lost() == {2} and b.settled_lost() == frozenset()
+    clock.t += 0.2
+    assert b.settled_lost() == {2}
+
+
 def test_a_token_gone_with_the_link_is_awaited_until_rejoin_s_after_the_link_returns():
     b, clock = barrier(2)
     b.open_tick(0)

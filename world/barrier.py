@@ -97,6 +97,7 @@ class Barrier:
         self._republish_at: float | None = None
         self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
         self._lost: set[int] = set()
+        self._lost_s: dict[int, float] = {}  # when each lost UAV was marked lost [s]
         self._pending: list[EventRow] = []  # lost / restarted events, for the next tick's record
         self._last_answer: dict[int, int] = {}  # last tick each UAV commanded (or joined at)
         self._expected: set[int] = set()  # the UAVs the open tick waits for: live when it opened
@@ -154,6 +155,7 @@ class Barrier:
                         # a woken agent takes the world's far-ahead ticks only once they move on
                         self._joining.add(uav)
                         self._lost.discard(uav)
+                        self._lost_s.pop(uav, None)
                         self._pending.append(EventRow(EventKind.RESTARTED, uav, "agent back"))
             elif uav in self._alive and uav not in self._away:
                 self._gone.setdefault(uav, self.clock.now_s())
@@ -232,6 +234,7 @@ class Barrier:
         self._alive.discard(uav)
         if self.tick >= 0 and uav not in self._lost:
             self._lost.add(uav)
+            self._lost_s[uav] = self.clock.now_s()
             if event:
                 self._pending.append(EventRow(EventKind.LOST, uav, why))
 
@@ -239,6 +242,17 @@ class Barrier:
     def lost(self) -> frozenset[int]:
         with self._cv:
             return frozenset(self._lost)
+
+    def settled_lost(self) -> frozenset[int]:
+        """The lost UAVs a run may end without: in lockstep every lost one; in realtime those lost
+        `rejoin_s` ago or longer, so that a UAV whose link only lapsed (a Zenoh lease that ran out
+        under packet loss) can come back and fly on while the others hover at their slots. Ending
+        at once lost a UAV that was still flying to its slot (every-fault seed 7, 10 % loss)."""
+        with self._cv:
+            if self.lockstep:
+                return frozenset(self._lost)
+            now = self.clock.now_s()
+            return frozenset(u for u in self._lost if now - self._lost_s.get(u, -math.inf) >= self.t.rejoin_s)
 
     def live(self) -> tuple[int, ...]:
         """The UAVs whose token lives and that are not lost, sorted."""

@@ -217,7 +217,7 @@ class WorldServer:
                 self.timing["tick_ms"].append((self.clock.now_s() - t0) * 1e3)
                 tick += 1
                 t_next += self.p.dt_s
-                done = self.world.done(tick, max_ticks, self.o.until_done, self.barrier.lost())
+                done = self.world.done(tick, max_ticks, self.o.until_done, self.barrier.settled_lost())
                 if tick % 5 == 0 or done:
                     self._pub_status.put(self._status(tick, done))
                 if done:
