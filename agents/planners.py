@@ -292,14 +292,17 @@ def passage_blocked(pos_xy: np.ndarray, point_xy: np.ndarray, owner: MemObstacle
     owner a gap the UAV cannot fly through: narrower than the safety filter's obstacle margin
     on both sides, 2 (r_uav + cbf_margin_obs_m + the flight margins). The paper's rule judges the
     point alone, and a sub-goal beyond a 1.50 m gap (the filter keeps 0.80 m from each surface
-    in moderate wind) held a UAV in it until the time limit (random-6 seed 18, n = 10)."""
-    if params.margin_track_m + params.margin_est_obs_m == 0.0:
+    in moderate wind) held a UAV in it until the time limit (random-6 seed 18, n = 10). Round
+    footprints only: the gap is measured between circles, which a flat-faced footprint's
+    enclosing circle overstates (with boxes judged so, one UAV of RVO2's Blocks, crossing-4 at
+    n = 16, wandered in the open cross until the time limit)."""
+    if params.margin_track_m + params.margin_est_obs_m == 0.0 or owner.hull_xy is not None:
         return False
     keep_m = params.r_uav_m + flown_margin_m(params)
     fits_m = 2.0 * (params.r_uav_m + params.cbf_margin_obs_m + params.margin_track_m + params.margin_est_obs_m)
     return any(segment_distance_m(pos_xy, point_xy, ob.centre_xy) - ob.radius_m < keep_m
                and _norm(ob.centre_xy - owner.centre_xy) - ob.radius_m - owner.radius_m < fits_m
-               for ob in memory if ob.key != owner.key)
+               for ob in memory if ob.key != owner.key and ob.hull_xy is None)
 
 
 def feasible_sub_goal(pos_xy: np.ndarray, target_xy: np.ndarray, ob: MemObstacle,

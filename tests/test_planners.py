@@ -214,6 +214,10 @@ def test_a_real_flight_sub_goal_avoids_a_gap_the_filter_would_not_pass():
     wide = ob(2.30, 2.32, 0.5, key=1)  # 0.8 m from the way there, but a 2.06 m gap to OB5
     assert pl.segment_distance_m(v(0, 0), v(5, 2.0), wide.centre_xy) - 0.5 == pytest.approx(0.8, abs=0.01)
     assert not pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, (OB5, wide), flown)
+    # flat-faced footprints keep the paper's rule: a gap between enclosing circles overstates them
+    square = np.array([[3.2, 1.5], [4.0, 1.5], [4.0, 2.3], [3.2, 2.3]])
+    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, (OB5, dataclasses.replace(blocker, hull_xy=square)), flown)
+    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), dataclasses.replace(OB5, hull_xy=square + 1.0), memory, flown)
 
 
 def test_segment_distance():
