@@ -20,6 +20,7 @@ import pyrvo
 
 from agents.geometry import polygon_distance
 from agents.neighbours import select_neighbours
+from agents.safety import flight_margin_obs_m
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams
 
@@ -296,10 +297,10 @@ def passage_blocked(pos_xy: np.ndarray, point_xy: np.ndarray, owner: MemObstacle
     footprints only: the gap is measured between circles, which a flat-faced footprint's
     enclosing circle overstates (with boxes judged so, one UAV of RVO2's Blocks, crossing-4 at
     n = 16, wandered in the open cross until the time limit)."""
-    if params.margin_track_m + params.margin_est_obs_m == 0.0 or owner.hull_xy is not None:
+    if flight_margin_obs_m(params) == 0.0 or owner.hull_xy is not None:
         return False
     keep_m = params.r_uav_m + flown_margin_m(params)
-    fits_m = 2.0 * (params.r_uav_m + params.cbf_margin_obs_m + params.margin_track_m + params.margin_est_obs_m)
+    fits_m = 2.0 * (params.r_uav_m + params.cbf_margin_obs_m + flight_margin_obs_m(params))
     return any(segment_distance_m(pos_xy, point_xy, ob.centre_xy) - ob.radius_m < keep_m
                and _norm(ob.centre_xy - owner.centre_xy) - ob.radius_m - owner.radius_m < fits_m
                for ob in memory if ob.key != owner.key and ob.hull_xy is None)

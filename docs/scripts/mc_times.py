@@ -15,7 +15,10 @@ from collections import defaultdict
 
 
 def main() -> None:
-    runs = [r for path in sys.argv[1:] for r in json.load(open(path))["runs"] if r["safety"] == "cbf"]
+    runs = []
+    for path in sys.argv[1:]:
+        with open(path) as f:
+            runs += [r for r in json.load(f)["runs"] if r["safety"] == "cbf"]
     by_layout: dict[tuple, dict[str, dict]] = defaultdict(dict)
     for r in runs:
         by_layout[(r["n"], r["wind"], r["scenario"], r["seed"])][r["planner"]] = r
@@ -23,7 +26,8 @@ def main() -> None:
     paired = {k: v for k, v in by_layout.items() if len(v) == len(planners) and all(r["success"] for r in v.values())}
     print("| n | wind | layouts | " + " | ".join(f"{p}: time [s], formation share" for p in planners) + " |")
     print("|---|---|---|" + "---|" * len(planners))
-    for n, wind in sorted({(k[0], k[1]) for k in paired}, key=lambda t: (t[0], ["calm", "light", "moderate", "severe"].index(t[1]))):
+    order = {"calm": 0, "light": 1, "moderate": 2, "severe": 3}  # a SPEC wind after the presets
+    for n, wind in sorted({(k[0], k[1]) for k in paired}, key=lambda t: (t[0], order.get(t[1], 4), t[1])):
         rows = [v for k, v in paired.items() if k[:2] == (n, wind)]
         cells = [f"{statistics.fmean(v[p]['sim_time_s'] for v in rows):.1f}, "
                  f"{statistics.fmean(v[p]['formation_hold_share'] for v in rows):.3f}" for p in planners]
