@@ -17,7 +17,13 @@ from agents.neighbours import heard_radius_m
 from agents.perception import merge_memory, perceive
 from agents.planners import PlannerState, PlanOutput
 from agents.plugins import load_filter, load_planner
-from agents.safety import FilterResult, cbf_filter, lag_model_velocity, reachable_velocity
+from agents.safety import (
+    FilterResult,
+    cbf_filter,
+    lag_model_velocity,
+    neighbour_uncertainty_m,
+    reachable_velocity,
+)
 from agents.types import MemObstacle, Neighbour, Own
 from swarm.core.config import PlannerParams, Safety, safety_mode
 from swarm.core.messages import (
@@ -75,10 +81,31 @@ def ahead(own: Own, pending: tuple[tuple[float, float], ...], p: PlannerParams) 
     return dataclasses.replace(own, pos_xy=pos, vel_xy=vel)
 
 
-def neighbour_msg(hdr: Header, state: UavState) -> NeighbourState:
-    """What an agent tells the others about itself for tick `hdr.tick`."""
+def neighbour_msg(hdr: Header, state: UavState, horizon_ticks: int = 0) -> NeighbourState:
+    """What an agent tells the others about itself for tick `hdr.tick`; `horizon_ticks`: that
+    of its command for the tick (realtime)."""
     return NeighbourState(hdr, state.uav_id, state.pos_world, state.vel_world,
-                          state.mode == UavMode.ARRIVED.value)
+                          state.mode == UavMode.ARRIVED.value, horizon_ticks)
+
+
+def braked_neighbour(m: NeighbourState, age_ticks: int, p: PlannerParams) -> Neighbour | None:
+    """Realtime: a neighbour silent since its state `m`, `age_ticks` periods ago, past the
+    horizon of the command it sent with it (`m.horizon_ticks` + 1 periods): None if not yet.
+
+    The world flies a command no later than its horizon and then brakes the UAV (world/barrier.py),
+    so if what this agent no longer hears did not reach the world either (one router carries both),
+    the neighbour flew at most k = horizon + 1 periods on from `m`, to within e(k) of p + v k dt
+    (`neighbour_uncertainty_m`), then braked at a_max from at most v_max after its lag:
+    v_max lag_s + v_max^2 / (2 a_max) further. It is held there, at rest (lost UAVs hover), until
+    it is heard again."""
+    k = m.horizon_ticks + 1
+    if m.horizon_ticks == 0 or age_ticks <= k:
+        return None
+    vx, vy = m.vel_world[0], m.vel_world[1]
+    stop_m = p.v_max_mps * p.lag_s + p.v_max_mps**2 / (2.0 * p.a_max_mps2)
+    centre = np.array([m.pos_world[0] + vx * k * p.dt_s, m.pos_world[1] + vy * k * p.dt_s])
+    return Neighbour(m.uav_id, centre, np.zeros(2), age_ticks,
+                     spread_m=neighbour_uncertainty_m(k, math.hypot(vx, vy), p) + stop_m)
 
 
 LISTEN_STEPS = 2  # an agent's first steps, before any neighbour state can have reached it
@@ -125,9 +152,10 @@ class AgentCore:
         self._bias_left = 0  # steps the right-hand bias still holds
         self._last_set: tuple[int, tuple[float, float]] | None = None  # (tick, a quadrotor's set-point then)
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
+        self._near: tuple[int, ...] = ()  # realtime: neighbours within reach when last heard (braked_neighbour)
 
     STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
-                    "_steps", "pstate", "_prev_xy",
+                    "_steps", "pstate", "_prev_xy", "_near",
                     "_best_goal_m", "_stuck_ticks", "_bias_left", "_last_set")  # what changes from tick to tick
 
     def state(self) -> dict[str, object]:
@@ -149,9 +177,12 @@ class AgentCore:
     def step(self, state: UavState, cam: Camera | None, received: dict[int, NeighbourState],
              lead: Lead | None = None) -> StepResult:
         """`received`: neighbour states by sender id, of tick k-1 (lockstep; realtime: the newest
-        heard, `MAX_NEIGHBOUR_AGE_S` old at most). Only those within the heard radius of this
-        UAV's own previous position are used (wider by 2 v_max dt a period that a state is older
-        than one tick, or that `lead` flies the command later), whatever else arrived. In its first
+        heard, one without a horizon `MAX_NEIGHBOUR_AGE_S` old at most). Only those within the
+        heard radius of this UAV's own previous position are used (wider by 2 v_max dt a period
+        that a state is older than one tick, or that `lead` flies the command later), whatever
+        else arrived. A realtime state older than its command's horizon is a braked neighbour for
+        the filter (`braked_neighbour`) if it was last heard within the heard radius, else not
+        used; its body, when the camera sees it, is an obstacle too. In its first
         LISTEN_STEPS steps an agent uses none (the others' subscriptions to its cell may not have
         been in place when they were sent) and takes no UAV body for an obstacle (it could not
         have heard from anyone yet)."""
@@ -160,12 +191,25 @@ class AgentCore:
         prev, self._prev_xy = self._prev_xy, state.pos_world[:2]
         tick = state.header.tick
         late = 0 if lead is None else len(lead.pending)
-        heard = {} if prev is None or not listening else {
-            j: m for j, m in received.items()
-            if j != self.uav_id and math.dist(m.pos_world[:2], prev) <= self._radius_m(tick - m.header.tick - 1 + late)}
+        heard, braked = {}, []
+        if prev is not None and listening:
+            for j, m in received.items():
+                if j == self.uav_id:
+                    continue
+                age = tick - m.header.tick + late
+                ghost = braked_neighbour(m, age, self.p)
+                if ghost is None:
+                    if math.dist(m.pos_world[:2], prev) <= self._radius_m(age - 1):
+                        heard[j] = m
+                elif j in self._near and math.dist(ghost.pos_xy, prev) <= self._heard_radius_m + ghost.spread_m:
+                    braked.append(ghost)
+            # a neighbour last heard within the heard radius is in a subscribed cell: silent there, it
+            # has not flown out of hearing, and is held where it braked; one further off may have
+            self._near = tuple(sorted({g.uav_id for g in braked} | {
+                j for j, m in heard.items() if math.dist(m.pos_world[:2], prev) <= self._heard_radius_m}))
         if cam is not None:
             self.remember(cam, frozenset(heard) if listening else ALL_UAV_IDS)
-        return self.plan(state, heard, lead)
+        return self.plan(state, heard, lead, tuple(braked))
 
     def _radius_m(self, extra_ticks: int) -> float:
         """The heard radius for a state `extra_ticks` periods older than one tick [m]."""
@@ -190,12 +234,14 @@ class AgentCore:
             if label - 1 in heard_ids or self._steps - seen > self.p.body_memory_ticks:
                 del self._bodies[label]
 
-    def plan(self, state: UavState, heard: dict[int, NeighbourState], lead: Lead | None = None) -> StepResult:
+    def plan(self, state: UavState, heard: dict[int, NeighbourState], lead: Lead | None = None,
+             braked: tuple[Neighbour, ...] = ()) -> StepResult:
         """The planner gets every heard neighbour and selects those within r itself (the k_nn
         nearest for the APFs, all for ORCA), once; the filter (if on) guards against every heard
         neighbour and every remembered obstacle. With a `lead` (realtime) both plan from where
         the UAV will be when the world flies the command (`ahead`), with the neighbours moved on
-        as far (`predict`), and the filter allows for the command being flown `hold_ticks`."""
+        as far (`predict`), and the filter allows for the command being flown `hold_ticks`. The
+        filter alone also guards against the `braked` silent neighbours (`braked_neighbour`)."""
         own = Own(self.uav_id, np.array(state.pos_world[:2]), np.array(state.vel_world[:2]),
                   np.array(state.start_xy), np.array(state.target_xy))
         # a quadrotor's flight controller shapes each command from its last set-point, which the
@@ -223,8 +269,8 @@ class AgentCore:
         if self._filter is None:
             return StepResult(cmd, out, failed)
         v_nom = jam_bias(np.array(cmd), self._jammed(own), self.p) if self.safety == Safety.CBF else np.array(cmd)
-        res = self._filtered(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted, memory, hold,
-                             lead_xy)
+        res = self._filtered(own.pos_xy, own.vel_xy if v_set is None else v_set, v_nom, predicted + braked, memory,
+                             hold, lead_xy)
         self.filter_interventions += bool(res.flags & FILTER_INTERVENED)
         self.filter_infeasible += bool(res.flags & FILTER_INFEASIBLE)
         return StepResult(res.vel_cmd_xy, out, res.flags | failed)

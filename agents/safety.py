@@ -136,7 +136,8 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams,
 
     p_j is j's state of m = `nb.age_ticks` periods ago (1 in lockstep) moved on m dt with its
     velocity then; its velocity may have changed by a_max dt a period since, so p_j is known to
-    e(m) (`neighbour_uncertainty_m`; a_max dt^2 for m = 1). The closing speed both can brake
+    e(m) (`neighbour_uncertainty_m`; a_max dt^2 for m = 1), or to its `spread_m` where that is set
+    (a silent neighbour the world has braked). The closing speed both can brake
     from (2 a_max together) is shared by `neighbour_budget`, with j's reported closing speed
     less what it can shed before this period ends (`neighbour_shed_mps`)."""
     offset = pos_xy - nb.pos_xy
@@ -145,8 +146,8 @@ def neighbour_barrier(pos_xy: np.ndarray, nb: Neighbour, params: PlannerParams,
         return None
     m = nb.age_ticks
     speed_j = math.hypot(float(nb.vel_xy[0]), float(nb.vel_xy[1]))
-    h = (dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - neighbour_uncertainty_m(m, speed_j, params)
-         - flight_margin_pair_m(params))
+    spread = neighbour_uncertainty_m(m, speed_j, params) if nb.spread_m is None else nb.spread_m
+    h = dist - 2.0 * params.r_uav_m - params.cbf_margin_uav_m - spread - flight_margin_pair_m(params)
     n = offset / dist
     pair = approach_limit(h, 2.0 * params.a_max_mps2, params, hold_ticks)
     closing_j = float(n[0] * nb.vel_xy[0] + n[1] * nb.vel_xy[1])  # j's speed towards i when it reported

@@ -26,6 +26,9 @@ class Neighbour:
     # periods from its reported state to the start of that period (agents.core.predict): 1 in
     # lockstep; in realtime its state's age plus the agent's own command lag
     age_ticks: int = 1
+    # where set, how far it can be from pos_xy, in place of the uncertainty its age gives: a
+    # silent neighbour the world has braked (agents.core.braked_neighbour) [m]
+    spread_m: float | None = None
 
 
 @dataclass(frozen=True)

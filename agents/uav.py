@@ -10,9 +10,10 @@ parameter; swarm/core/run_config.py), then declares itself alive. Per tick k, on
 4. perceive obstacles, merge them into memory, run the planner and the safety filter
    (agents/safety.py, `--safety`), publish the command for k.
 
-Realtime (the state says so): step 3 takes each neighbour's newest state instead, up to
-MAX_NEIGHBOUR_AGE_S old, without waiting, and the command is planned for when the world will fly
-it (`_lead`; docs/safety.md, "Late neighbour states and late commands").
+Realtime (the state says so): step 3 takes each neighbour's newest state instead, without
+waiting (one silent past its command's horizon is taken for braked where it went silent,
+agents.core.braked_neighbour), and the command is planned for when the world will fly it
+(`_lead`; docs/safety.md, "Late neighbour states and late commands").
 
 Its waits (for the frame, the tick, the neighbour states it must have) have no time limit: in
 lockstep a partial input would change the trajectory. They end when the input comes, a newer
@@ -376,7 +377,9 @@ class Agent:
 
     def _received(self, tick: int, realtime: bool = False) -> dict[int, NeighbourState]:
         """Neighbour states by sender: stamped tick-1 (lockstep), or (realtime) the newest one
-        stamped at most `tick` and at most MAX_NEIGHBOUR_AGE_S old; an older one is not used."""
+        stamped at most `tick`: however old where it states its command's horizon (past that the
+        core takes the neighbour for braked, agents.core.braked_neighbour), else at most
+        MAX_NEIGHBOUR_AGE_S old."""
         if not realtime:
             return {j: per[tick - 1] for j, per in self.inbox.nbr.items()
                     if j != self.o.uav_id and (tick - 1) in per}
@@ -384,8 +387,8 @@ class Agent:
         oldest = tick - MAX_NEIGHBOUR_AGE_S / self.p.dt_s
         out = {}
         for j, per in self.inbox.nbr.items():
-            stamps = [t for t in per if oldest <= t <= tick]
-            if j != self.o.uav_id and stamps:
+            stamps = [t for t in per if t <= tick]
+            if j != self.o.uav_id and stamps and (per[max(stamps)].horizon_ticks or max(stamps) >= oldest):
                 out[j] = per[max(stamps)]
         return out
 
@@ -408,10 +411,10 @@ class Agent:
         self._update_cells(state.pos_world[0], state.pos_world[1])
         tick = state.header.tick
         hdr = Header(self.o.run, self.bus.sender, self.bus.next_seq(), tick, state.header.t_sim)
-        nbr = neighbour_msg(hdr, state)
+        lead = self._lead(state) if state.realtime else None
+        nbr = neighbour_msg(hdr, state, 0 if lead is None else lead.horizon_ticks)
         self._pub_nbr.put(nbr)
         self._sent[tick] = (nbr, self._cell, None)
-        lead = self._lead(state) if state.realtime else None
         res = self.core.step(state, cam, self._received(tick, state.realtime), lead)
         if res.filter_flags & PLANNER_FAILED and self.core.planner_failures == 1:
             log.error("planner %s failed at tick %d (%s); UAV %d holds while it fails (counted in the summary "

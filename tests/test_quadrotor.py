@@ -129,3 +129,32 @@ def test_an_unknown_vehicle_names_the_presets(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text(_x500_text().replace('name = "x500"', 'name = "mine"'))
     assert load_vehicle(str(path)).name == "mine"
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_a_braked_quadrotor_stops_within_the_spread_its_neighbours_allow(name):
+    # agents.core.braked_neighbour: from a state with horizon H, any commands for H + 1 periods,
+    # then the world's brake (a zero command) to rest: every position within spread_m of the centre
+    import dataclasses
+
+    from agents.core import braked_neighbour
+    from swarm.core.config import PlannerParams
+    from swarm.core.messages import Header, NeighbourState
+
+    af = load_vehicle(name)
+    p = dataclasses.replace(PlannerParams(), v_max_mps=af.v_max_mps, a_max_mps2=af.a_max_mps2, lag_s=af.lag_s)
+    rng = np.random.default_rng(0)
+    calm, free = np.zeros((1, 3)), np.zeros(1, bool)
+    for _ in range(20):
+        q = Quadrotors(af, params_of(af), [(0.0, 0.0)], [0.0], 1.5)
+        for _ in range(20):
+            q.step(rng.uniform(-1.0, 1.0, (1, 2)) * af.v_max_mps, free, calm, calm)
+        horizon = int(rng.integers(1, 12))
+        m = NeighbourState(Header("r", "uav-1", 0, 0, 0.0), 1, (*map(float, q.pos[0]),),
+                           (*map(float, q.vel[0]),), horizon_ticks=horizon)
+        ghost = braked_neighbour(m, horizon + 2, p)
+        for _ in range(horizon + 1):
+            q.step(rng.uniform(-1.0, 1.0, (1, 2)) * af.v_max_mps, free, calm, calm)
+        for _ in range(40):
+            q.step(np.zeros((1, 2)), free, calm, calm)
+            assert math.dist(q.pos[0, :2], ghost.pos_xy) <= ghost.spread_m

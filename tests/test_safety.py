@@ -373,3 +373,59 @@ def test_a_lead_over_the_lag_model_tightens_each_barrier_by_its_closing_part():
     v_set, v_prev = np.array([0.0, 1.6]), np.array([0.0, 1.2])
     assert safety.lag_model_velocity(v_set, None, p) is v_set
     assert safety.lag_model_velocity(v_set, v_prev, p) == pytest.approx(v_prev)  # lag_s = dt: the last one
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 15), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.integers(0, 2**32 - 1))
+def test_a_silent_neighbour_stops_within_the_spread_of_where_it_braked(horizon, vx, vy, seed):
+    # whatever it was commanded for the horizon of its last command (+ 1 period), the world then
+    # brakes it: from there on, until at rest, it stays within spread_m of braked_neighbour's centre
+    from agents.core import braked_neighbour
+    from swarm.core.messages import Header, NeighbourState
+
+    v = np.array([vx, vy]) * min(1.0, P.v_max_mps / max(1e-9, math.hypot(vx, vy)))
+    m = NeighbourState(Header("r", "uav-1", 0, 10, 1.0), 1, (3.0, -2.0, 3.0), (float(v[0]), float(v[1]), 0.0),
+                       horizon_ticks=horizon)
+    assert braked_neighbour(m, horizon + 1, P) is None  # the world may still fly its command
+    ghost = braked_neighbour(m, horizon + 2, P)
+    assert ghost is not None and not ghost.vel_xy.any() and ghost.spread_m > 0
+    rng = np.random.default_rng(seed)
+    kin = Kin((3.0, -2.0), (float(v[0]), float(v[1])), 0.0)
+    for _ in range(horizon + 1):  # any commands, within v_max
+        c = rng.uniform(-1.0, 1.0, 2) * P.v_max_mps
+        kin = step_kinematics(kin, (float(c[0]), float(c[1])), W)
+    for _ in range(30):  # braked
+        assert math.dist(kin.pos_xy, ghost.pos_xy) <= ghost.spread_m + 1e-9
+        kin = step_kinematics(kin, (0.0, 0.0), W)
+    assert kin.vel_xy == (0.0, 0.0)
+
+
+def _fly_past_a_silent_neighbour(horizon: int) -> float:
+    """UAV 0 flies (straight planner, filter on, realtime) from the origin to (10, 0); UAV 1
+    hovers at (2.5, 0) and falls silent after tick 4. Its state states `horizon` (0: none, and
+    it is dropped at 2 s old, as agents.uav does). Returns the least distance between them [m]."""
+    from agents.core import MAX_NEIGHBOUR_AGE_S, AgentCore, Lead
+    from swarm.core.messages import Header, NeighbourState, UavState
+
+    core = AgentCore(0, "straight", P, safety="cbf")
+    kin, last_heard, ahead_xy, least = Kin((0.0, 0.0), (0.0, 0.0), 0.0), 4, (2.5, 0.0), math.inf
+    for tick in range(1, 60):
+        hdr = Header("r", "world", 1, tick, tick * P.dt_s)
+        state = UavState(hdr, 0, (*kin.pos_xy, 3.0), (*kin.vel_xy, 0.0), kin.yaw_rad, (0.0, 0.0), (10.0, 0.0),
+                         realtime=True, cmd_tick=tick - 1)
+        stamp = min(tick - 1, last_heard)
+        heard = {1: NeighbourState(Header("r", "uav-1", 1, stamp, stamp * P.dt_s), 1, (*ahead_xy, 3.0),
+                                   (0.0, 0.0, 0.0), horizon_ticks=horizon)}
+        if not horizon and (tick - stamp) * P.dt_s > MAX_NEIGHBOUR_AGE_S:
+            heard = {}
+        kin = step_kinematics(kin, core.step(state, None, heard, Lead((), 1)).vel_cmd_xy, W)
+        least = min(least, math.dist(kin.pos_xy, ahead_xy))
+    return least
+
+
+def test_an_agent_keeps_off_a_neighbour_that_went_silent_beside_it():
+    # realtime: the silent UAV's last state ages past its command's horizon; UAV 0 takes it for
+    # braked where it fell silent and goes round it. A state without a horizon is forgotten at
+    # 2 s old, and UAV 0 flies through the hovering UAV
+    assert _fly_past_a_silent_neighbour(horizon=3) >= D_UU - 0.02
+    assert _fly_past_a_silent_neighbour(horizon=0) < 2 * P.r_uav_m

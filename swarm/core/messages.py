@@ -158,6 +158,9 @@ class NeighbourState:
     pos_world: tuple[float, float, float] = field(metadata=_pos())  # [m]
     vel_world: tuple[float, float, float] = field(metadata=_vel())  # [m/s]
     arrived: bool = False
+    # realtime: the horizon_ticks of the command it sends for this tick (the world flies that
+    # command at most so many ticks after it, then brakes the UAV); 0 in lockstep
+    horizon_ticks: int = field(default=0, metadata=_num(0, 1000))
 
 
 @dataclass(frozen=True, slots=True)
