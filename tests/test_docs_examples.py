@@ -104,7 +104,10 @@ NOT_RUN = {
     "--seed 0:20 --n 10 --planner oapf --safety cbf --workers 2 --json q10_oapf.json": GRID,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
     "--seed 0:20 --n 10 --planner orca --safety cbf --workers 2 --json q10_orca.json": GRID,
-    "bench mc-report q10_oapf.json q10_orca.json --markdown mc_flight.md": REPORT,
+    "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
+    "--seed 0:100 --n 5 --planner oapf --safety cbf --workers 2 --json q5_oapf.json": GRID,
+    "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
+    "--seed 0:100 --n 5 --planner orca --safety cbf --workers 2 --json q5_orca.json": GRID,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
     "--seed 0:30 --n 5 --planner oapf --safety cbf --workers 2 --json q5_oapf.json": GRID,
     "bench mc --dynamics quadrotor --wind calm,light,moderate --noise on --scenario random-4,random-6,random-10 "
