@@ -152,7 +152,7 @@ class AgentCore:
         self._bias_left = 0  # steps the right-hand bias still holds
         self._last_set: tuple[int, tuple[float, float]] | None = None  # (tick, a quadrotor's set-point then)
         self._heard_radius_m = heard_radius_m(neighbour_reach_m(params), params.v_max_mps * params.dt_s)
-        self._near: tuple[int, ...] = ()  # realtime: neighbours within reach when last heard (braked_neighbour)
+        self._near: tuple[int, ...] = ()  # neighbours last heard within the heard radius, or braked (braked_neighbour)
 
     STATE_FIELDS = ("filter_interventions", "filter_infeasible", "static_memory", "_bodies", "_next_key",
                     "_steps", "pstate", "_prev_xy", "_near",

@@ -387,9 +387,9 @@ class Agent:
         oldest = tick - MAX_NEIGHBOUR_AGE_S / self.p.dt_s
         out = {}
         for j, per in self.inbox.nbr.items():
-            stamps = [t for t in per if t <= tick]
-            if j != self.o.uav_id and stamps and (per[max(stamps)].horizon_ticks or max(stamps) >= oldest):
-                out[j] = per[max(stamps)]
+            newest = max((t for t in per if t <= tick), default=None)
+            if j != self.o.uav_id and newest is not None and (per[newest].horizon_ticks or newest >= oldest):
+                out[j] = per[newest]
         return out
 
     def _lead(self, state: UavState) -> Lead:

@@ -150,8 +150,8 @@ def test_a_braked_quadrotor_stops_within_the_spread_its_neighbours_allow(name):
         for _ in range(20):
             q.step(rng.uniform(-1.0, 1.0, (1, 2)) * af.v_max_mps, free, calm, calm)
         horizon = int(rng.integers(1, 12))
-        m = NeighbourState(Header("r", "uav-1", 0, 0, 0.0), 1, (*map(float, q.pos[0]),),
-                           (*map(float, q.vel[0]),), horizon_ticks=horizon)
+        m = NeighbourState(Header("r", "uav-1", 0, 0, 0.0), 1, tuple(map(float, q.pos[0])),
+                           tuple(map(float, q.vel[0])), horizon_ticks=horizon)
         ghost = braked_neighbour(m, horizon + 2, p)
         for _ in range(horizon + 1):
             q.step(rng.uniform(-1.0, 1.0, (1, 2)) * af.v_max_mps, free, calm, calm)
