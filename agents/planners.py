@@ -138,14 +138,17 @@ def interaction_force(pos_xy: np.ndarray, neighbours: tuple[Neighbour, ...],
 # --- obstacle footprint ----------------------------------------------------------------------
 
 def flown_margin_m(params: PlannerParams) -> float:
-    """m_safe and what the safety filter adds for a real flight (its tracking and estimate
-    margins, agents/safety.py; 0 for a kinematic point without noise), so the sub-goals go round
-    a gap the filter would not let the UAV through [m]."""
-    return params.m_safe_m + params.margin_track_m + params.margin_est_obs_m
+    """The sub-goal's margin beyond the UAV's body: m_safe, or the safety filter's own obstacle
+    margin where that is wider (cbf_margin_obs_m and, for a real flight, its tracking and
+    estimate margins, agents/safety.py), so a sub-goal never lies where the filter would not let
+    the UAV fly [m]. For a kinematic point without noise this is m_safe (0.3 or 1.5 m against
+    the filter's 0.1). Adding the flight margins to m_safe instead put every sub-goal 0.17 to
+    0.40 m wider than the filter needs, and the wider swings broke the formation sooner."""
+    return max(params.m_safe_m, params.cbf_margin_obs_m + flight_margin_obs_m(params))
 
 
 def safe_distance(ob: MemObstacle, params: PlannerParams) -> float:
-    """d_safe = R_obs + r_uav + m_safe (+ the flight margins, `flown_margin_m`) [m]."""
+    """d_safe = R_obs + r_uav + m_safe, m_safe at least the filter's margin (`flown_margin_m`) [m]."""
     return ob.radius_m + params.r_uav_m + flown_margin_m(params)
 
 
@@ -272,7 +275,7 @@ def sub_goal_eq12_13(pos_xy: np.ndarray, ob: MemObstacle, sigma: int, params: Pl
 
 def sub_goal_blocked(point_xy: np.ndarray, owner: MemObstacle, memory: tuple[MemObstacle, ...],
                      params: PlannerParams) -> bool:
-    """True if `point_xy` lies within m_safe (+ the flight margins) of another known obstacle's footprint."""
+    """True if `point_xy` lies within the sub-goal margin (`flown_margin_m`) of another known obstacle's footprint."""
     return any(_norm(point_xy - ob.centre_xy) - ob.radius_m < flown_margin_m(params)
                for ob in memory if ob.key != owner.key)
 
@@ -289,7 +292,7 @@ def passage_blocked(pos_xy: np.ndarray, point_xy: np.ndarray, owner: MemObstacle
                     memory: tuple[MemObstacle, ...], params: PlannerParams) -> bool:
     """For a real flight (flight margins on; False without them, as the paper's rule has it):
     True if the straight way from `pos_xy` to the sub-goal passes another known obstacle (nearer
-    than the sub-goal keeps from its own, r_uav + m_safe + the flight margins) that leaves its
+    than the sub-goal keeps from its own, r_uav + `flown_margin_m`) that leaves its
     owner a gap the UAV cannot fly through: narrower than the safety filter's obstacle margin
     on both sides, 2 (r_uav + cbf_margin_obs_m + the flight margins). The paper's rule judges the
     point alone, and a sub-goal beyond a 1.50 m gap (the filter keeps 0.80 m from each surface

@@ -200,24 +200,24 @@ def test_a_real_flight_sub_goal_avoids_a_gap_the_filter_would_not_pass():
     rule) the preferred one. A way past an obstacle that leaves a gap wide enough stays."""
     target = goal_at(0.3)  # sigma = +1: the preferred side is +y
     base = dataclasses.replace(P, m_safe_m=0.3)  # the filter's m_safe: d_safe 1.6 m
-    flown = dataclasses.replace(base, margin_track_m=0.28, margin_est_obs_m=0.12)  # d_safe 2.0 m
-    blocker = ob(3.6, 1.9, 0.4, key=1)  # 1.0 m from (5, 2.0); a 0.96 m gap to OB5
+    flown = dataclasses.replace(base, margin_track_m=0.28, margin_est_obs_m=0.12)  # d_safe 1.8 m
+    blocker = ob(3.6, 1.9, 0.4, key=1)  # 1.0 m from (5, 1.8); a 0.96 m gap to OB5
     memory = (OB5, blocker)
-    assert not pl.sub_goal_blocked(v(5, 2.0), OB5, memory, flown)
+    assert not pl.sub_goal_blocked(v(5, 1.8), OB5, memory, flown)
     np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, base), [5, 1.6])
     assert not pl.passage_blocked(v(0, 0), v(5, 1.6), OB5, memory, base)
-    assert pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, memory, flown)
-    assert not pl.passage_blocked(v(0, 0), v(5, -2.0), OB5, memory, flown)
-    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, flown), [5, -2.0])
+    assert pl.passage_blocked(v(0, 0), v(5, 1.8), OB5, memory, flown)
+    assert not pl.passage_blocked(v(0, 0), v(5, -1.8), OB5, memory, flown)
+    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, memory, flown), [5, -1.8])
     both = memory + (ob(3.6, -1.9, 0.4, key=2),)  # both ways blocked: the preferred side
-    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, both, flown), [5, 2.0])
-    wide = ob(2.30, 2.32, 0.5, key=1)  # 0.8 m from the way there, but a 2.06 m gap to OB5
-    assert pl.segment_distance_m(v(0, 0), v(5, 2.0), wide.centre_xy) - 0.5 == pytest.approx(0.8, abs=0.01)
-    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, (OB5, wide), flown)
+    np.testing.assert_allclose(pl.feasible_sub_goal(v(0, 0), target, OB5, both, flown), [5, 1.8])
+    wide = ob(2.5, 2.0, 0.5, key=1)  # 0.54 m from the way there (keep 0.8 m), but a 1.70 m gap to OB5
+    assert pl.segment_distance_m(v(0, 0), v(5, 1.8), wide.centre_xy) - 0.5 == pytest.approx(0.54, abs=0.01)
+    assert not pl.passage_blocked(v(0, 0), v(5, 1.8), OB5, (OB5, wide), flown)
     # flat-faced footprints keep the paper's rule: a gap between enclosing circles overstates them
     square = np.array([[3.2, 1.5], [4.0, 1.5], [4.0, 2.3], [3.2, 2.3]])
-    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), OB5, (OB5, dataclasses.replace(blocker, hull_xy=square)), flown)
-    assert not pl.passage_blocked(v(0, 0), v(5, 2.0), dataclasses.replace(OB5, hull_xy=square + 1.0), memory, flown)
+    assert not pl.passage_blocked(v(0, 0), v(5, 1.8), OB5, (OB5, dataclasses.replace(blocker, hull_xy=square)), flown)
+    assert not pl.passage_blocked(v(0, 0), v(5, 1.8), dataclasses.replace(OB5, hull_xy=square + 1.0), memory, flown)
 
 
 def test_segment_distance():
