@@ -9,6 +9,7 @@ estimate, and a sub-goal's way through a gap."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -72,21 +73,28 @@ def test_in_calm_air_with_noise_every_uav_reaches_its_slot(swarm):
 
 
 # -- a sub-goal beyond a gap too narrow for the filter ---------------------------------------------
-# random-6 seed 18, n = 10, moderate wind: UAV 6's sub-goal round a cylinder lay beyond the 1.50 m
-# gap between it and the next, where the filter keeps 0.80 m from each surface; judged by the
-# point alone, the UAV pushed into the gap until the time limit
-GAP = {"scenario": "random-6", "seed": 18, "n": 10}
+# One UAV, two cylinders 1.5 m apart (tests/data/narrow_gap.toml), moderate wind with noise: the
+# side rule puts its sub-goal round the first cylinder beyond the gap to the second, where the
+# filter keeps 0.80 m from each surface; judged by the point alone, the UAV pushes into the gap
+# until the time limit. (random-6 seed 18 at n = 10 showed it first, while the sub-goal margin
+# was m_safe plus the flight margins.)
+NARROW_GAP = str(Path(__file__).parent / "data" / "narrow_gap.toml")
 
 
 @pytest.mark.parametrize("way_checked", [True, False])
 def test_a_sub_goal_is_not_taken_through_a_gap_the_filter_would_not_pass(monkeypatch, way_checked):
     if not way_checked:
         monkeypatch.setattr(planners, "passage_blocked", lambda *args: False)
-    sc = scenario.load(GAP["scenario"], GAP["n"], GAP["seed"])
-    fl = flight("quadrotor", "x500", "moderate", "on", GAP["seed"], sc.altitude_m)
-    s = evaluate(sc, options(sc, planner="oapf", safety="cbf", fl=fl)).summary
+    sc = scenario.load(NARROW_GAP)
+    fl = flight("quadrotor", "x500", "moderate", "on", 0, sc.altitude_m)
+    run = evaluate(sc, options(sc, planner="oapf", safety="cbf", fl=fl))
+    s = run.summary
     assert s["collisions"] == {"obstacle": 0, "uav": 0}
+    # abreast of the cylinders (x 11.5-12.5 m): beyond the far side of the first, or in the gap
+    passing_y = [row.uav[0].pos[1] for row in run.rows if 11.5 < row.uav[0].pos[0] < 12.5]
     if way_checked:
-        assert s["success"] and s["arrived"] == list(range(sc.n))
+        assert s["success"] and s["arrived"] == [0]
+        assert min(passing_y) > 0.4 + 1.0  # round the first cylinder's far side
     else:
-        assert not s["success"] and 6 not in s["arrived"] and len(s["arrived"]) == sc.n - 1
+        assert not s["success"] and s["arrived"] == []
+        assert max(passing_y) < 0.4 - 1.0  # in the gap, below the first cylinder
