@@ -142,8 +142,8 @@ def flown_margin_m(params: PlannerParams) -> float:
     margin where that is wider (cbf_margin_obs_m and, for a real flight, its tracking and
     estimate margins, agents/safety.py), so a sub-goal never lies where the filter would not let
     the UAV fly [m]. For a kinematic point without noise this is m_safe (0.3 or 1.5 m against
-    the filter's 0.1). Adding the flight margins to m_safe instead put every sub-goal 0.17 to
-    0.40 m wider than the filter needs, and the wider swings broke the formation sooner."""
+    the filter's 0.1). Adding the flight margins to m_safe instead put every sub-goal of an
+    x500 with noise 0.17 to 0.20 m further out, and the wider swings broke the formation sooner."""
     return max(params.m_safe_m, params.cbf_margin_obs_m + flight_margin_obs_m(params))
 
 
