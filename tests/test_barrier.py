@@ -124,6 +124,28 @@ def test_silence_is_counted_from_the_first_wait_not_while_the_link_is_down():
     assert kinds(b.poll().silent) == [(EventKind.SILENT, 0), (EventKind.SILENT, 1)]
 
 
+def test_after_the_link_returns_the_tick_is_sent_again_twice_before_anyone_is_silent():
+    """Once the returning clients may have declared their subscriptions again, and once more for
+    one slower to (a busy machine); a sample re-sent at the first may go unheard."""
+    b, clock = barrier(2)
+    b.open_tick(0)
+    b.poll()
+    b.on_link(False)
+    clock.t += 5.0
+    b.on_link(True)
+    sent = []
+    for _ in range(15):  # up to 1.875 s after the return, every 1/8 s (exact in binary)
+        clock.t += 0.125
+        res = b.poll()
+        assert not res.silent and res.commands is None
+        sent.append(res.again)
+    # the first looks at or after 0.3 s and 0.3 + 1.0 s
+    assert [0.125 * (k + 1) for k, again in enumerate(sent) if again] == [0.375, 1.375]
+    clock.t += 0.25  # past the timeout from the return: silent, the tick sent once more
+    res = b.poll()
+    assert kinds(res.silent) == [(EventKind.SILENT, 0), (EventKind.SILENT, 1)] and res.again
+
+
 def test_a_waited_stall_of_this_process_republishes_the_tick(monkeypatch):
     b, clock = barrier(1)
     b.open_tick(0)

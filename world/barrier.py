@@ -49,6 +49,9 @@ class BarrierTimes:
     rejoin_s: float = 10.0  # how long after the link's return a UAV that went with it is waited for
     stall_s: float = 0.5  # a wait that overslept by this much means this process was frozen
     republish_delay_s: float = 0.3  # after a link or token returns, before the tick is sent again
+    # and once more this long after that, for a client slower to declare its subscriptions again
+    # (seen on a busy machine: a neighbour state re-sent at the first went unheard) [s]
+    republish_again_s: float = 1.0
     stale_ticks: int = 3  # realtime: a command older than this many ticks is not used (one without a horizon)
     max_horizon_ticks: int = 20  # realtime: no command is flown older than this, whatever it states
     # lockstep under a restart policy: a UAV whose token vanished (its agent died) is waited for
@@ -92,9 +95,9 @@ class Barrier:
         self._wait_events: list[EventRow] = []  # lockstep: for the record of the tick waited at
         self._link_down = False
         self._link_event_s = -math.inf  # last loss or return of the router link, or own stall [s]
-        # a link or token came back: publish the open tick again at this time [s], once the
+        # a link or token came back: publish the open tick again at these times [s], once the
         # returning clients have declared their subscriptions again
-        self._republish_at: float | None = None
+        self._republish_at: list[float] = []
         self._joining: set[int] = set()  # back after being lost: not waited for until it answers once
         self._lost: set[int] = set()
         self._lost_s: dict[int, float] = {}  # when each lost UAV was marked lost [s]
@@ -190,8 +193,10 @@ class Barrier:
             return True
 
     def _republish_soon(self) -> None:
-        """(With the lock held.) Publish the tick again `republish_delay_s` from now."""
-        self._republish_at = self.clock.now_s() + self.t.republish_delay_s
+        """(With the lock held.) Publish the tick again `republish_delay_s` from now, and
+        `republish_again_s` after that."""
+        first_s = self.clock.now_s() + self.t.republish_delay_s
+        self._republish_at = [first_s, first_s + self.t.republish_again_s]
 
     def _judge_tokens(self) -> None:
         """(With the lock held.) A token gone without a link event around it is a lost UAV; one
@@ -281,7 +286,7 @@ class Barrier:
         lost / restarted events since the last tick."""
         with self._cv:
             self._judge_tokens()
-            self._republish_at = None  # the tick is published now
+            self._republish_at = []  # the tick is published now
             self.tick = tick
             self._prev_cmds, self._cmds = self._cmds, {}
             # a UAV (re)joining during this tick missed its state: it answers from the next
@@ -326,14 +331,14 @@ class Barrier:
             return Poll(commands=dict(self._cmds), events=events), 0.0
         timeout_s = self.t.barrier_timeout_s
         self._t_mark = now if self._link_down else max(self._t_mark, self._link_event_s, self._back_s)
-        again = not self._link_down and self._republish_at is not None and now >= self._republish_at
+        again = not self._link_down and bool(self._republish_at) and now >= self._republish_at[0]
         loud: list[int] = []
         if now - self._t_mark >= timeout_s:
             loud = [i for i in waiting if i not in self._away and i not in self._gone and i not in self._silent]
             self._silent.update(loud)
             again, self._t_mark = True, now
         if again:
-            self._republish_at = None
+            self._republish_at = [t for t in self._republish_at if t > now]
         silent = tuple(EventRow(EventKind.SILENT, i, f"no command for tick {self.tick} within {timeout_s:.1f} s")
                        for i in loud)
         return Poll(silent=silent, events=events, again=again), min(SLICE_S, max(0.0, self._t_mark + timeout_s - now))
